@@ -1,0 +1,319 @@
+"""``udetask``: run, compare, validate and view task-space tracking experiments.
+
+Exit codes: 0 a run ended ``ok``; 1 a run ended otherwise (diverged, singular, constraint
+violated, interrupted: results are still written); 2 a bad config, file or option (nothing
+simulated, nothing written); 3 another udetask error.  ``--debug`` shows tracebacks.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import click
+
+from udetask.errors import ConfigError, UdetaskError
+
+EXIT_FAILED_RUN = 1
+EXIT_BAD_INPUT = 2
+
+
+def _fail(exc: Exception, debug: bool) -> None:
+    if debug:
+        raise exc
+    code = getattr(exc, "exit_code", 3)
+    click.echo(f"error: {exc}", err=True)
+    sys.exit(code)
+
+
+def _guard(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn udetask errors into one stderr line and an exit code (unless --debug)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        debug = kwargs.get("debug", False)
+        try:
+            return fn(*args, **kwargs)
+        except UdetaskError as exc:
+            _fail(exc, debug)
+        except KeyboardInterrupt:
+            click.echo("error: interrupted before the run started; nothing written", err=True)
+            sys.exit(130)
+    return wrapper
+
+
+def _default_out(config: Path, label: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("results") / f"{config.stem}-{label}-{stamp}"
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+
+    import numpy
+    import pinocchio
+
+    return {"udetask": metadata.version("udetask"), "pinocchio": pinocchio.__version__,
+            "numpy": numpy.__version__, "python": sys.version.split()[0]}
+
+
+class _Progress:
+    """A rich progress bar in simulated time with the real-time factor, on terminals only."""
+
+    def __init__(self, duration: float, enabled: bool, label: str) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.duration = duration
+        self.label = label
+        self._bar = None
+        self._start = time.perf_counter()
+
+    def __enter__(self) -> _Progress:
+        if self.enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                                 TextColumn("t={task.completed:6.2f}/{task.total:g} s"),
+                                 TextColumn("{task.fields[rtf]}"), TimeRemainingColumn(),
+                                 transient=True, console=_console(err=True))
+            self._bar.start()
+            self._task = self._bar.add_task(self.label, total=self.duration, rtf="")
+        return self
+
+    def __call__(self, t: float) -> None:
+        if self._bar is not None:
+            wall = time.perf_counter() - self._start
+            rtf = f"{t / wall:5.1f}x real time" if wall > 0 else ""
+            self._bar.update(self._task, completed=t, rtf=rtf)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def _console(err: bool = False):  # noqa: ANN202
+    from rich.console import Console
+
+    return Console(stderr=err, highlight=False)
+
+
+def _fmt(values: list[float], fmt: str = "{:.6f}") -> str:
+    return ", ".join(fmt.format(v) for v in values)
+
+
+def print_summary(metrics: dict[str, Any], out: Path | None) -> None:
+    """A short table of one run's metrics."""
+    from rich.table import Table
+
+    table = Table(title=f"udetask run: {metrics.get('controller', '')}", show_header=False)
+    table.add_column("metric", style="bold")
+    table.add_column("value")
+    status = metrics["status"]
+    table.add_row("status", status if status == "ok" else f"[red]{status}[/red]")
+    if metrics.get("reason"):
+        table.add_row("reason", metrics["reason"])
+    table.add_row("simulated", f"{metrics['t_end']:g} s in {metrics['wall_time_s']:.2f} s wall")
+    table.add_row("RMS error (from t=0)", _fmt(metrics["rms_error"]))
+    table.add_row(f"MAX error (t > {metrics['max_error_after']:g} s)", _fmt(metrics["max_error"]))
+    table.add_row("constraint violations", str(metrics["constraint_violations"]))
+    table.add_row("min constraint margin", f"{metrics['min_constraint_margin']:.5f} m")
+    table.add_row("max |τ| commanded", _fmt(metrics["tau_commanded_max"], "{:.3g}"))
+    table.add_row("max |τ| applied", _fmt(metrics["tau_applied_max"], "{:.3g}") +
+                  f"  (limits {_fmt(metrics['torque_limit'], '{:g}')})")
+    table.add_row("time saturated", _fmt([100 * f for f in metrics["saturated_fraction"]],
+                                         "{:.1f} %"))
+    if "disturbance_estimate_rms_error" in metrics and metrics["disturbance_estimate_rms_error"]:
+        table.add_row("UDE error RMS (t > 2 s)",
+                      _fmt(metrics["disturbance_estimate_rms_error"], "{:.4f}") +
+                      f"  (|D_x| RMS {_fmt(metrics['disturbance_rms'], '{:.3f}')})")
+    if out is not None:
+        table.add_row("results", str(out))
+    _console().print(table)
+
+
+common_options = [
+    click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                 help="Override a config value, e.g. --set simulation.dt=1e-4 (repeatable)."),
+    click.option("--debug", is_flag=True, help="Show tracebacks."),
+]
+
+
+def _apply(options: list[Callable[..., Any]]) -> Callable[..., Any]:
+    def deco(fn: Callable[..., Any]) -> Callable[..., Any]:
+        for opt in reversed(options):
+            fn = opt(fn)
+        return fn
+    return deco
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="udetask")
+def main() -> None:
+    """Task-space tracking control of uncertain manipulators (UDE + NSDF), on Pinocchio."""
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Results folder (default: results/<config>-<controller>-<time>).")
+@click.option("--controller", "controller_name", default=None,
+              help="Run this controller instead of controller.name.")
+@click.option("--force", is_flag=True, help="Replace an existing --out folder.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar and no table.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
+@click.option("--viz", is_flag=True, help="Show the run in meshcat afterwards (browser).")
+@click.option("--open", "open_browser", is_flag=True, help="With --viz, open the browser.")
+@click.option("--html", type=click.Path(path_type=Path), default=None,
+              help="Also write a standalone animated HTML page of the run.")
+@_apply(common_options)
+@_guard
+def run(config: Path, out: Path | None, controller_name: str | None, force: bool, quiet: bool,
+        as_json: bool, viz: bool, open_browser: bool, html: Path | None,
+        overrides: tuple[str, ...], debug: bool) -> None:
+    """Simulate CONFIG and write metrics.json, timeseries.csv and config.yaml."""
+    from udetask.config import load_config
+    from udetask.results import write_run
+    from udetask.scenario import build_scenario
+
+    cfg = load_config(config, overrides)
+    name = controller_name or cfg.controller.name
+    if out is not None and out.exists() and not force:
+        raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
+                          "or choose another --out")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore" if quiet else "default")
+        scenario = build_scenario(cfg, name, load_visuals=viz or html is not None)
+        with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
+            result = scenario.run(bar)
+    dump = cfg.dump()
+    dump["controller"] = {"name": name, **scenario.controller.params.model_dump()}
+    out = out or _default_out(config, name)
+    folder = write_run(out, result, dump, force=force, extra={"versions": _versions(),
+                                                             "config_file": str(config)})
+    metrics = json.loads((folder / "metrics.json").read_text())
+    if as_json:
+        click.echo(json.dumps(metrics, indent=2))
+    elif not quiet:
+        print_summary(metrics, folder)
+    if html is not None or viz:
+        from udetask.viz import show_result
+
+        show_result(scenario.robot, result, html=html, serve=viz, open_browser=open_browser)
+    if result.status != "ok":
+        sys.exit(EXIT_FAILED_RUN)
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@_apply(common_options)
+@_guard
+def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
+    """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating."""
+    from udetask.config import load_config
+    from udetask.scenario import build_scenario
+
+    cfg = load_config(config, overrides)
+    names = [cfg.controller.name, *[c for c in cfg.compare.controllers
+                                    if c != cfg.controller.name]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for name in names:
+            sc = build_scenario(cfg, name)
+    click.echo(f"{config}: ok ({sc.robot.name}, {sc.robot.n} joints, {sc.robot.m} task axes "
+               f"{sc.robot.axis_names}; controllers {', '.join(names)})")
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--controllers", default=None,
+              help="Comma-separated controller names (default: compare.controllers).")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Results folder (default: results/<config>-compare-<time>).")
+@click.option("--force", is_flag=True, help="Replace an existing --out folder.")
+@click.option("--jobs", "-j", type=int, default=None, help="Parallel processes (default: cores).")
+@click.option("--quiet", "-q", is_flag=True, help="No table.")
+@click.option("--json", "as_json", is_flag=True, help="Print comparison.json on stdout.")
+@_apply(common_options)
+@_guard
+def compare(config: Path, controllers: str | None, out: Path | None, force: bool,
+            jobs: int | None, quiet: bool, as_json: bool, overrides: tuple[str, ...],
+            debug: bool) -> None:
+    """Run several controllers on the same plant and write Table III, Figs. 1-4, a report."""
+    from udetask.compare import run_comparison
+
+    out = out or _default_out(config, "compare")
+    names = [c.strip() for c in controllers.split(",")] if controllers else None
+    summary = run_comparison(config, overrides, names, out, force=force, jobs=jobs,
+                             versions=_versions())
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    elif not quiet:
+        from udetask.compare import print_comparison
+
+        print_comparison(summary, out)
+    if any(r["status"] not in ("ok", "constraint_violated") for r in summary["runs"].values()):
+        sys.exit(EXIT_FAILED_RUN)
+
+
+@main.command()
+@_guard
+def robots() -> None:
+    """List the arms known by name (example-robot-data) with joints and end-effector frame."""
+    from rich.table import Table
+
+    from udetask.robot import KNOWN_ROBOTS, Robot, example_robot_data_dir
+
+    base = example_robot_data_dir()
+    table = Table(title=f"arms in {base}")
+    for col in ("name", "joints", "end effector", "locked", "description"):
+        table.add_column(col)
+    for r in KNOWN_ROBOTS.values():
+        try:
+            robot = Robot.from_urdf(base / r.urdf, r.end_effector, ["x", "y", "z"],
+                                    locked_joints=dict(r.locked_joints), load_visuals=False)
+            joints = str(robot.n)
+        except UdetaskError as exc:
+            joints = f"unavailable ({exc})"
+        table.add_row(r.name, joints, r.end_effector, ", ".join(n for n, _ in r.locked_joints),
+                      r.description)
+    _console().print(table)
+
+
+@main.command()
+@click.argument("results", type=click.Path(path_type=Path))
+@click.option("--html", type=click.Path(path_type=Path), default=None,
+              help="Write a standalone animated HTML page instead of (or as well as) serving.")
+@click.option("--open", "open_browser", is_flag=True, help="Open the browser.")
+@click.option("--no-serve", is_flag=True, help="Only write --html; do not start a server.")
+@click.option("--debug", is_flag=True, help="Show tracebacks.")
+@_guard
+def view(results: Path, html: Path | None, open_browser: bool, no_serve: bool,
+         debug: bool) -> None:
+    """Show a finished run (a results folder) in meshcat."""
+    from udetask.config import config_from_dict, read_yaml
+    from udetask.results import SimResult
+    from udetask.scenario import load_robot
+    from udetask.viz import show_result
+
+    if not (results / "metrics.json").is_file() or not (results / "timeseries.csv").is_file():
+        raise ConfigError(str(results), "is not a results folder (no metrics.json and "
+                          "timeseries.csv); give the --out folder of a run")
+    data = read_yaml(results / "config.yaml")
+    metrics = json.loads((results / "metrics.json").read_text())
+    base = Path(metrics.get("config_file", str(results / "config.yaml"))).resolve().parent
+    cfg = config_from_dict(data, base_dir=base)
+    robot = load_robot(cfg, load_visuals=True)
+    show_result(robot, SimResult.load(results), html=html, serve=not no_serve,
+                open_browser=open_browser)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    main()

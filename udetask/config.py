@@ -1,0 +1,317 @@
+"""The run configuration: a YAML file validated by pydantic before anything is simulated.
+
+Every error becomes one :class:`ConfigError` line naming the dotted field and the fix.
+Relative paths in the file are relative to the file's folder.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from udetask.errors import ConfigError
+
+Expr = str | float
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RobotConfig(_Strict):
+    """Which arm: a URDF path or an example-robot-data name, and its end-effector frame."""
+
+    urdf: str | None = None
+    name: str | None = None
+    end_effector: str | None = None
+    package_dirs: list[str] = []
+    locked_joints: dict[str, FiniteFloat] = {}
+    damping_threshold: PositiveFloat = 1e-2
+    damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1e-3
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RobotConfig:
+        if (self.urdf is None) == (self.name is None):
+            raise ValueError("give exactly one of robot.urdf (a path) or robot.name "
+                             "(see `udetask robots`)")
+        return self
+
+
+class PostureConfig(_Strict):
+    """Null-space posture task for arms with more joints than task axes."""
+
+    stiffness: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 20.0
+    damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 5.0
+    q: list[FiniteFloat] | None = None  # default: the initial joint angles
+
+
+class TaskConfig(_Strict):
+    """Task axes (a subset of the world x, y, z of the end-effector) and the task origin."""
+
+    axes: list[Literal["x", "y", "z"]] = Field(min_length=1, max_length=3)
+    origin: list[FiniteFloat] | None = None
+    posture: PostureConfig = PostureConfig()
+
+
+class ReferenceConfig(_Strict):
+    """y_d(t) and the constraint functions: -lower_i(t) <= y_i <= upper_i(t)."""
+
+    desired: list[Expr] = Field(min_length=1)
+    lower: list[Expr] = Field(min_length=1, description="F_i1(t) > 0")
+    upper: list[Expr] = Field(min_length=1, description="F_i2(t) > 0")
+
+
+class InitialConfig(_Strict):
+    """Initial state: output position y(0) (solved by IK from ``seed``) or joint angles q."""
+
+    position: list[FiniteFloat] | None = None
+    q: list[FiniteFloat] | None = None
+    seed: list[FiniteFloat] | None = None
+    velocity: list[FiniteFloat] | None = None
+
+    @model_validator(mode="after")
+    def _one_start(self) -> InitialConfig:
+        if (self.position is None) == (self.q is None):
+            raise ValueError("give exactly one of initial.position (task output) or initial.q "
+                             "(joint angles)")
+        return self
+
+
+class ScaledUncertainty(_Strict):
+    """The paper's section 4.1: true M, C, G = inertia M0, coriolis C0, gravity G0."""
+
+    type: Literal["scaled"] = "scaled"
+    inertia: PositiveFloat = 0.9
+    coriolis: FiniteFloat = 0.8
+    gravity: FiniteFloat = 0.9
+
+
+class InertialUncertainty(_Strict):
+    """Physically consistent: link masses and inertias scaled (optionally CoM shifted)."""
+
+    type: Literal["inertial"]
+    mass_scale: PositiveFloat | list[PositiveFloat] = 0.9
+    com_shift: list[FiniteFloat] | None = None
+
+
+class PlantConfig(_Strict):
+    """The true arm: model error, external disturbance τ_d(t), saturation limits U_m."""
+
+    uncertainty: Annotated[ScaledUncertainty | InertialUncertainty,
+                           Field(discriminator="type")] = ScaledUncertainty()
+    disturbance: list[Expr] | None = None
+    torque_limit: PositiveFloat | list[PositiveFloat] | None = None
+
+
+class ControllerConfig(BaseModel):
+    """``name`` picks the controller; every other key is one of its parameters."""
+
+    model_config = ConfigDict(extra="allow")
+    name: str = "ude"
+
+
+class SimulationConfig(_Strict):
+    """Fixed-step RK4 settings."""
+
+    duration: PositiveFloat = 20.0
+    dt: PositiveFloat = 1e-3
+    log_interval: PositiveFloat = 0.01
+    on_violation: Literal["stop", "continue"] = "stop"
+    singular_threshold: PositiveFloat = 1e-4
+    max_velocity: PositiveFloat = 1e3
+    max_torque: PositiveFloat = 1e7
+
+    @model_validator(mode="after")
+    def _grid(self) -> SimulationConfig:
+        ratio = self.log_interval / self.dt
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(f"simulation.log_interval ({self.log_interval:g}) must be a whole "
+                             f"multiple of simulation.dt ({self.dt:g})")
+        if self.dt > self.duration:
+            raise ValueError("simulation.dt is longer than simulation.duration")
+        return self
+
+
+class MetricsConfig(_Strict):
+    """Where the MAX columns of Table III start."""
+
+    max_error_after: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2.0
+
+
+class CompareConfig(_Strict):
+    """Controllers of ``udetask compare`` and their parameters (Table II)."""
+
+    controllers: list[str] = ["ude", "adaptive_nn", "idcsmc"]
+    params: dict[str, dict[str, Any]] = {}
+
+
+class Config(_Strict):
+    """A whole run."""
+
+    robot: RobotConfig
+    task: TaskConfig
+    reference: ReferenceConfig
+    initial: InitialConfig
+    plant: PlantConfig = PlantConfig()
+    controller: ControllerConfig = ControllerConfig()
+    simulation: SimulationConfig = SimulationConfig()
+    metrics: MetricsConfig = MetricsConfig()
+    compare: CompareConfig = CompareConfig()
+    seed: int = 0
+
+    @field_validator("seed")
+    @classmethod
+    def _seed(cls, v: int) -> int:
+        if v < 0:
+            raise ValueError("seed must be a non-negative integer")
+        return v
+
+    # set by load_config, not part of the file
+    base_dir: Path = Field(default=Path("."), exclude=True)
+    source: str = Field(default="", exclude=True)
+
+    def resolve(self, path: str) -> Path:
+        """A path from the file, relative to the file's folder."""
+        p = Path(path).expanduser()
+        return p if p.is_absolute() else (self.base_dir / p)
+
+    def dump(self) -> dict[str, Any]:
+        """The fully resolved config as plain data (for ``config.yaml`` in a results folder)."""
+        return self.model_dump(mode="json", exclude={"base_dir", "source"})
+
+
+# --------------------------------------------------------------------------- loading
+def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The pydantic model that owns the field at ``loc`` (for 'did you mean')."""
+    current: Any = model
+    for part in loc:
+        if not (isinstance(current, type) and issubclass(current, BaseModel)):
+            return None
+        fld = current.model_fields.get(str(part))
+        if fld is None:
+            return current
+        ann = fld.annotation
+        args = getattr(ann, "__args__", ()) or ()
+        nxt = next((a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)),
+                   None)
+        if nxt is None:
+            return current
+        current = nxt
+    return current if isinstance(current, type) else None
+
+
+def _loc_name(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("scaled", "inertial") or "[" in str(part):
+            continue  # pydantic union tags
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseModel
+                            ) -> ConfigError:
+    """The first pydantic error as a one-line :class:`ConfigError` with a fix."""
+    err = exc.errors()[0]
+    loc = tuple(err.get("loc", ()))
+    name = _loc_name(loc)
+    kind = err.get("type", "")
+    if kind == "extra_forbidden":
+        owner = _model_at(root, loc[:-1])
+        valid = sorted(owner.model_fields) if owner else []
+        close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.5)
+        hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(valid)}"
+        return ConfigError(name, f"unknown key; {hint}")
+    if kind == "missing":
+        return ConfigError(name, "is required but missing; add it to the config")
+    msg = err.get("msg", "invalid value").replace("Value error, ", "")
+    got = err.get("input")
+    if kind in ("finite_number",):
+        msg = "must be a finite number"
+    if not isinstance(got, (dict, list)) and kind not in ("value_error",):
+        msg = f"{msg} (got {got!r})"
+    return ConfigError(name, msg)
+
+
+def set_dotted(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``a.b.c=value`` (value parsed as YAML) to nested dict ``data``."""
+    if "=" not in assignment:
+        raise ConfigError("--set", f"{assignment!r} is not key=value, e.g. simulation.dt=1e-4")
+    key, raw = assignment.split("=", 1)
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ConfigError("--set", f"{assignment!r} has an empty key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    node = data
+    for p in parts[:-1]:
+        nxt = node.get(p)
+        if nxt is None:
+            nxt = node[p] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError("--set", f"{'.'.join(parts[:-1])} is not a section")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Parse a YAML mapping; syntax errors name the line and column."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(str(path), "config file not found; check the path")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        raise ConfigError(str(path), f"YAML syntax error at {where}: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), f"YAML error: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "is not a text file") from None
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), "must be a YAML mapping with robot, task, reference, ... "
+                          "sections")
+    return data
+
+
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read, override and validate a config file."""
+    data = read_yaml(path)
+    for item in overrides:
+        set_dotted(data, item)
+    return config_from_dict(data, base_dir=Path(path).resolve().parent, source=str(path))
+
+
+def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."), source: str = ""
+                     ) -> Config:
+    """Validate plain data as a :class:`Config`."""
+    try:
+        cfg = Config.model_validate(data)
+    except ValidationError as exc:
+        raise format_validation_error(exc, Config) from None
+    cfg.base_dir = base_dir
+    cfg.source = source
+    for name, val in (("simulation.duration", cfg.simulation.duration),):
+        if not math.isfinite(val):
+            raise ConfigError(name, "must be finite")
+    return cfg

@@ -1,0 +1,65 @@
+"""The true robot, which differs from the controller's nominal model.
+
+Eq. (1): (M0 + ΔM0) q̈ + (C0 + ΔC0) q̇ + (G0 + ΔG0) = U(τ) + τ_d.  Two ways to make it differ:
+
+* :class:`ScaledPlant`, the paper's section 4.1: each term scaled, M = s_M M0, C = s_C C0,
+  G = s_G G0 (the paper: ΔM0 = -0.1 M0, ΔC0 = -0.2 C0, ΔG0 = -0.1 G0).  It reuses the nominal
+  terms the controller already computed for the stage.
+* :class:`InertialPlant`, physically consistent: the URDF's link masses and inertias scaled
+  (and optionally centres of mass shifted), simulated by Pinocchio's ABA on that model.
+
+Both add the external disturbance τ_d(t), given per joint as expressions of t.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from udetask.robot import TaskTerms
+
+
+class Plant(ABC):
+    """Forward dynamics of the true arm."""
+
+    @abstractmethod
+    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
+        """q̈ for the state of ``terms`` under joint torque ``tau`` (applied torque + τ_d)."""
+
+
+class ScaledPlant(Plant):
+    """True M, C, G = s_M M0, s_C C0, s_G G0 (section 4.1)."""
+
+    def __init__(self, inertia: float = 0.9, coriolis: float = 0.8, gravity: float = 0.9) -> None:
+        self.inertia, self.coriolis, self.gravity = inertia, coriolis, gravity
+
+    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
+        """q̈ = (s_M M0)⁻¹ (τ - s_C C0 q̇ - s_G G0)."""
+        return (terms.M_inv @ (tau - self.coriolis * terms.Cv - self.gravity * terms.g)
+                ) / self.inertia
+
+
+class InertialPlant(Plant):
+    """A copy of the nominal model with perturbed inertial parameters, integrated by ABA."""
+
+    def __init__(self, model: pin.Model, mass_scale: float | Sequence[float] = 1.0,
+                 com_shift: Sequence[float] | None = None) -> None:
+        true_model = model.copy()
+        scales = np.broadcast_to(np.asarray(mass_scale, float), (model.njoints - 1,))
+        for j in range(1, model.njoints):
+            inertia = true_model.inertias[j]
+            lever = np.asarray(inertia.lever).copy()
+            if com_shift is not None:
+                lever = lever + np.asarray(com_shift, float)
+            # scaling mass and rotational inertia about the CoM together keeps it physical
+            true_model.inertias[j] = pin.Inertia(
+                inertia.mass * scales[j - 1], lever, inertia.inertia * scales[j - 1])
+        self.model = true_model
+        self.data = true_model.createData()
+
+    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
+        """q̈ = ABA(q, q̇, τ) on the true model."""
+        return pin.aba(self.model, self.data, terms.q, terms.v, tau).copy()

@@ -1,0 +1,185 @@
+"""Desired trajectories and constraint functions written as expressions of time.
+
+The paper needs y_d(t) and the constraint functions F_i1(t), F_i2(t) with derivatives up to the
+second order (Assumptions 2-3, eq. 20's α̇1).  Each is written in the config as a string such as
+``0.21 - 0.03*sin(pi*t)``, parsed by sympy into an exact expression, differentiated exactly, and
+compiled once into one numpy function.  Because the integrator's step is fixed, every time at
+which a stage is evaluated is known in advance: :meth:`Reference.table` evaluates all of them in
+one vectorised call, and the simulation then only indexes arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import sympy as sp
+from sympy.core.function import AppliedUndef
+from sympy.parsing.sympy_parser import (
+    implicit_multiplication_application,
+    parse_expr,
+    standard_transformations,
+)
+
+from udetask.errors import ConfigError
+
+T = sp.Symbol("t", real=True)
+
+_ALLOWED = {
+    name: getattr(sp, name)
+    for name in (
+        "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
+        "exp", "log", "sqrt", "Abs", "Min", "Max", "pi", "E", "sign", "floor", "ceiling",
+    )
+}
+_ALLOWED.update({"abs": sp.Abs, "min": sp.Min, "max": sp.Max, "e": sp.E, "t": T})
+_TRANSFORMS = (*standard_transformations, implicit_multiplication_application)
+
+
+def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
+    """Parse ``text`` into a sympy expression of ``t`` alone.
+
+    Raises :class:`ConfigError` naming ``field`` when the text does not parse, uses a name other
+    than ``t`` and the functions above, or is not a real scalar.
+    """
+    if isinstance(text, bool):
+        raise ConfigError(field, f"expected an expression of t or a number, got {text!r}")
+    if isinstance(text, (int, float)):
+        if not np.isfinite(text):
+            raise ConfigError(field, f"{text!r} is not finite")
+        return sp.Float(text)
+    try:
+        expr = parse_expr(str(text), local_dict=dict(_ALLOWED), transformations=_TRANSFORMS,
+                          evaluate=True)
+    except Exception as exc:  # sympy raises many types (SyntaxError, TokenError, TypeError...)
+        raise ConfigError(field, f"cannot parse expression {text!r} ({type(exc).__name__}); "
+                          "write it in t, e.g. '0.2*sin(pi*t)'") from None
+    if not isinstance(expr, sp.Expr):
+        raise ConfigError(field, f"{text!r} is not a scalar expression of t")
+    unknown_functions = sorted({str(f.func) for f in expr.atoms(AppliedUndef)})
+    if unknown_functions:
+        raise ConfigError(field, f"unknown function {unknown_functions[0]!r} in {text!r}; "
+                          f"use one of {', '.join(sorted(k for k in _ALLOWED if k[0].islower()))}")
+    unknown = sorted(str(s) for s in expr.free_symbols if s != T)
+    if unknown:
+        raise ConfigError(field, f"unknown name {unknown[0]!r} in {text!r}; only t is defined")
+    return expr
+
+
+class ReferenceSample(NamedTuple):
+    """Desired output and constraint functions at one time, each an array of length m.
+
+    The constraint is ``-lower <= y <= upper`` (the paper's -F_i1 <= y_i <= F_i2).
+    """
+
+    yd: np.ndarray
+    yd_dot: np.ndarray
+    yd_ddot: np.ndarray
+    lower: np.ndarray
+    lower_dot: np.ndarray
+    lower_ddot: np.ndarray
+    upper: np.ndarray
+    upper_dot: np.ndarray
+    upper_ddot: np.ndarray
+
+
+class ReferenceTable(NamedTuple):
+    """:class:`ReferenceSample` fields evaluated at many times: each array is (len(times), m)."""
+
+    times: np.ndarray
+    values: np.ndarray  # (len(times), 9, m) in ReferenceSample field order
+
+    def sample(self, index: int) -> ReferenceSample:
+        """The sample at ``times[index]`` (views, no copies)."""
+        return ReferenceSample(*self.values[index])
+
+
+class TimeFunctions:
+    """Several scalar expressions of t with exact derivatives, compiled to one numpy function.
+
+    ``evaluate(times)`` returns an array of shape (len(times), orders, count) holding the value
+    and its first ``orders - 1`` derivatives of each expression.
+    """
+
+    def __init__(self, texts: Sequence[str | float], field: str, orders: int = 3) -> None:
+        self.texts = list(texts)
+        self.exprs = [parse_time_expression(x, f"{field}[{i}]") for i, x in enumerate(texts)]
+        self.orders = orders
+        self.count = len(self.exprs)
+        rows = []
+        for expr in self.exprs:
+            derivs = [expr]
+            for _ in range(orders - 1):
+                derivs.append(sp.diff(derivs[-1], T))
+            rows.append(derivs)
+        # flattened order: derivative-major, then expression
+        flat = [rows[i][k] for k in range(orders) for i in range(self.count)]
+        self._fn = sp.lambdify(T, flat, modules="numpy")
+
+    def evaluate(self, times: np.ndarray) -> np.ndarray:
+        """Values and derivatives at ``times``: shape (len(times), orders, count)."""
+        times = np.asarray(times, dtype=float)
+        with np.errstate(all="ignore"):
+            raw = self._fn(times)
+        cols = [np.broadcast_to(np.asarray(c, dtype=float), times.shape) for c in raw]
+        out = np.stack(cols, axis=-1).reshape(times.shape + (self.orders, self.count))
+        return out
+
+
+class Reference:
+    """y_d(t), F_i1(t) and F_i2(t) for m task axes, with derivatives to the second order."""
+
+    def __init__(self, desired: Sequence[str], lower: Sequence[str], upper: Sequence[str],
+                 field: str = "reference") -> None:
+        m = len(desired)
+        for name, seq in (("lower", lower), ("upper", upper)):
+            if len(seq) != m:
+                raise ConfigError(f"{field}.{name}", f"has {len(seq)} entries but "
+                                  f"{field}.desired has {m}; give one per task axis")
+        self.m = m
+        self._desired = TimeFunctions(desired, f"{field}.desired")
+        self._lower = TimeFunctions(lower, f"{field}.lower")
+        self._upper = TimeFunctions(upper, f"{field}.upper")
+
+    def table(self, times: np.ndarray) -> ReferenceTable:
+        """Every quantity at every time in ``times`` in one vectorised evaluation."""
+        times = np.asarray(times, dtype=float)
+        values = np.concatenate(
+            [self._desired.evaluate(times), self._lower.evaluate(times),
+             self._upper.evaluate(times)], axis=1)
+        return ReferenceTable(times, np.ascontiguousarray(values))
+
+    def at(self, t: float) -> ReferenceSample:
+        """The sample at one time (slow path, for tests and start-up checks)."""
+        return self.table(np.array([t])).sample(0)
+
+    def check_assumptions(self, times: np.ndarray, axis_names: Sequence[str],
+                          field: str = "reference") -> None:
+        """Assumptions 2-3: F_i1, F_i2 > 0 and finite, -F_i1 < y_di < F_i2, on ``times``.
+
+        Raises :class:`InfeasibleStartError` with the first time and axis where one fails.
+        """
+        from udetask.errors import InfeasibleStartError
+
+        tab = self.table(times).values
+        if not np.all(np.isfinite(tab)):
+            k, _, i = np.argwhere(~np.isfinite(tab))[0]
+            raise ConfigError(field, f"an expression of axis {axis_names[i]} (or a derivative) "
+                              f"is not finite at t={times[k]:.4g}")
+        yd, lower, upper = tab[:, 0], tab[:, 3], tab[:, 6]
+        checks = (
+            (lower > 0, "lower", "constraint function F_i1 must be positive (Assumption 2)"),
+            (upper > 0, "upper", "constraint function F_i2 must be positive (Assumption 2)"),
+            (yd > -lower, "desired", "desired output is at or below its lower bound -F_i1 "
+             "(Assumption 3)"),
+            (yd < upper, "desired", "desired output is at or above its upper bound F_i2 "
+             "(Assumption 3)"),
+        )
+        for ok, name, what in checks:
+            if not ok.all():
+                k, i = np.argwhere(~ok)[0]
+                raise InfeasibleStartError(
+                    f"{field}.{name}[{i}]",
+                    f"{what} at t={times[k]:.4g} on axis {axis_names[i]}; widen the box or "
+                    "move the trajectory")

@@ -1,0 +1,184 @@
+"""Fixed-step RK4 simulation of the closed loop: robot -> controller -> U(τ) -> plant.
+
+State: the arm's configuration q (nq, on Pinocchio's configuration manifold, so continuous
+joints stored as (cos, sin) work), its velocity q̇ (n), and the controller's internal state z.
+Each RK4 stage makes one :meth:`Robot.evaluate` (shared by controller and plant), one
+controller evaluation, one saturation and one plant evaluation.  Stage configurations are
+``integrate(q_k, c h k_v)`` with the increments taken in the tangent space at q_k: for the
+revolute and prismatic joints of fixed-base arms (commutative groups) this is classical RK4.
+
+Because the step is fixed, the reference and the disturbance are tabulated once on the
+half-step grid.  The log is taken at the first stage of every ``log_interval`` step.
+
+A run stops early, keeping everything computed so far, when the state becomes non-finite or
+explodes (``diverged``), J loses rank (``singular``), the output leaves its constraint box
+(``constraint_violated``; for barrier controllers always, otherwise if
+``on_violation = stop``), or on Ctrl-C (``interrupted``).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from udetask.controllers.base import Controller, saturate
+from udetask.plant import Plant
+from udetask.references import Reference, TimeFunctions
+from udetask.results import SimResult
+from udetask.robot import Robot
+
+Status = Literal["ok", "diverged", "singular", "constraint_violated", "interrupted"]
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Integrator and stop settings."""
+
+    duration: float = 20.0
+    dt: float = 1e-3
+    log_interval: float = 0.01
+    on_violation: Literal["stop", "continue"] = "stop"
+    singular_threshold: float = 1e-4   # smallest singular value of J, m/rad
+    max_velocity: float = 1e3          # |q̇| beyond this is divergence, rad/s
+    max_torque: float = 1e7            # |τ commanded| beyond this is divergence, N m
+
+    @property
+    def steps(self) -> int:
+        """Number of RK4 steps."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def log_stride(self) -> int:
+        """Steps between two log samples."""
+        return max(1, int(round(self.log_interval / self.dt)))
+
+
+class _Stop(Exception):
+    def __init__(self, status: Status, reason: str) -> None:
+        super().__init__(reason)
+        self.status, self.reason = status, reason
+
+
+class Simulation:
+    """One closed-loop run."""
+
+    def __init__(self, robot: Robot, plant: Plant, controller: Controller, reference: Reference,
+                 torque_limit: np.ndarray, q0: np.ndarray, v0: np.ndarray,
+                 options: SimulationOptions, disturbance: TimeFunctions | None = None) -> None:
+        self.robot, self.plant, self.controller = robot, plant, controller
+        self.reference, self.disturbance = reference, disturbance
+        self.torque_limit = np.asarray(torque_limit, float)
+        self.q0, self.v0 = np.asarray(q0, float), np.asarray(v0, float)
+        self.options = options
+
+    # ------------------------------------------------------------------
+    def _tables(self) -> tuple[np.ndarray, object, np.ndarray]:
+        opt = self.options
+        grid = np.arange(2 * opt.steps + 1) * (0.5 * opt.dt)
+        ref = self.reference.table(grid)
+        if self.disturbance is not None:
+            dist = np.ascontiguousarray(self.disturbance.evaluate(grid)[:, 0, :])
+        else:
+            dist = np.zeros((grid.size, self.robot.n))
+        return grid, ref, dist
+
+    def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
+        """Integrate from t = 0 to ``duration``; never raises for a failed run."""
+        wall0 = _time.perf_counter()
+        opt = self.options
+        robot, model, plant, ctrl = self.robot, self.robot.model, self.plant, self.controller
+        limit = self.torque_limit
+        h = opt.dt
+        grid, ref_table, dist = self._tables()
+        n_samples = opt.steps // opt.log_stride + 1
+        result = SimResult.allocate(n_samples, robot, ctrl, limit, opt)
+
+        q = self.q0.copy()
+        v = self.v0.copy()
+        terms0 = robot.evaluate(q, v)
+        z = ctrl.initial_state(terms0, ref_table.sample(0))
+        strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
+
+        def f(index: int, q: np.ndarray, v: np.ndarray, z: np.ndarray, log: bool = False):
+            terms = robot.evaluate(q, v)
+            ref = ref_table.sample(index)
+            out = ctrl.compute(grid[index], terms, ref, z, log)
+            applied = saturate(out.torque, limit)
+            a = plant.acceleration(terms, applied + dist[index])
+            return a, out.state_derivative, terms, out, applied, ref
+
+        status: Status = "ok"
+        reason = ""
+        sample = 0
+        k = 0
+        first_violation: str | None = None
+        with np.errstate(all="ignore"):
+            try:
+                for k in range(opt.steps + 1):
+                    log = k % opt.log_stride == 0
+                    a1, zd1, terms, out, applied, ref = f(2 * k, q, v, z, log)
+                    if log:
+                        result.record(sample, grid[2 * k], robot, terms, ref, out, applied, a1,
+                                      dist[2 * k])
+                        sample += 1
+                    self._check(terms, out.torque, ref, grid[2 * k])
+                    y = terms.x
+                    outside = (y < -ref.lower) | (y > ref.upper)
+                    if outside.any():
+                        i = int(np.argmax(outside))
+                        msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} left "
+                               f"[{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at t={grid[2 * k]:.4g}")
+                        if strict:
+                            raise _Stop("constraint_violated", msg)
+                        first_violation = first_violation or msg
+                    if k == opt.steps:
+                        break
+                    hv = 0.5 * h
+                    q2 = pin.integrate(model, q, v * hv)
+                    v2 = v + a1 * hv
+                    a2, zd2, *_ = f(2 * k + 1, q2, v2, z + zd1 * hv)
+                    q3 = pin.integrate(model, q, v2 * hv)
+                    v3 = v + a2 * hv
+                    a3, zd3, *_ = f(2 * k + 1, q3, v3, z + zd2 * hv)
+                    q4 = pin.integrate(model, q, v3 * h)
+                    v4 = v + a3 * h
+                    a4, zd4, *_ = f(2 * k + 2, q4, v4, z + zd3 * h)
+                    h6 = h / 6.0
+                    q = pin.integrate(model, q, (v + 2.0 * (v2 + v3) + v4) * h6)
+                    v = v + (a1 + 2.0 * (a2 + a3) + a4) * h6
+                    z = z + (zd1 + 2.0 * (zd2 + zd3) + zd4) * h6
+                    if progress is not None and k % 500 == 0:
+                        progress(grid[2 * k])
+            except _Stop as stop:
+                status, reason = stop.status, stop.reason
+            except np.linalg.LinAlgError as exc:
+                status, reason = "singular", f"singular matrix at t={k * h:.4g} ({exc})"
+            except KeyboardInterrupt:
+                status, reason = "interrupted", f"interrupted by the user at t={k * h:.4g}"
+        if status == "ok" and first_violation:
+            status, reason = "constraint_violated", f"first violation: {first_violation}"
+        t_end = float(min(k, opt.steps) * h)
+        result.finish(sample, status, reason, t_end, _time.perf_counter() - wall0)
+        return result
+
+    def _check(self, terms, tau: np.ndarray, ref, t: float) -> None:
+        opt = self.options
+        if not (np.all(np.isfinite(terms.v)) and np.all(np.isfinite(terms.q))
+                and np.all(np.isfinite(tau))):
+            raise _Stop("diverged", f"non-finite state or torque at t={t:.4g}")
+        vmax = float(np.max(np.abs(terms.v)))
+        if vmax > opt.max_velocity:
+            raise _Stop("diverged", f"joint speed {vmax:.3g} rad/s exceeds "
+                        f"simulation.max_velocity={opt.max_velocity:g} at t={t:.4g}")
+        tmax = float(np.max(np.abs(tau)))
+        if tmax > opt.max_torque:
+            raise _Stop("diverged", f"commanded torque {tmax:.3g} N m exceeds "
+                        f"simulation.max_torque={opt.max_torque:g} at t={t:.4g}")
+        if terms.sigma_min < opt.singular_threshold:
+            raise _Stop("singular", f"Jacobian singular (smallest singular value "
+                        f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at t={t:.4g}")
