@@ -155,8 +155,12 @@ class MetricsConfig(_Strict):
 class CompareConfig(_Strict):
     """Controllers of ``udetask compare`` and their parameters (Table II)."""
 
-    controllers: list[str] = ["ude", "adaptive_nn", "idcsmc"]
+    controllers: list[str] = Field(default=["ude", "adaptive_nn", "idcsmc"], min_length=1)
     params: dict[str, dict[str, Any]] = {}
+    # every controller runs its whole duration unless its own law breaks (the UDE's NSDF
+    # at the box, the NN's BLF): violations are counted, as the paper's comparison needs
+    on_violation: Literal["stop", "continue"] = "continue"
+    reference_controller: str = "ude"   # the "improvement of the proposed controller" rows
 
 
 class Config(_Strict):

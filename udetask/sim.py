@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from udetask.controllers.base import Controller, saturate
+from udetask.controllers.base import BarrierBroken, Controller, saturate
 from udetask.plant import Plant
 from udetask.references import Reference, TimeFunctions
 from udetask.results import SimResult
@@ -156,6 +156,8 @@ class Simulation:
                         progress(grid[2 * k])
             except _Stop as stop:
                 status, reason = stop.status, stop.reason
+            except BarrierBroken as exc:
+                status, reason = "constraint_violated", str(exc)
             except np.linalg.LinAlgError as exc:
                 status, reason = "singular", f"singular matrix at t={k * h:.4g} ({exc})"
             except KeyboardInterrupt:

@@ -11,9 +11,15 @@ from udetask.controllers.base import (
     register,
     saturate,
 )
+from udetask.controllers.adaptive_nn import AdaptiveNNController, AdaptiveNNParams
+from udetask.controllers.idcsmc import IDCSMCController, IDCSMCParams
 from udetask.controllers.ude import UDEController, UDEParams
 
 __all__ = [
+    "AdaptiveNNController",
+    "AdaptiveNNParams",
+    "IDCSMCController",
+    "IDCSMCParams",
     "ControlOutput",
     "ControlSetup",
     "Controller",

@@ -54,6 +54,13 @@ class PostureTask:
         return -self.stiffness * (self.angles(terms.q) - self.reference) - self.damping * terms.v
 
 
+class BarrierBroken(Exception):
+    """Raised by a controller whose law is undefined at the current state (a barrier crossed).
+
+    The simulation stops with status ``constraint_violated`` and this reason.
+    """
+
+
 class ControlOutput(NamedTuple):
     """A controller's answer for one state: commanded torque and internal-state derivative.
 

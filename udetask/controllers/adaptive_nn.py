@@ -1,0 +1,178 @@
+"""Baseline (a): adaptive RBF-NN backstepping controller of ref. [41] (Wu, Huang, Wang, Wang,
+Asian J. Control 2021), as compared in section 4 of the paper.
+
+**Re-implemented from the quoted law and Table II's parameters, not from ref. [41]'s full
+text** (which could not be obtained); every reconstructed piece is a named option.  The paper
+quotes only
+
+    τ_x = -M̄_x (K2 z2 + L⁻¹ Ŵᵀ φ(Z) + D̂ - α̇ + θ1 + P2 θ2 + z2 ‖θ2‖² ‖M̄_x⁻¹‖⁴ λ1 Δ̂_τ + φ_b)
+
+Reconstruction (``../shared/design/paper-notes.md``):
+
+* model ẋ2 = M̄_x⁻¹ τ_x + f(Z) with a constant nominal task inertia M̄_x; τ = Jᵀ τ_x
+  (plus the null-space posture term for n > m);
+* auxiliary system θ̇1 = -P1 θ1 + θ2, θ̇2 = -P2 θ2 - θ1 + M̄_x⁻¹ Δτ_x, θ(0) = 0, with
+  Δτ_x = J^{+T}(U(τ) - τ) the task-space saturation deficit;
+* errors z1 = x1 - x_d - θ1, z2 = x2 - α - θ2;
+* asymmetric time-varying barrier Lyapunov function on z1, bounds k_a = F_i1 + x_di (below)
+  and k_b = F_i2 - x_di (above), k = k_b for z1 >= 0 else k_a; virtual control
+  α = ẋ_d - P1 θ1 - (K1 + K̄(t)) z1 with K̄ = diag(√((k̇/k)² + β)); α̇ exact;
+  φ_b = z1 / (k² - z1²) the BLF cross term;
+* RBF network on Z = [x1; x2], each input scaled by ``nn_position_range`` or
+  ``nn_velocity_range``, Gaussian nodes φ_j = exp(-‖Z̃ - c_j‖² / b²) on a grid of
+  ``nn_nodes_per_input`` points in [-1, 1] per input (width b = ``nn_width``);
+* adaptation, σ-modified: Ŵ̇ = Γ1 (φ z2ᵀ L⁻¹ - δ1 Ŵ), D̂̇ = Γ2 (z2 - δ2 D̂),
+  Δ̂̇_τ = λ_τ (λ1 ‖z2‖² ‖θ2‖² ‖M̄_x⁻¹‖⁴ - λ2 Δ̂_τ); all adaptive states start at zero.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from pydantic import Field
+
+from udetask.controllers.base import (
+    BarrierBroken,
+    ControlOutput,
+    Controller,
+    ControllerParams,
+    ControlSetup,
+    per_axis,
+    register,
+    saturate,
+)
+from udetask.errors import ControllerError
+from udetask.references import ReferenceSample
+from udetask.robot import TaskTerms
+
+GainT = float | list[float]
+
+
+class AdaptiveNNParams(ControllerParams):
+    """Table II's adaptive NN parameters (gains as one number or one per task axis)."""
+
+    K1: GainT = Field(30.0, description="virtual-control gain")
+    K2: GainT = Field(110.0, description="second-step gain")
+    Gamma1: float = Field(80.0, gt=0, description="NN weight adaptation rate Γ1")
+    Gamma2: float = Field(80.0, gt=0, description="D̂ adaptation rate Γ2")
+    delta1: float = Field(0.001, ge=0, description="σ-modification of Ŵ")
+    delta2: float = Field(0.001, ge=0, description="σ-modification of D̂")
+    P1: GainT = Field(3.0, description="auxiliary system gain P1")
+    P2: GainT = Field(5.0, description="auxiliary system gain P2")
+    lambda_tau: float = Field(1.0, gt=0, description="Δ̂_τ adaptation rate")
+    lambda1: float = Field(1.0, ge=0)
+    lambda2: float = Field(1.0, ge=0)
+    beta: float = Field(0.1, gt=0, description="K̄ = sqrt((k̇/k)² + β)")
+    L: GainT = Field(6.0, description="NN output scaling L (diagonal)")
+    Mx_bar: GainT = Field(4.0, description="constant nominal task inertia M̄_x (diagonal)")
+    nn_nodes_per_input: int = Field(3, ge=1, le=7, description="grid points per NN input "
+                                    "(reconstruction; nodes = this ** (2 m))")
+    nn_position_range: float = Field(0.25, gt=0, description="position scale of the NN input, m")
+    nn_velocity_range: float = Field(1.0, gt=0, description="velocity scale of the NN input, m/s")
+    nn_width: float = Field(1.0, gt=0, description="Gaussian width b on the scaled inputs")
+
+
+@register
+class AdaptiveNNController(Controller):
+    """Adaptive RBF-NN backstepping with BLF and auxiliary system (reconstruction of [41])."""
+
+    name = "adaptive_nn"
+    Params = AdaptiveNNParams
+    # the BLF bounds z1 = x1 - x_d - θ1, not the output itself: the law stays defined (and
+    # the run may go on) after the output leaves its box, but not once |z1| reaches k
+    needs_feasible_output = False
+
+    def __init__(self, setup: ControlSetup, params: AdaptiveNNParams | None = None) -> None:
+        super().__init__(setup, params)
+        p: AdaptiveNNParams = self.params  # type: ignore[assignment]
+        m = self.m
+        vec = {k: per_axis(getattr(p, k), m, f"controller.{k}")
+               for k in ("K1", "K2", "P1", "P2", "L", "Mx_bar")}
+        for k, arr in vec.items():
+            if np.any(arr <= 0):
+                raise ControllerError(f"controller.{k}", "must be positive")
+        self.K1, self.K2, self.P1, self.P2 = vec["K1"], vec["K2"], vec["P1"], vec["P2"]
+        self.L_inv = 1.0 / vec["L"]
+        self.Mx_bar = vec["Mx_bar"]
+        self.Mx_bar_inv = 1.0 / self.Mx_bar
+        self.inv_norm4 = float(np.max(self.Mx_bar_inv)) ** 4      # ‖M̄_x⁻¹‖⁴, 2-norm
+        grid = np.linspace(-1.0, 1.0, p.nn_nodes_per_input) if p.nn_nodes_per_input > 1 \
+            else np.zeros(1)
+        self.centers = np.array(list(itertools.product(grid, repeat=2 * m)))
+        self.nodes = self.centers.shape[0]
+        self.input_scale = np.concatenate([np.full(m, 1.0 / p.nn_position_range),
+                                           np.full(m, 1.0 / p.nn_velocity_range)])
+        self.inv_width2 = 1.0 / p.nn_width**2
+
+    def state_size(self) -> int:
+        """θ1, θ2, D̂ (m each), Ŵ (nodes x m), Δ̂_τ (1)."""
+        return 3 * self.m + self.nodes * self.m + 1
+
+    def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
+        """θ(0) = 0 and every adaptive state zero."""
+        return np.zeros(self.state_size())
+
+    def signal_names(self) -> dict[str, int]:
+        """Logged internals."""
+        m = self.m
+        return {"theta1": m, "theta2": m, "nn_output": m, "D_hat_nn": m, "task_force": m,
+                "weight_norm": 1}
+
+    def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
+                want_signals: bool = False) -> ControlOutput:
+        """τ_x of the quoted law and the adaptation and auxiliary dynamics."""
+        p: AdaptiveNNParams = self.params  # type: ignore[assignment]
+        m, N = self.m, self.nodes
+        th1, th2, D_hat = state[:m], state[m: 2 * m], state[2 * m: 3 * m]
+        W = state[3 * m: 3 * m + N * m].reshape(N, m)
+        Delta_hat = state[-1]
+        x1, x2 = terms.x, terms.x_dot
+
+        z1 = x1 - ref.yd - th1
+        above = z1 >= 0
+        k = np.where(above, ref.upper - ref.yd, ref.lower + ref.yd)
+        k_dot = np.where(above, ref.upper_dot - ref.yd_dot, ref.lower_dot + ref.yd_dot)
+        k_ddot = np.where(above, ref.upper_ddot - ref.yd_ddot, ref.lower_ddot + ref.yd_ddot)
+        if np.any(np.abs(z1) >= k):
+            i = int(np.argmax(np.abs(z1) - k))
+            raise BarrierBroken(f"adaptive_nn: BLF error z1_{i + 1} = {z1[i]:.4g} reached its "
+                                f"bound {k[i]:.4g} at t={t:.4g}")
+        r = k_dot / k
+        K_bar = np.sqrt(r * r + p.beta)
+        gain = self.K1 + K_bar
+        alpha = ref.yd_dot - self.P1 * th1 - gain * z1
+        th1_dot = -self.P1 * th1 + th2
+        z1_dot = x2 - ref.yd_dot - th1_dot
+        r_dot = (k_ddot * k - k_dot * k_dot) / (k * k)
+        K_bar_dot = r * r_dot / K_bar
+        alpha_dot = ref.yd_ddot - self.P1 * th1_dot - K_bar_dot * z1 - gain * z1_dot
+        z2 = x2 - alpha - th2
+
+        Z = np.concatenate([x1, x2]) * self.input_scale
+        diff = Z - self.centers
+        phi = np.exp(-np.einsum("ij,ij->i", diff, diff) * self.inv_width2)
+        nn = self.L_inv * (W.T @ phi)
+        phi_b = z1 / (k * k - z1 * z1)                           # BLF cross term
+        th2_sq = float(th2 @ th2)
+        robust = z2 * th2_sq * self.inv_norm4 * p.lambda1 * Delta_hat
+        force = -self.Mx_bar * (self.K2 * z2 + nn + D_hat - alpha_dot + th1 + self.P2 * th2
+                                + robust + phi_b)
+        tau = terms.joint_torque(force, self.posture_torque(terms))
+        applied = saturate(tau, self.setup.torque_limit)
+        deficit = terms.force_map @ (applied - tau)             # Δτ_x
+
+        zdot = np.empty_like(state)
+        zdot[:m] = th1_dot
+        zdot[m: 2 * m] = -self.P2 * th2 - th1 + self.Mx_bar_inv * deficit
+        zdot[2 * m: 3 * m] = p.Gamma2 * (z2 - p.delta2 * D_hat)
+        zdot[3 * m: 3 * m + N * m] = (p.Gamma1 * (np.outer(phi, self.L_inv * z2)
+                                                  - p.delta1 * W)).ravel()
+        zdot[-1] = p.lambda_tau * (p.lambda1 * float(z2 @ z2) * th2_sq * self.inv_norm4
+                                   - p.lambda2 * Delta_hat)
+        signals = None
+        if want_signals:
+            signals = {"theta1": th1.copy(), "theta2": th2.copy(), "nn_output": nn,
+                       "D_hat_nn": D_hat.copy(), "task_force": force,
+                       "weight_norm": np.array([np.linalg.norm(W)])}
+        return ControlOutput(tau, zdot, signals)

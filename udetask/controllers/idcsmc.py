@@ -1,0 +1,93 @@
+"""Baseline (b): inverse dynamics control with a chattering-free continuous sliding-mode
+controller (IDCSMC) of ref. [42] (Asar, Elawady, Sarhan, Multibody Syst. Dyn. 2019).
+
+**Re-implemented from the law quoted in the paper and Table II's parameters, not from ref.
+[42]'s full text.**  The quoted law is
+
+    τ = M0 J⁻¹ (ÿ_d - J̇ q̇ + K_s s) + C0 q̇ + G0 - d̂(t),
+    s = K_d (ẏ_d - ẏ) + K_p (y_d - y),
+
+and the reconstructed disturbance estimate is continuous sliding mode,
+
+    d̂̇ = -k1 M0 J⁻¹ tanh(s / ε),   d̂(0) = 0,
+
+with the boundary layer ε a named option.  For n > m joints M0 J⁻¹ becomes Jᵀ Λ (that is
+M0 J̄, J̄ the dynamically consistent inverse) and the null-space posture term is added.  It
+has no saturation or constraint handling by design: the paper reports that it violates both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from udetask.controllers.base import (
+    ControlOutput,
+    Controller,
+    ControllerParams,
+    ControlSetup,
+    per_axis,
+    register,
+)
+from udetask.errors import ControllerError
+from udetask.references import ReferenceSample
+from udetask.robot import TaskTerms
+
+GainT = float | list[float]
+
+
+class IDCSMCParams(ControllerParams):
+    """Table II's IDCSMC parameters (gains as one number or one per task axis)."""
+
+    k1: float = Field(10.0, ge=0, description="disturbance-estimate gain")
+    Kp: GainT = Field(100.0, description="sliding-surface position gain")
+    Kd: GainT = Field(20.0, description="sliding-surface velocity gain")
+    Ks: GainT = Field(1.0, description="sliding-surface feedback gain")
+    epsilon: float = Field(0.01, gt=0, description="boundary layer of tanh(s/ε) "
+                           "(reconstruction)")
+
+
+@register
+class IDCSMCController(Controller):
+    """Inverse dynamics + continuous sliding-mode disturbance estimate (reconstruction of [42])."""
+
+    name = "idcsmc"
+    Params = IDCSMCParams
+    needs_feasible_output = False
+
+    def __init__(self, setup: ControlSetup, params: IDCSMCParams | None = None) -> None:
+        super().__init__(setup, params)
+        p: IDCSMCParams = self.params  # type: ignore[assignment]
+        self.Kp = per_axis(p.Kp, self.m, "controller.Kp")
+        self.Kd = per_axis(p.Kd, self.m, "controller.Kd")
+        self.Ks = per_axis(p.Ks, self.m, "controller.Ks")
+        for k in ("Kp", "Kd", "Ks"):
+            if np.any(getattr(self, k) <= 0):
+                raise ControllerError(f"controller.{k}", "must be positive")
+        self.inv_eps = 1.0 / p.epsilon
+
+    def state_size(self) -> int:
+        """d̂, one per joint."""
+        return self.n
+
+    def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
+        """d̂(0) = 0."""
+        return np.zeros(self.n)
+
+    def signal_names(self) -> dict[str, int]:
+        """Logged internals."""
+        return {"d_hat": self.n, "sliding_surface": self.m}
+
+    def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
+                want_signals: bool = False) -> ControlOutput:
+        """The quoted IDCSMC law and the estimate's derivative."""
+        s = self.Kd * (ref.yd_dot - terms.x_dot) + self.Kp * (ref.yd - terms.x)
+        gain_map = terms.J.T @ terms.task_inertia                  # M0 J⁻¹ when J is square
+        tau = (gain_map @ (ref.yd_ddot - terms.J_dot_v + self.Ks * s) + terms.Cv + terms.g
+               - state)
+        posture = self.posture_torque(terms)
+        if posture is not None:
+            tau = tau + posture - terms.J.T @ (terms.force_map @ posture)
+        d_hat_dot = -self.params.k1 * (gain_map @ np.tanh(s * self.inv_eps))
+        signals = {"d_hat": state.copy(), "sliding_surface": s} if want_signals else None
+        return ControlOutput(tau, d_hat_dot, signals)
