@@ -24,6 +24,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 
 class NSDFTerms(NamedTuple):
@@ -40,6 +41,22 @@ class NSDFTerms(NamedTuple):
 def nsdf(K: float, y: np.ndarray, a: np.ndarray, a_dot: np.ndarray, a_ddot: np.ndarray,
          b: np.ndarray, b_dot: np.ndarray, b_ddot: np.ndarray) -> NSDFTerms:
     """ζ = K y / ((a + y)(b - y)) and its partials, for -a < y < b elementwise."""
+    return NSDFTerms(*nsdf_arrays(K, y, a, a_dot, a_ddot, b, b_dot, b_ddot))
+
+
+@njit(cache=True)
+def nsdf_arrays(K, y, a, a_dot, a_ddot, b, b_dot, b_ddot):
+    """Compiled :func:`nsdf` on arrays: the six arrays in :class:`NSDFTerms` order."""
+    m = y.shape[0]
+    out = np.empty((6, m))
+    for i in range(m):
+        out[:, i] = nsdf_scalar(K, y[i], a[i], a_dot[i], a_ddot[i], b[i], b_dot[i], b_ddot[i])
+    return out[0], out[1], out[2], out[3], out[4], out[5]
+
+
+@njit(cache=True)
+def nsdf_scalar(K, y, a, a_dot, a_ddot, b, b_dot, b_ddot):
+    """ζ, ζ_y (μ1), ζ_t, ζ_yy, ζ_yt, ζ_tt for one axis (module docstring's closed forms)."""
     u = a + y
     w = b - y
     uw = u * w
@@ -60,4 +77,4 @@ def nsdf(K: float, y: np.ndarray, a: np.ndarray, a_dot: np.ndarray, a_ddot: np.n
     f_ab = Ky / uw2
     zeta_tt = (f_aa * a_dot * a_dot + 2.0 * f_ab * a_dot * b_dot + f_bb * b_dot * b_dot
                + f_a * a_ddot + f_b * b_ddot)
-    return NSDFTerms(zeta, zeta_y, zeta_t, zeta_yy, zeta_yt, zeta_tt)
+    return zeta, zeta_y, zeta_t, zeta_yy, zeta_yt, zeta_tt

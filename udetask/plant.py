@@ -19,34 +19,44 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from udetask.kernels import saturate, scaled_plant
 from udetask.robot import TaskTerms
 
 
 class Plant(ABC):
-    """Forward dynamics of the true arm."""
+    """Forward dynamics of the true arm, whose actuators saturate at ``torque_limit``."""
+
+    torque_limit: np.ndarray
 
     @abstractmethod
-    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
-        """q̈ for the state of ``terms`` under joint torque ``tau`` (applied torque + τ_d)."""
+    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, U(τ)) for the state of ``terms``: eq. (1) with the commanded torque ``tau``
+        saturated by eq. (2) and the external disturbance ``tau_d`` added."""
 
 
 class ScaledPlant(Plant):
     """True M, C, G = s_M M0, s_C C0, s_G G0 (section 4.1)."""
 
-    def __init__(self, inertia: float = 0.9, coriolis: float = 0.8, gravity: float = 0.9) -> None:
+    def __init__(self, torque_limit: np.ndarray, inertia: float = 0.9, coriolis: float = 0.8,
+                 gravity: float = 0.9) -> None:
+        self.torque_limit = np.asarray(torque_limit, float)
         self.inertia, self.coriolis, self.gravity = inertia, coriolis, gravity
 
-    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
-        """q̈ = (s_M M0)⁻¹ (τ - s_C C0 q̇ - s_G G0)."""
-        return (terms.M_inv @ (tau - self.coriolis * terms.Cv - self.gravity * terms.g)
-                ) / self.inertia
+    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0)."""
+        return scaled_plant(terms.M_inv, terms.Cv, terms.g, tau, self.torque_limit, tau_d,
+                            self.inertia, self.coriolis, self.gravity)
 
 
 class InertialPlant(Plant):
     """A copy of the nominal model with perturbed inertial parameters, integrated by ABA."""
 
-    def __init__(self, model: pin.Model, mass_scale: float | Sequence[float] = 1.0,
+    def __init__(self, model: pin.Model, torque_limit: np.ndarray,
+                 mass_scale: float | Sequence[float] = 1.0,
                  com_shift: Sequence[float] | None = None) -> None:
+        self.torque_limit = np.asarray(torque_limit, float)
         true_model = model.copy()
         scales = np.broadcast_to(np.asarray(mass_scale, float), (model.njoints - 1,))
         for j in range(1, model.njoints):
@@ -60,6 +70,9 @@ class InertialPlant(Plant):
         self.model = true_model
         self.data = true_model.createData()
 
-    def acceleration(self, terms: TaskTerms, tau: np.ndarray) -> np.ndarray:
-        """q̈ = ABA(q, q̇, τ) on the true model."""
-        return pin.aba(self.model, self.data, terms.q, terms.v, tau).copy()
+    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """q̈ = ABA(q, q̇, U(τ) + τ_d) on the true model."""
+        applied = saturate(tau, self.torque_limit)
+        a = pin.aba(self.model, self.data, terms.q, terms.v, applied + tau_d)
+        return np.array(a, dtype=float).reshape(-1), applied

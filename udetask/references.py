@@ -67,32 +67,40 @@ def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
     return expr
 
 
-class ReferenceSample(NamedTuple):
+class ReferenceSample:
     """Desired output and constraint functions at one time, each an array of length m.
 
-    The constraint is ``-lower <= y <= upper`` (the paper's -F_i1 <= y_i <= F_i2).
+    The constraint is ``-lower <= y <= upper`` (the paper's -F_i1 <= y_i <= F_i2).  ``row`` is
+    the (9, m) array of all nine in the order of :data:`FIELDS` (what compiled kernels take).
     """
 
-    yd: np.ndarray
-    yd_dot: np.ndarray
-    yd_ddot: np.ndarray
-    lower: np.ndarray
-    lower_dot: np.ndarray
-    lower_ddot: np.ndarray
-    upper: np.ndarray
-    upper_dot: np.ndarray
-    upper_ddot: np.ndarray
+    __slots__ = ("row",)
+    FIELDS = ("yd", "yd_dot", "yd_ddot", "lower", "lower_dot", "lower_ddot", "upper",
+              "upper_dot", "upper_ddot")
+
+    def __init__(self, row: np.ndarray) -> None:
+        self.row = row
+
+    yd = property(lambda self: self.row[0], doc="y_d")
+    yd_dot = property(lambda self: self.row[1], doc="ẏ_d")
+    yd_ddot = property(lambda self: self.row[2], doc="ÿ_d")
+    lower = property(lambda self: self.row[3], doc="F_i1")
+    lower_dot = property(lambda self: self.row[4], doc="Ḟ_i1")
+    lower_ddot = property(lambda self: self.row[5], doc="F̈_i1")
+    upper = property(lambda self: self.row[6], doc="F_i2")
+    upper_dot = property(lambda self: self.row[7], doc="Ḟ_i2")
+    upper_ddot = property(lambda self: self.row[8], doc="F̈_i2")
 
 
 class ReferenceTable(NamedTuple):
-    """:class:`ReferenceSample` fields evaluated at many times: each array is (len(times), m)."""
+    """:class:`ReferenceSample` rows evaluated at many times."""
 
     times: np.ndarray
-    values: np.ndarray  # (len(times), 9, m) in ReferenceSample field order
+    values: np.ndarray  # (len(times), 9, m) in ReferenceSample.FIELDS order
 
     def sample(self, index: int) -> ReferenceSample:
-        """The sample at ``times[index]`` (views, no copies)."""
-        return ReferenceSample(*self.values[index])
+        """The sample at ``times[index]`` (a view, no copy)."""
+        return ReferenceSample(self.values[index])
 
 
 class TimeFunctions:

@@ -31,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
+from udetask.kernels import task_terms
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -82,32 +83,42 @@ KNOWN_ROBOTS: dict[str, KnownRobot] = {
 }
 
 
-@dataclass
 class TaskTerms:
     """Nominal dynamics and task-space terms at one state, shared by plant and controller.
 
-    Arrays: n = model.nv joints, m task axes.
+    Arrays: n = model.nv joints, m task axes.  The simulation reuses one instance for every
+    stage (:meth:`Robot.evaluate` with ``out``), so copy what must outlive the stage.
+
+    Attributes: q (nq), v = q̇ (n); M = M0, M_inv, C = C0 (Ṁ - 2C skew), Cv = C0 q̇, g = G0;
+    J (m, n) of eq. (4), J_dot, J_dot_v = J̇ q̇; x = y = x1, x_dot = x2 = J q̇;
+    task_inertia Λ = M_x, task_inertia_inv = Λ⁻¹, force_map J̄ᵀ = Λ J M⁻¹ (J^{+T} when
+    square), task_coriolis μ = C_x x2, task_gravity G_x, lamdot_xdot = Λ̇ ẋ; sigma_min (of J)
+    and damped (the damped inverse was used).
     """
 
-    q: np.ndarray          # (nq,) configuration
-    v: np.ndarray          # (n,)  joint velocity q̇
-    M: np.ndarray          # (n,n) M0 of eq. (1)
-    M_inv: np.ndarray      # (n,n)
-    C: np.ndarray          # (n,n) C0 of eq. (1), Ṁ - 2C skew
-    Cv: np.ndarray         # (n,)  C0 q̇
-    g: np.ndarray          # (n,)  G0
-    J: np.ndarray          # (m,n) task Jacobian, eq. (4)
-    J_dot: np.ndarray      # (m,n) J̇
-    J_dot_v: np.ndarray    # (m,)  J̇ q̇
-    x: np.ndarray          # (m,)  task output y = x1
-    x_dot: np.ndarray      # (m,)  x2 = J q̇
-    task_inertia: np.ndarray        # (m,m) Λ = M_x
-    task_inertia_inv: np.ndarray    # (m,m) Λ⁻¹ = J M⁻¹ Jᵀ (+ ρ² I where damped)
-    force_map: np.ndarray           # (m,n) J̄ᵀ = Λ J M⁻¹  (J^{+T} when square)
-    task_coriolis: np.ndarray       # (m,)  μ = C_x x2
-    task_gravity: np.ndarray        # (m,)  G_x
-    sigma_min: float                # smallest singular value of J
-    damped: bool                    # True where the damped inverse was used
+    __slots__ = ("C", "Cv", "J", "J_dot", "J_dot_v", "M", "M_inv", "damped", "force_map", "g",
+                 "lamdot_xdot", "q", "sigma_min", "task_coriolis", "task_gravity",
+                 "task_inertia", "task_inertia_inv", "v", "vec", "x", "x_dot")
+
+    def __init__(self, n: int, m: int) -> None:
+        self.q = np.zeros(0)
+        self.v = np.zeros(n)
+        self.M = np.zeros((n, n))
+        self.M_inv = np.zeros((n, n))
+        self.C = np.zeros((n, n))
+        self.Cv = np.zeros(n)
+        self.g = np.zeros(n)
+        self.J = np.zeros((m, n))
+        self.J_dot = np.zeros((m, n))
+        self.x = np.zeros(m)
+        self.task_inertia = np.zeros((m, m))
+        self.task_inertia_inv = np.zeros((m, m))
+        self.force_map = np.zeros((m, n))
+        self.vec = np.zeros((5, m))
+        self.J_dot_v, self.x_dot, self.task_coriolis, self.task_gravity, self.lamdot_xdot = (
+            self.vec[0], self.vec[1], self.vec[2], self.vec[3], self.vec[4])
+        self.sigma_min = 0.0
+        self.damped = False
 
     @property
     def task_momentum(self) -> np.ndarray:
@@ -116,10 +127,7 @@ class TaskTerms:
 
     def task_inertia_rate_times_velocity(self) -> np.ndarray:
         """Λ̇ ẋ from Ṁ = C + Cᵀ (module docstring)."""
-        p = self.task_momentum
-        u = self.M_inv @ (self.J.T @ p)
-        inner = self.J_dot @ u + self.J @ (self.M_inv @ (self.J_dot.T @ p - (self.C + self.C.T) @ u))
-        return -self.task_inertia @ inner
+        return self.lamdot_xdot
 
     def joint_torque(self, task_force: np.ndarray, posture_torque: np.ndarray | None = None
                      ) -> np.ndarray:
@@ -150,11 +158,13 @@ class Robot:
                              f"{source or model.name}; frames include {', '.join(frames[-6:])}")
         self.frame_name = end_effector
         self.frame_id = model.getFrameId(end_effector)
+        # a reference into data.oMf, updated in place by updateFramePlacements (cheap to read)
+        self._placement = self.data.oMf[self.frame_id]
         bad = [a for a in axes if a not in AXES]
         if bad or not axes or len(set(axes)) != len(axes):
             raise RobotError("task.axes", f"{list(axes)!r} must be distinct names from x, y, z")
         self.axis_names = list(axes)
-        self.axes = np.array([AXES[a] for a in axes])
+        self.axes = np.array([AXES[a] for a in axes], dtype=np.int64)
         self.m = len(axes)
         self.n = model.nv
         if self.m > self.n:
@@ -194,7 +204,6 @@ class Robot:
                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                              ) from None
         visual = None
-        collision = None
         if load_visuals:
             try:
                 visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
@@ -275,44 +284,40 @@ class Robot:
         return float(np.sqrt(max(np.linalg.eigvalsh(J @ J.T)[0], 0.0)))
 
     # --------------------------------------------------------------- dynamics
-    def evaluate(self, q: np.ndarray, v: np.ndarray) -> TaskTerms:
-        """All nominal and task-space terms at (q, q̇): one call per Pinocchio quantity."""
+    def workspace(self) -> TaskTerms:
+        """A :class:`TaskTerms` of this robot's sizes, to be filled by :meth:`evaluate`."""
+        return TaskTerms(self.n, self.m)
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray, out: TaskTerms | None = None
+                 ) -> TaskTerms:
+        """All nominal and task-space terms at (q, q̇), written into ``out`` (or a new one).
+
+        Pinocchio: computeAllTerms (M, G, J, J̇ of every joint), computeCoriolisMatrix and the
+        frame's Jacobian and its time variation; everything else is one compiled kernel.
+        """
         model, data = self.model, self.data
-        n = self.n  # eigenpy returns n x 1 matrices as 1-D arrays: reshape every matrix
-        M = pin.crba(model, data, q).reshape(n, n)
-        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
-        C = pin.computeCoriolisMatrix(model, data, q, v).reshape(n, n).copy()
-        g = pin.computeGeneralizedGravity(model, data, q).copy()
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        terms = out if out is not None else TaskTerms(self.n, self.m)
+        pin.computeAllTerms(model, data, q, v)
+        C = pin.computeCoriolisMatrix(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        rows = self.axes
-        J = pin.getFrameJacobian(model, data, self.frame_id,
-                                 pin.LOCAL_WORLD_ALIGNED).reshape(6, n)[rows]
-        J_dot = pin.getFrameJacobianTimeVariation(model, data, self.frame_id,
-                                                  pin.LOCAL_WORLD_ALIGNED).reshape(6, n)[rows]
-        x = data.oMf[self.frame_id].translation[rows] - self.origin
-        M_inv = np.linalg.inv(M)
-        JMinv = J @ M_inv
-        A = JMinv @ J.T
-        JJt = J @ J.T
-        sigma_min = float(np.sqrt(max(np.linalg.eigvalsh(JJt)[0], 0.0)))
-        damped = sigma_min < self.damping_threshold
-        if damped:
-            # variable damping (Nakamura-Maciejewski): zero at the threshold, full at sigma = 0
-            rho2 = (1.0 - (sigma_min / self.damping_threshold) ** 2) * self.damping * np.trace(A)
-            A = A + rho2 * np.eye(self.m)
-            Lam = np.linalg.inv(A)
-            if not self._warned_damping:
-                warnings.warn(f"near a singularity (sigma_min(J) = {sigma_min:.2e}): using the "
-                              "damped task-space inverse", RuntimeWarning, stacklevel=2)
-                self._warned_damping = True
-        else:
-            Lam = np.linalg.inv(A)
-        force_map = Lam @ JMinv
-        Cv = C @ v
-        J_dot_v = J_dot @ v
-        return TaskTerms(
-            q=q, v=v, M=M, M_inv=M_inv, C=C, Cv=Cv, g=g, J=J, J_dot=J_dot, J_dot_v=J_dot_v,
-            x=x, x_dot=J @ v, task_inertia=Lam, task_inertia_inv=A, force_map=force_map,
-            task_coriolis=force_map @ Cv - Lam @ J_dot_v, task_gravity=force_map @ g,
-            sigma_min=sigma_min, damped=damped)
+        J6 = pin.getFrameJacobian(model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.frame_id,
+                                                pin.LOCAL_WORLD_ALIGNED)
+        M_upper = data.M
+        if self.n == 1:  # eigenpy returns n x 1 matrices as 1-D arrays
+            M_upper, C, J6, dJ6 = (a.reshape(-1, 1) for a in (M_upper, C, J6, dJ6))
+        terms.sigma_min, terms.damped, ok = task_terms(
+            M_upper, C, data.g, J6, dJ6, self._placement.translation, self.origin, self.axes, v,
+            self.damping_threshold, self.damping, terms.M, terms.M_inv, terms.C, terms.g,
+            terms.J, terms.J_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
+            terms.Cv, terms.x, terms.vec)
+        if not ok:
+            raise np.linalg.LinAlgError("the task-space inertia J M⁻¹ Jᵀ is not positive "
+                                        "definite (singular Jacobian)")
+        terms.q = q
+        terms.v = v
+        if terms.damped and not self._warned_damping:
+            warnings.warn(f"near a singularity (sigma_min(J) = {terms.sigma_min:.2e}): using "
+                          "the damped task-space inverse", RuntimeWarning, stacklevel=2)
+            self._warned_damping = True
+        return terms

@@ -41,8 +41,8 @@ class Scenario:
 
     def simulation(self) -> Simulation:
         """The :class:`Simulation` of this scenario."""
-        return Simulation(self.robot, self.plant, self.controller, self.reference,
-                          self.torque_limit, self.q0, self.v0, self.options, self.disturbance)
+        return Simulation(self.robot, self.plant, self.controller, self.reference, self.q0,
+                          self.v0, self.options, self.disturbance)
 
     def run(self, progress: Any = None) -> SimResult:
         """Simulate and return the result (its metrics use ``metrics.max_error_after``)."""
@@ -142,7 +142,7 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
 
     unc = cfg.plant.uncertainty
     if unc.type == "scaled":
-        plant: Plant = ScaledPlant(unc.inertia, unc.coriolis, unc.gravity)
+        plant: Plant = ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity)
     else:
         scale = unc.mass_scale
         if isinstance(scale, list) and len(scale) != robot.model.njoints - 1:
@@ -150,7 +150,7 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
                               f"{robot.model.njoints - 1} values (one per moving body)")
         if unc.com_shift is not None and len(unc.com_shift) != 3:
             raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
-        plant = InertialPlant(robot.model, scale, unc.com_shift)
+        plant = InertialPlant(robot.model, limit, scale, unc.com_shift)
 
     # initial state
     ini = cfg.initial

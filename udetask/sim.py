@@ -26,11 +26,12 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from udetask.controllers.base import BarrierBroken, Controller, saturate
+from udetask.controllers.base import BarrierBroken, Controller
+from udetask.kernels import axpy, rk4_increment, rk4_sum, step_status
 from udetask.plant import Plant
-from udetask.references import Reference, TimeFunctions
+from udetask.references import Reference, ReferenceSample, TimeFunctions
 from udetask.results import SimResult
-from udetask.robot import Robot
+from udetask.robot import Robot, TaskTerms
 
 Status = Literal["ok", "diverged", "singular", "constraint_violated", "interrupted"]
 
@@ -68,11 +69,10 @@ class Simulation:
     """One closed-loop run."""
 
     def __init__(self, robot: Robot, plant: Plant, controller: Controller, reference: Reference,
-                 torque_limit: np.ndarray, q0: np.ndarray, v0: np.ndarray,
-                 options: SimulationOptions, disturbance: TimeFunctions | None = None) -> None:
+                 q0: np.ndarray, v0: np.ndarray, options: SimulationOptions,
+                 disturbance: TimeFunctions | None = None) -> None:
         self.robot, self.plant, self.controller = robot, plant, controller
         self.reference, self.disturbance = reference, disturbance
-        self.torque_limit = np.asarray(torque_limit, float)
         self.q0, self.v0 = np.asarray(q0, float), np.asarray(v0, float)
         self.options = options
 
@@ -92,68 +92,78 @@ class Simulation:
         wall0 = _time.perf_counter()
         opt = self.options
         robot, model, plant, ctrl = self.robot, self.robot.model, self.plant, self.controller
-        limit = self.torque_limit
         h = opt.dt
         grid, ref_table, dist = self._tables()
+        ref_rows = ref_table.values
         n_samples = opt.steps // opt.log_stride + 1
-        result = SimResult.allocate(n_samples, robot, ctrl, limit, opt)
+        result = SimResult.allocate(n_samples, robot, ctrl, plant.torque_limit, opt)
+        integrate = pin.integrate
+        evaluate = robot.evaluate
+        compute = ctrl.compute
+        respond = plant.respond
+        terms = robot.workspace()   # reused by every stage: one set of buffers
 
         q = self.q0.copy()
         v = self.v0.copy()
-        terms0 = robot.evaluate(q, v)
-        z = ctrl.initial_state(terms0, ref_table.sample(0))
+        evaluate(q, v, terms)
+        z = ctrl.initial_state(terms, ref_table.sample(0))
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
 
         def f(index: int, q: np.ndarray, v: np.ndarray, z: np.ndarray, log: bool = False):
-            terms = robot.evaluate(q, v)
-            ref = ref_table.sample(index)
-            out = ctrl.compute(grid[index], terms, ref, z, log)
-            applied = saturate(out.torque, limit)
-            a = plant.acceleration(terms, applied + dist[index])
-            return a, out.state_derivative, terms, out, applied, ref
+            evaluate(q, v, terms)
+            out = compute(grid[index], terms, ReferenceSample(ref_rows[index]), z, log)
+            a, applied = respond(terms, out.torque, dist[index])
+            return a, out, applied
 
         status: Status = "ok"
         reason = ""
         sample = 0
         k = 0
         first_violation: str | None = None
+        hv = 0.5 * h
+        h6 = h / 6.0
         with np.errstate(all="ignore"):
             try:
                 for k in range(opt.steps + 1):
                     log = k % opt.log_stride == 0
-                    a1, zd1, terms, out, applied, ref = f(2 * k, q, v, z, log)
+                    i0 = 2 * k
+                    a1, out, applied = f(i0, q, v, z, log)
+                    zd1 = out.state_derivative
+                    ref = ReferenceSample(ref_rows[i0])
                     if log:
-                        result.record(sample, grid[2 * k], robot, terms, ref, out, applied, a1,
-                                      dist[2 * k])
+                        result.record(sample, grid[i0], robot, terms, ref, out, applied, a1,
+                                      dist[i0])
                         sample += 1
-                    self._check(terms, out.torque, ref, grid[2 * k])
-                    y = terms.x
-                    outside = (y < -ref.lower) | (y > ref.upper)
-                    if outside.any():
-                        i = int(np.argmax(outside))
+                    code, i = step_status(terms.q, terms.v, out.torque, terms.x, ref.lower,
+                                          ref.upper, opt.max_velocity, opt.max_torque)
+                    if code:
+                        self._check(terms, out.torque, grid[i0])   # raises for codes 1-3
+                    if terms.sigma_min < opt.singular_threshold:
+                        raise _Stop("singular", f"Jacobian singular (smallest singular value "
+                                    f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
+                                    f"t={grid[i0]:.4g}")
+                    if code == 4:
+                        y = terms.x
                         msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} left "
-                               f"[{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at t={grid[2 * k]:.4g}")
+                               f"[{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at t={grid[i0]:.4g}")
                         if strict:
                             raise _Stop("constraint_violated", msg)
                         first_violation = first_violation or msg
                     if k == opt.steps:
                         break
-                    hv = 0.5 * h
-                    q2 = pin.integrate(model, q, v * hv)
-                    v2 = v + a1 * hv
-                    a2, zd2, *_ = f(2 * k + 1, q2, v2, z + zd1 * hv)
-                    q3 = pin.integrate(model, q, v2 * hv)
-                    v3 = v + a2 * hv
-                    a3, zd3, *_ = f(2 * k + 1, q3, v3, z + zd2 * hv)
-                    q4 = pin.integrate(model, q, v3 * h)
-                    v4 = v + a3 * h
-                    a4, zd4, *_ = f(2 * k + 2, q4, v4, z + zd3 * h)
-                    h6 = h / 6.0
-                    q = pin.integrate(model, q, (v + 2.0 * (v2 + v3) + v4) * h6)
-                    v = v + (a1 + 2.0 * (a2 + a3) + a4) * h6
-                    z = z + (zd1 + 2.0 * (zd2 + zd3) + zd4) * h6
+                    v2 = axpy(v, hv, a1)
+                    a2, out, _ = f(i0 + 1, integrate(model, q, v * hv), v2, axpy(z, hv, zd1))
+                    zd2 = out.state_derivative
+                    v3 = axpy(v, hv, a2)
+                    a3, out, _ = f(i0 + 1, integrate(model, q, v2 * hv), v3, axpy(z, hv, zd2))
+                    zd3 = out.state_derivative
+                    v4 = axpy(v, h, a3)
+                    a4, out, _ = f(i0 + 2, integrate(model, q, v3 * h), v4, axpy(z, h, zd3))
+                    q = integrate(model, q, rk4_increment(v, v2, v3, v4, h6))
+                    v = rk4_sum(v, a1, a2, a3, a4, h6)
+                    z = rk4_sum(z, zd1, zd2, zd3, out.state_derivative, h6)
                     if progress is not None and k % 500 == 0:
-                        progress(grid[2 * k])
+                        progress(grid[i0])
             except _Stop as stop:
                 status, reason = stop.status, stop.reason
             except BarrierBroken as exc:
@@ -168,7 +178,7 @@ class Simulation:
         result.finish(sample, status, reason, t_end, _time.perf_counter() - wall0)
         return result
 
-    def _check(self, terms, tau: np.ndarray, ref, t: float) -> None:
+    def _check(self, terms: TaskTerms, tau: np.ndarray, t: float) -> None:
         opt = self.options
         if not (np.all(np.isfinite(terms.v)) and np.all(np.isfinite(terms.q))
                 and np.all(np.isfinite(tau))):

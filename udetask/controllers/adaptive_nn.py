@@ -30,6 +30,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import (
@@ -40,8 +41,8 @@ from udetask.controllers.base import (
     ControlSetup,
     per_axis,
     register,
-    saturate,
 )
+from udetask.kernels import joint_torque, mtv, mv, saturate
 from udetask.errors import ControllerError
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
@@ -123,56 +124,96 @@ class AdaptiveNNController(Controller):
                 want_signals: bool = False) -> ControlOutput:
         """τ_x of the quoted law and the adaptation and auxiliary dynamics."""
         p: AdaptiveNNParams = self.params  # type: ignore[assignment]
-        m, N = self.m, self.nodes
-        th1, th2, D_hat = state[:m], state[m: 2 * m], state[2 * m: 3 * m]
-        W = state[3 * m: 3 * m + N * m].reshape(N, m)
-        Delta_hat = state[-1]
-        x1, x2 = terms.x, terms.x_dot
-
-        z1 = x1 - ref.yd - th1
-        above = z1 >= 0
-        k = np.where(above, ref.upper - ref.yd, ref.lower + ref.yd)
-        k_dot = np.where(above, ref.upper_dot - ref.yd_dot, ref.lower_dot + ref.yd_dot)
-        k_ddot = np.where(above, ref.upper_ddot - ref.yd_ddot, ref.lower_ddot + ref.yd_ddot)
-        if np.any(np.abs(z1) >= k):
-            i = int(np.argmax(np.abs(z1) - k))
-            raise BarrierBroken(f"adaptive_nn: BLF error z1_{i + 1} = {z1[i]:.4g} reached its "
-                                f"bound {k[i]:.4g} at t={t:.4g}")
-        r = k_dot / k
-        K_bar = np.sqrt(r * r + p.beta)
-        gain = self.K1 + K_bar
-        alpha = ref.yd_dot - self.P1 * th1 - gain * z1
-        th1_dot = -self.P1 * th1 + th2
-        z1_dot = x2 - ref.yd_dot - th1_dot
-        r_dot = (k_ddot * k - k_dot * k_dot) / (k * k)
-        K_bar_dot = r * r_dot / K_bar
-        alpha_dot = ref.yd_ddot - self.P1 * th1_dot - K_bar_dot * z1 - gain * z1_dot
-        z2 = x2 - alpha - th2
-
-        Z = np.concatenate([x1, x2]) * self.input_scale
-        diff = Z - self.centers
-        phi = np.exp(-np.einsum("ij,ij->i", diff, diff) * self.inv_width2)
-        nn = self.L_inv * (W.T @ phi)
-        phi_b = z1 / (k * k - z1 * z1)                           # BLF cross term
-        th2_sq = float(th2 @ th2)
-        robust = z2 * th2_sq * self.inv_norm4 * p.lambda1 * Delta_hat
-        force = -self.Mx_bar * (self.K2 * z2 + nn + D_hat - alpha_dot + th1 + self.P2 * th2
-                                + robust + phi_b)
-        tau = terms.joint_torque(force, self.posture_torque(terms))
-        applied = saturate(tau, self.setup.torque_limit)
-        deficit = terms.force_map @ (applied - tau)             # Δτ_x
-
-        zdot = np.empty_like(state)
-        zdot[:m] = th1_dot
-        zdot[m: 2 * m] = -self.P2 * th2 - th1 + self.Mx_bar_inv * deficit
-        zdot[2 * m: 3 * m] = p.Gamma2 * (z2 - p.delta2 * D_hat)
-        zdot[3 * m: 3 * m + N * m] = (p.Gamma1 * (np.outer(phi, self.L_inv * z2)
-                                                  - p.delta1 * W)).ravel()
-        zdot[-1] = p.lambda_tau * (p.lambda1 * float(z2 @ z2) * th2_sq * self.inv_norm4
-                                   - p.lambda2 * Delta_hat)
+        posture = self.posture_torque(terms)
+        tau, zdot, sig, broken = adaptive_nn_law(
+            terms.x, terms.x_dot, terms.J, terms.force_map, ref.row, state, self.centers,
+            self.input_scale, self.inv_width2, self.K1, self.K2, self.P1, self.P2, self.L_inv,
+            self.Mx_bar, self.Mx_bar_inv, self.inv_norm4, p.Gamma1, p.Gamma2, p.delta1,
+            p.delta2, p.lambda_tau, p.lambda1, p.lambda2, p.beta, self.setup.torque_limit,
+            _NO_POSTURE if posture is None else posture)
+        if broken >= 0:
+            z1 = terms.x - ref.yd - state[:self.m]
+            raise BarrierBroken(f"adaptive_nn: BLF error z1_{broken + 1} = {z1[broken]:.4g} "
+                                f"reached its bound at t={t:.4g}")
         signals = None
         if want_signals:
-            signals = {"theta1": th1.copy(), "theta2": th2.copy(), "nn_output": nn,
-                       "D_hat_nn": D_hat.copy(), "task_force": force,
-                       "weight_norm": np.array([np.linalg.norm(W)])}
+            signals = {"theta1": sig[0].copy(), "theta2": sig[1].copy(),
+                       "nn_output": sig[2].copy(), "D_hat_nn": sig[3].copy(),
+                       "task_force": sig[4].copy(), "weight_norm": sig[5, :1].copy()}
         return ControlOutput(tau, zdot, signals)
+
+
+_NO_POSTURE = np.zeros(0)
+
+
+@njit(cache=True)
+def adaptive_nn_law(x1, x2, J, force_map, ref, state, centers, input_scale, inv_width2, K1, K2,
+                    P1, P2, L_inv, Mx_bar, Mx_bar_inv, inv_norm4, Gamma1, Gamma2, delta1,
+                    delta2, lambda_tau, lambda1, lambda2, beta, limit, posture):
+    """The reconstructed adaptive NN law: τ, ż, signals and the index of a broken barrier
+    (-1 when |z1| < k on every axis)."""
+    m = x1.shape[0]
+    N = centers.shape[0]
+    th1, th2, D_hat = state[:m], state[m: 2 * m], state[2 * m: 3 * m]
+    W = state[3 * m: 3 * m + N * m].reshape(N, m)
+    Delta_hat = state[-1]
+    yd, yd_dot, yd_ddot = ref[0], ref[1], ref[2]
+    zdot = np.zeros_like(state)
+    sig = np.zeros((6, m))
+
+    z1 = x1 - yd - th1
+    k = np.empty(m)
+    k_dot = np.empty(m)
+    k_ddot = np.empty(m)
+    for i in range(m):
+        if z1[i] >= 0:          # above: k_b = F_i2 - x_di
+            k[i], k_dot[i], k_ddot[i] = ref[6, i] - yd[i], ref[7, i] - yd_dot[i], \
+                ref[8, i] - yd_ddot[i]
+        else:                   # below: k_a = F_i1 + x_di
+            k[i], k_dot[i], k_ddot[i] = ref[3, i] + yd[i], ref[4, i] + yd_dot[i], \
+                ref[5, i] + yd_ddot[i]
+        if abs(z1[i]) >= k[i]:
+            return np.zeros(J.shape[1]), zdot, sig, i
+    r = k_dot / k
+    K_bar = np.sqrt(r * r + beta)
+    gain = K1 + K_bar
+    th1_dot = -P1 * th1 + th2
+    z1_dot = x2 - yd_dot - th1_dot
+    r_dot = (k_ddot * k - k_dot * k_dot) / (k * k)
+    K_bar_dot = r * r_dot / K_bar
+    alpha = yd_dot - P1 * th1 - gain * z1
+    alpha_dot = yd_ddot - P1 * th1_dot - K_bar_dot * z1 - gain * z1_dot
+    z2 = x2 - alpha - th2
+
+    Z = np.concatenate((x1, x2)) * input_scale
+    phi = np.empty(N)
+    for j in range(N):
+        d2 = 0.0
+        for c in range(2 * m):
+            d = Z[c] - centers[j, c]
+            d2 += d * d
+        phi[j] = np.exp(-d2 * inv_width2)
+    nn = L_inv * mtv(W, phi)
+    phi_b = z1 / (k * k - z1 * z1)                          # BLF cross term
+    th2_sq = np.sum(th2 * th2)
+    robust = z2 * th2_sq * inv_norm4 * lambda1 * Delta_hat
+    force = -Mx_bar * (K2 * z2 + nn + D_hat - alpha_dot + th1 + P2 * th2 + robust + phi_b)
+    tau = joint_torque(J, force_map, force, posture)
+    applied = saturate(tau, limit)
+    deficit = mv(force_map, applied - tau)                   # Δτ_x
+
+    zdot[:m] = th1_dot
+    zdot[m: 2 * m] = -P2 * th2 - th1 + Mx_bar_inv * deficit
+    zdot[2 * m: 3 * m] = Gamma2 * (z2 - delta2 * D_hat)
+    Lz2 = L_inv * z2
+    for j in range(N):
+        for c in range(m):
+            zdot[3 * m + j * m + c] = Gamma1 * (phi[j] * Lz2[c] - delta1 * W[j, c])
+    zdot[-1] = lambda_tau * (lambda1 * np.sum(z2 * z2) * th2_sq * inv_norm4 - lambda2 * Delta_hat)
+    sig[0] = th1
+    sig[1] = th2
+    sig[2] = nn
+    sig[3] = D_hat
+    sig[4] = force
+    sig[5, 0] = np.sqrt(np.sum(W * W))
+    return tau, zdot, sig, -1

@@ -19,6 +19,7 @@ has no saturation or constraint handling by design: the paper reports that it vi
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import (
@@ -30,6 +31,7 @@ from udetask.controllers.base import (
     register,
 )
 from udetask.errors import ControllerError
+from udetask.kernels import mtv, mv
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
@@ -81,13 +83,25 @@ class IDCSMCController(Controller):
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """The quoted IDCSMC law and the estimate's derivative."""
-        s = self.Kd * (ref.yd_dot - terms.x_dot) + self.Kp * (ref.yd - terms.x)
-        gain_map = terms.J.T @ terms.task_inertia                  # M0 J⁻¹ when J is square
-        tau = (gain_map @ (ref.yd_ddot - terms.J_dot_v + self.Ks * s) + terms.Cv + terms.g
-               - state)
         posture = self.posture_torque(terms)
-        if posture is not None:
-            tau = tau + posture - terms.J.T @ (terms.force_map @ posture)
-        d_hat_dot = -self.params.k1 * (gain_map @ np.tanh(s * self.inv_eps))
+        tau, d_hat_dot, s = idcsmc_law(
+            terms.x, terms.x_dot, terms.J, terms.J_dot_v, terms.task_inertia, terms.force_map,
+            terms.Cv, terms.g, ref.row, state, self.Kp, self.Kd, self.Ks, self.params.k1,
+            self.inv_eps, _NO_POSTURE if posture is None else posture)
         signals = {"d_hat": state.copy(), "sliding_surface": s} if want_signals else None
         return ControlOutput(tau, d_hat_dot, signals)
+
+
+_NO_POSTURE = np.zeros(0)
+
+
+@njit(cache=True)
+def idcsmc_law(x, x_dot, J, J_dot_v, Lam, force_map, Cv, g, ref, d_hat, Kp, Kd, Ks, k1,
+               inv_eps, posture):
+    """τ = Jᵀ Λ (ÿ_d - J̇q̇ + K_s s) + C0 q̇ + G0 - d̂ (+ Nᵀ τ0) and d̂̇ = -k1 Jᵀ Λ tanh(s/ε)."""
+    s = Kd * (ref[1] - x_dot) + Kp * (ref[0] - x)
+    # Jᵀ Λ is M0 J⁻¹ when J is square
+    tau = mtv(J, mv(Lam, ref[2] - J_dot_v + Ks * s)) + Cv + g - d_hat
+    if posture.shape[0] > 0:
+        tau += posture - mtv(J, mv(force_map, posture))
+    return tau, -k1 * mtv(J, mv(Lam, np.tanh(s * inv_eps))), s

@@ -39,6 +39,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from numba import njit
+
 from udetask.controllers.base import (
     ControlOutput,
     Controller,
@@ -46,9 +48,9 @@ from udetask.controllers.base import (
     ControlSetup,
     per_axis,
     register,
-    saturate,
 )
-from udetask.nsdf import nsdf
+from udetask.kernels import joint_torque, mv, saturate
+from udetask.nsdf import nsdf_scalar
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
@@ -115,62 +117,84 @@ class UDEController(Controller):
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """τ from eq. (34) and ż from eqs. (21), (36) and the UDE filter."""
-        m = self.m
-        eta1 = state[:m]
-        eta2 = state[m: 2 * m]
-        xi = state[2 * m: 3 * m]
-        y, x2 = terms.x, terms.x_dot
-        yd, yd_dot = ref.yd, ref.yd_dot
-        c1, c2, s = self.c1, self.c2, self.sign
-
-        # Step 1: NSDF, eqs. (7)-(17)
-        ns = nsdf(self.K, y, ref.lower, ref.lower_dot, ref.lower_ddot,
-                  ref.upper, ref.upper_dot, ref.upper_ddot)
-        nd = nsdf(self.K, yd, ref.lower, ref.lower_dot, ref.lower_ddot,
-                  ref.upper, ref.upper_dot, ref.upper_ddot)
-        mu1, mu2 = ns.zeta_y, s * ns.zeta_t                # eqs. (12), (13)
-        mud1, mud2 = nd.zeta_y, s * nd.zeta_t              # eqs. (14), (15)
-        e1 = ns.zeta - nd.zeta
-        N = -c1 * e1 + mud1 * yd_dot - mu2 + mud2
-        alpha1 = N / mu1                                   # eq. (20)
-        # α̇1: exact derivative of eq. (20) along ẏ = x2
-        e1_dot = ns.zeta_y * x2 + ns.zeta_t - nd.zeta_y * yd_dot - nd.zeta_t
-        mu1_dot = ns.zeta_yy * x2 + ns.zeta_yt
-        mu2_dot = s * (ns.zeta_yt * x2 + ns.zeta_tt)
-        mud1_dot = nd.zeta_yy * yd_dot + nd.zeta_yt
-        mud2_dot = s * (nd.zeta_yt * yd_dot + nd.zeta_tt)
-        N_dot = -c1 * e1_dot + mud1_dot * yd_dot + mud1 * ref.yd_ddot - mu2_dot + mud2_dot
-        alpha1_dot = (N_dot - alpha1 * mu1_dot) / mu1
-
-        # Step 2: UDE and control law, eqs. (25), (34)
-        e2 = x2 - alpha1
-        v2 = e2 - eta2
-        Lam, Lam_inv = terms.task_inertia, terms.task_inertia_inv
-        p = Lam @ x2
-        D_hat = (p - xi) * self.inv_T
-        force = (terms.task_coriolis + terms.task_gravity
-                 + Lam @ (alpha1_dot - mu1 * e1 - c2 * e2)
-                 - self.robust * (Lam_inv @ v2) - D_hat)                        # eq. (34)
-        tau = terms.joint_torque(force, self.posture_torque(terms))
-        tau_applied = saturate(tau, self.setup.torque_limit)
-        force_applied = terms.force_map @ tau_applied
-        deficit = terms.force_map @ (tau_applied - tau)                        # J^{+T} Δu
-
-        # Step 3: auxiliary system, eqs. (21), (36), and the UDE filter state
-        zdot = np.empty_like(state)
-        zdot[:m] = -c1 * eta1 + mu1 * eta2                                     # eq. (21)
-        eta2_dot = -c2 * eta2 - mu1 * eta1 + Lam_inv @ deficit
-        known = terms.task_inertia_rate_times_velocity() - terms.task_coriolis - terms.task_gravity
-        if self.literal:
-            filtered_deficit = state[3 * m:]
-            eta2_dot -= Lam_inv @ filtered_deficit                             # eq. (36)
-            zdot[3 * m:] = (deficit - filtered_deficit) * self.inv_T
-            zdot[2 * m: 3 * m] = known + terms.force_map @ tau + D_hat
-        else:
-            zdot[2 * m: 3 * m] = known + force_applied + D_hat
-        zdot[m: 2 * m] = eta2_dot
+        posture = self.posture_torque(terms)
+        tau, zdot, sig = ude_law(
+            terms.x, terms.x_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
+            terms.J, terms.task_coriolis, terms.task_gravity, terms.lamdot_xdot, ref.row, state,
+            self.c1, self.c2, self.K, self.inv_T, self.robust, self.sign, self.literal,
+            self.setup.torque_limit, _NO_POSTURE if posture is None else posture)
         signals = None
         if want_signals:
-            signals = {"D_hat": D_hat, "eta1": eta1.copy(), "eta2": eta2.copy(),
-                       "alpha1": alpha1, "alpha1_dot": alpha1_dot, "zeta": ns.zeta, "e1": e1, "task_force": force}
+            signals = dict(zip(_SIGNALS, sig.copy()))
         return ControlOutput(tau, zdot, signals)
+
+
+_SIGNALS = ("D_hat", "eta1", "eta2", "alpha1", "alpha1_dot", "zeta", "e1", "task_force")
+_NO_POSTURE = np.zeros(0)
+
+
+@njit(cache=True)
+def ude_law(x, x2, Lam, Lam_inv, force_map, J, mu, g_x, lamdot_xdot, ref, state,
+            c1, c2, K, inv_T, robust, s, literal, limit, posture):
+    """The proposed law for one state: returns τ, ż and the signals (rows of _SIGNALS).
+
+    ``ref`` rows: y_d, ẏ_d, ÿ_d, F_i1, Ḟ_i1, F̈_i1, F_i2, Ḟ_i2, F̈_i2.  ``s`` is +1 for the
+    consistent μ2 sign, -1 for the printed one; ``literal`` selects the commanded-torque UDE.
+    """
+    m = x.shape[0]
+    eta1 = state[:m]
+    eta2 = state[m: 2 * m]
+    xi = state[2 * m: 3 * m]
+    sig = np.empty((8, m))
+    zeta, e1, mu1, alpha1, alpha1_dot = sig[5], sig[6], np.empty(m), sig[3], sig[4]
+    for i in range(m):  # Step 1 is diagonal: one axis at a time, eqs. (7)-(20)
+        yd, yd_dot, yd_ddot = ref[0, i], ref[1, i], ref[2, i]
+        lo, lo_d, lo_dd, up, up_d, up_dd = ref[3, i], ref[4, i], ref[5, i], ref[6, i], \
+            ref[7, i], ref[8, i]
+        z, z_y, z_t, z_yy, z_yt, z_tt = nsdf_scalar(K, x[i], lo, lo_d, lo_dd, up, up_d, up_dd)
+        zd, zd_y, zd_t, zd_yy, zd_yt, zd_tt = nsdf_scalar(K, yd, lo, lo_d, lo_dd, up, up_d,
+                                                          up_dd)
+        mu1_i, mu2 = z_y, s * z_t                            # eqs. (12), (13)
+        mud1, mud2 = zd_y, s * zd_t                          # eqs. (14), (15)
+        e1_i = z - zd
+        N = -c1[i] * e1_i + mud1 * yd_dot - mu2 + mud2
+        a1 = N / mu1_i                                       # eq. (20)
+        # α̇1: exact derivative of eq. (20) along ẏ = x2
+        e1_dot = z_y * x2[i] + z_t - zd_y * yd_dot - zd_t
+        mu1_dot = z_yy * x2[i] + z_yt
+        mu2_dot = s * (z_yt * x2[i] + z_tt)
+        mud1_dot = zd_yy * yd_dot + zd_yt
+        mud2_dot = s * (zd_yt * yd_dot + zd_tt)
+        N_dot = -c1[i] * e1_dot + mud1_dot * yd_dot + mud1 * yd_ddot - mu2_dot + mud2_dot
+        zeta[i], e1[i], mu1[i], alpha1[i] = z, e1_i, mu1_i, a1
+        alpha1_dot[i] = (N_dot - a1 * mu1_dot) / mu1_i
+
+    # Step 2: UDE and control law, eqs. (25), (34)
+    e2 = x2 - alpha1
+    v2 = e2 - eta2
+    p = mv(Lam, x2)
+    D_hat = (p - xi) * inv_T
+    force = (mu + g_x + mv(Lam, alpha1_dot - mu1 * e1 - c2 * e2)
+             - robust * mv(Lam_inv, v2) - D_hat)                             # eq. (34)
+    tau = joint_torque(J, force_map, force, posture)
+    tau_applied = saturate(tau, limit)
+    deficit = mv(force_map, tau_applied - tau)                               # J^{+T} Δu
+
+    # Step 3: auxiliary system, eqs. (21), (36), and the UDE filter state
+    zdot = np.empty_like(state)
+    zdot[:m] = -c1 * eta1 + mu1 * eta2                                      # eq. (21)
+    eta2_dot = -c2 * eta2 - mu1 * eta1 + mv(Lam_inv, deficit)
+    known = lamdot_xdot - mu - g_x                                          # Ṁ_x x2 - C_x x2 - G_x
+    if literal:
+        filtered_deficit = state[3 * m:]
+        eta2_dot -= mv(Lam_inv, filtered_deficit)                              # eq. (36)
+        zdot[3 * m:] = (deficit - filtered_deficit) * inv_T
+        zdot[2 * m: 3 * m] = known + mv(force_map, tau) + D_hat
+    else:
+        zdot[2 * m: 3 * m] = known + mv(force_map, tau_applied) + D_hat
+    zdot[m: 2 * m] = eta2_dot
+    sig[0] = D_hat
+    sig[1] = eta1
+    sig[2] = eta2
+    sig[7] = force
+    return tau, zdot, sig

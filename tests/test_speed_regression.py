@@ -1,0 +1,32 @@
+"""The compiled hot path changes no answer: metrics equal those recorded by the pure-numpy
+implementation before the numba kernels (tests/data/golden_metrics.json), to 1e-6 relative."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, DATA
+from udetask.config import load_config
+from udetask.scenario import build_scenario
+
+GOLDEN = json.loads((DATA / "golden_metrics.json").read_text())
+CASES = [k for k in GOLDEN if not k.startswith("_")]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_metrics_match_the_pure_numpy_implementation(case):
+    spec = GOLDEN[case]
+    cfg = load_config(CONFIGS / spec["config"], spec["overrides"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        metrics = build_scenario(cfg, spec["controller"]).run().metrics()
+    for key, expected in spec["metrics"].items():
+        got = metrics[key]
+        if isinstance(expected, str):
+            assert got == expected, key
+        else:
+            np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12, err_msg=key)
