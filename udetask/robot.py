@@ -53,6 +53,17 @@ def example_robot_data_dir() -> Path:
     raise RobotError("robot.name", "example-robot-data is installed but ships no robots folder")
 
 
+def find_frame(model: pin.Model, name: str) -> int:
+    """Id of the frame ``name``; where a body and a joint share the name, the body's."""
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise RobotError("robot.end_effector", f"no frame {name!r}")
+    order = (pin.FrameType.BODY, pin.FrameType.OP_FRAME, pin.FrameType.FIXED_JOINT,
+             pin.FrameType.JOINT)
+    return min(matches, key=lambda i: order.index(model.frames[i].type)
+               if model.frames[i].type in order else len(order))
+
+
 @dataclass(frozen=True)
 class KnownRobot:
     """An arm that ships with example-robot-data, by name."""
@@ -74,9 +85,12 @@ KNOWN_ROBOTS: dict[str, KnownRobot] = {
         KnownRobot("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", (), "Universal Robots UR5"),
         KnownRobot("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", (),
                    "Universal Robots UR10"),
-        KnownRobot("z1", "z1_description/urdf/z1.urdf", "link06", (), "Unitree Z1, 6-DoF"),
-        KnownRobot("so100", "so_arm_description/urdf/so100.urdf", "Fixed_Jaw", (("Jaw", 0.0),),
-                   "SO-ARM100, 5-DoF with gripper"),
+        KnownRobot("z1", "z1_description/urdf/z1.urdf", "gripperStator",
+                   (("jointGripper", 0.0),), "Unitree Z1, 6-DoF with gripper"),
+        # its jaw joint and the body it moves share the name "gripper", which Pinocchio's
+        # model reduction rejects: the jaw stays a joint, held by the null-space posture
+        KnownRobot("so100", "so_arm_description/urdf/so100.urdf", "jaw", (),
+                   "SO-ARM100, 5-DoF + jaw"),
         KnownRobot("so101", "so_arm_description/urdf/so101.urdf", "gripper_frame_link",
                    (("gripper", 0.0),), "SO-101, 5-DoF with gripper"),
     )
@@ -157,7 +171,7 @@ class Robot:
             raise RobotError("robot.end_effector", f"frame {end_effector!r} is not in "
                              f"{source or model.name}; frames include {', '.join(frames[-6:])}")
         self.frame_name = end_effector
-        self.frame_id = model.getFrameId(end_effector)
+        self.frame_id = find_frame(model, end_effector)
         # a reference into data.oMf, updated in place by updateFramePlacements (cheap to read)
         self._placement = self.data.oMf[self.frame_id]
         bad = [a for a in axes if a not in AXES]
@@ -226,10 +240,14 @@ class Robot:
                                      "only 1-DoF joints can be locked at a value")
                 q_ref[joint.idx_q] = float(value)
                 ids.append(jid)
-            if visual is not None:
-                model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
-            else:
-                model = pin.buildReducedModel(model, ids, q_ref)
+            try:
+                if visual is not None:
+                    model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
+                else:
+                    model = pin.buildReducedModel(model, ids, q_ref)
+            except ValueError as exc:
+                raise RobotError("robot.locked_joints", f"Pinocchio cannot lock these joints "
+                                 f"of {path.name}: {str(exc).splitlines()[0]}") from None
         return cls(model, end_effector, axes, origin, visual_model=visual, source=str(path),
                    name=name or path.stem, **kwargs)
 

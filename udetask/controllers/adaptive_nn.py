@@ -20,7 +20,8 @@ Reconstruction (``../shared/design/paper-notes.md``):
   φ_b = z1 / (k² - z1²) the BLF cross term;
 * RBF network on Z = [x1; x2], each input scaled by ``nn_position_range`` or
   ``nn_velocity_range``, Gaussian nodes φ_j = exp(-‖Z̃ - c_j‖² / b²) on a grid of
-  ``nn_nodes_per_input`` points in [-1, 1] per input (width b = ``nn_width``);
+  ``nn_nodes_per_input`` points in [-1, 1] per input (width b = ``nn_width``): 81 nodes for
+  the paper's planar task, 64 for a 3-D task by default;
 * adaptation, σ-modified: Ŵ̇ = Γ1 (φ z2ᵀ L⁻¹ - δ1 Ŵ), D̂̇ = Γ2 (z2 - δ2 D̂),
   Δ̂̇_τ = λ_τ (λ1 ‖z2‖² ‖θ2‖² ‖M̄_x⁻¹‖⁴ - λ2 Δ̂_τ); all adaptive states start at zero.
 """
@@ -67,8 +68,9 @@ class AdaptiveNNParams(ControllerParams):
     beta: float = Field(0.1, gt=0, description="K̄ = sqrt((k̇/k)² + β)")
     L: GainT = Field(6.0, description="NN output scaling L (diagonal)")
     Mx_bar: GainT = Field(4.0, description="constant nominal task inertia M̄_x (diagonal)")
-    nn_nodes_per_input: int = Field(3, ge=1, le=7, description="grid points per NN input "
-                                    "(reconstruction; nodes = this ** (2 m))")
+    nn_nodes_per_input: int | None = Field(
+        None, ge=1, le=7, description="grid points per NN input (reconstruction; nodes = this "
+        "** (2 m)); default 3 for m <= 2 task axes, 2 for m = 3 (64 nodes)")
     nn_position_range: float = Field(0.25, gt=0, description="position scale of the NN input, m")
     nn_velocity_range: float = Field(1.0, gt=0, description="velocity scale of the NN input, m/s")
     nn_width: float = Field(1.0, gt=0, description="Gaussian width b on the scaled inputs")
@@ -98,8 +100,8 @@ class AdaptiveNNController(Controller):
         self.Mx_bar = vec["Mx_bar"]
         self.Mx_bar_inv = 1.0 / self.Mx_bar
         self.inv_norm4 = float(np.max(self.Mx_bar_inv)) ** 4      # ‖M̄_x⁻¹‖⁴, 2-norm
-        grid = np.linspace(-1.0, 1.0, p.nn_nodes_per_input) if p.nn_nodes_per_input > 1 \
-            else np.zeros(1)
+        per_input = p.nn_nodes_per_input or (3 if m <= 2 else 2)
+        grid = np.linspace(-1.0, 1.0, per_input) if per_input > 1 else np.zeros(1)
         self.centers = np.array(list(itertools.product(grid, repeat=2 * m)))
         self.nodes = self.centers.shape[0]
         self.input_scale = np.concatenate([np.full(m, 1.0 / p.nn_position_range),
