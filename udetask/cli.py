@@ -76,22 +76,29 @@ class _Progress:
         self._start = time.perf_counter()
 
     def __enter__(self) -> _Progress:
-        if self.enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self._bar = Progress(TextColumn("{task.description}"), BarColumn(),
-                                 TextColumn("t={task.completed:6.2f}/{task.total:g} s"),
-                                 TextColumn("{task.fields[rtf]}"), TimeRemainingColumn(),
-                                 transient=True, console=_console(err=True))
-            self._bar.start()
-            self._task = self._bar.add_task(self.label, total=self.duration, rtf="")
+        self._start = time.perf_counter()
         return self
 
+    def _open(self) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                             TextColumn("t={task.completed:6.2f}/{task.total:g} s"),
+                             TextColumn("{task.fields[rtf]}"), TimeRemainingColumn(),
+                             transient=True, console=_console(err=True))
+        self._bar.start()
+        self._task = self._bar.add_task(self.label, total=self.duration, rtf="")
+
     def __call__(self, t: float) -> None:
-        if self._bar is not None:
-            wall = time.perf_counter() - self._start
-            rtf = f"{t / wall:5.1f}x real time" if wall > 0 else ""
-            self._bar.update(self._task, completed=t, rtf=rtf)
+        if not self.enabled:
+            return
+        wall = time.perf_counter() - self._start
+        if self._bar is None:
+            if wall < 1.0:      # short runs get no bar
+                return
+            self._open()
+        rtf = f"{t / wall:5.1f}x real time" if wall > 0 else ""
+        self._bar.update(self._task, completed=t, rtf=rtf)
 
     def __exit__(self, *exc: object) -> None:
         if self._bar is not None:

@@ -49,6 +49,24 @@ def _run_one(args: tuple[str, tuple[str, ...], str]) -> tuple[str, SimResult, di
     return name, result, dump
 
 
+def _parallel(tasks: list[tuple[str, tuple[str, ...], str]], workers: int
+              ) -> list[tuple[str, SimResult, dict[str, Any]]]:
+    """Run the tasks in worker processes.  Ctrl-C reaches the workers too (one process
+    group): each stops its run with status ``interrupted`` and returns its prefix, which is
+    collected here instead of being lost."""
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_run_one, t) for t in tasks]
+        results = []
+        for fut in futures:
+            while True:
+                try:
+                    results.append(fut.result())
+                    break
+                except KeyboardInterrupt:
+                    continue        # the workers are finishing their interrupted runs
+        return results
+
+
 def _row(metrics: dict[str, Any]) -> list[float]:
     return [*metrics["rms_error"], *metrics["max_error"]]
 
@@ -79,8 +97,8 @@ def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
     jobs = jobs or os.cpu_count() or 1
     tasks = [(str(config), tuple(overrides), n) for n in names]
     if jobs > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-            outcomes = list(pool.map(_run_one, tasks))
+        # every run starts at once (so Ctrl-C reaches all of them), up to two per core
+        outcomes = _parallel(tasks, min(2 * jobs, len(tasks)))
     else:
         outcomes = [_run_one(t) for t in tasks]
 

@@ -101,10 +101,15 @@ class ScaledUncertainty(_Strict):
 
 
 class InertialUncertainty(_Strict):
-    """Physically consistent: link masses and inertias scaled (optionally CoM shifted)."""
+    """Physically consistent: link masses and inertias scaled (optionally CoM shifted).
+
+    ``mass_spread`` > 0 multiplies each body's scale by a factor drawn uniformly from
+    [1 - spread, 1 + spread] with the config's ``seed`` (Monte Carlo studies).
+    """
 
     type: Literal["inertial"]
     mass_scale: PositiveFloat | list[PositiveFloat] = 0.9
+    mass_spread: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = 0.0
     com_shift: list[FiniteFloat] | None = None
 
 
@@ -199,22 +204,34 @@ class Config(_Strict):
 
 
 # --------------------------------------------------------------------------- loading
+def _members(ann: Any) -> list[type[BaseModel]]:
+    args = getattr(ann, "__args__", ()) or ()
+    return [a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)]
+
+
 def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
     """The pydantic model that owns the field at ``loc`` (for 'did you mean')."""
     current: Any = model
+    pending: list[type[BaseModel]] = []
     for part in loc:
+        if pending:  # a discriminated union: the next part is the tag
+            tagged = [c for c in pending if "type" in c.model_fields
+                      and part in (getattr(c.model_fields["type"].annotation, "__args__", ()))]
+            if tagged:
+                current, pending = tagged[0], []
+                continue
+            current, pending = pending[0], []
         if not (isinstance(current, type) and issubclass(current, BaseModel)):
             return None
         fld = current.model_fields.get(str(part))
         if fld is None:
             return current
-        ann = fld.annotation
-        args = getattr(ann, "__args__", ()) or ()
-        nxt = next((a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)),
-                   None)
-        if nxt is None:
+        members = _members(fld.annotation)
+        if not members:
             return current
-        current = nxt
+        if len(members) > 1:
+            pending = members
+        current = members[0]
     return current if isinstance(current, type) else None
 
 

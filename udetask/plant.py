@@ -55,10 +55,15 @@ class InertialPlant(Plant):
 
     def __init__(self, model: pin.Model, torque_limit: np.ndarray,
                  mass_scale: float | Sequence[float] = 1.0,
-                 com_shift: Sequence[float] | None = None) -> None:
+                 com_shift: Sequence[float] | None = None, mass_spread: float = 0.0,
+                 seed: int = 0) -> None:
         self.torque_limit = np.asarray(torque_limit, float)
         true_model = model.copy()
-        scales = np.broadcast_to(np.asarray(mass_scale, float), (model.njoints - 1,))
+        scales = np.broadcast_to(np.asarray(mass_scale, float), (model.njoints - 1,)).copy()
+        if mass_spread > 0:
+            rng = np.random.default_rng(seed)
+            scales *= rng.uniform(1.0 - mass_spread, 1.0 + mass_spread, scales.shape)
+        self.mass_scales = scales
         for j in range(1, model.njoints):
             inertia = true_model.inertias[j]
             lever = np.asarray(inertia.lever).copy()

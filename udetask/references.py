@@ -17,7 +17,6 @@ import numpy as np
 import sympy as sp
 from sympy.core.function import AppliedUndef
 from sympy.parsing.sympy_parser import (
-    implicit_multiplication_application,
     parse_expr,
     standard_transformations,
 )
@@ -34,7 +33,7 @@ _ALLOWED = {
     )
 }
 _ALLOWED.update({"abs": sp.Abs, "min": sp.Min, "max": sp.Max, "e": sp.E, "t": T})
-_TRANSFORMS = (*standard_transformations, implicit_multiplication_application)
+_TRANSFORMS = standard_transformations  # no implicit products: "foo(t)" is an unknown function
 
 
 def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:

@@ -150,7 +150,8 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
                               f"{robot.model.njoints - 1} values (one per moving body)")
         if unc.com_shift is not None and len(unc.com_shift) != 3:
             raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
-        plant = InertialPlant(robot.model, limit, scale, unc.com_shift)
+        plant = InertialPlant(robot.model, limit, scale, unc.com_shift, unc.mass_spread,
+                              cfg.seed)
 
     # initial state
     ini = cfg.initial

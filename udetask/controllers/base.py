@@ -27,7 +27,7 @@ from udetask.robot import TaskTerms
 class ControllerParams(BaseModel):
     """Base of every controller's parameters: unknown keys are errors."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,147 @@
+"""Bad input: one stderr line naming the field and the fix, exit code 2, no traceback, and
+nothing written.  Each case is a broken copy of configs/twolink.yaml (or a broken file)."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from conftest import CONFIGS
+from udetask.cli import main
+
+BASE = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())
+BASE["robot"]["urdf"] = str((CONFIGS / BASE["robot"]["urdf"]).resolve())
+
+
+def _set(data, dotted, value):
+    *path, last = dotted.split(".")
+    node = data
+    for p in path:
+        node = node.setdefault(p, {})
+    if value is _DELETE:
+        node.pop(last)
+    else:
+        node[last] = value
+
+
+_DELETE = object()
+
+# (id, edits {dotted: value}, text that must appear in the message)
+CASES = [
+    ("unknown-top-key", {"simulaton": {"dt": 0.001}}, "did you mean 'simulation'"),
+    ("unknown-nested-key", {"simulation.dtt": 0.001}, "did you mean 'dt'"),
+    ("unknown-union-key", {"plant.uncertainty.inertiaa": 0.9}, "did you mean 'inertia'"),
+    ("unknown-union-key-inertial", {"plant.uncertainty": {"type": "inertial",
+                                                          "mass_scal": 0.9}}, "mass_scale"),
+    ("unknown-controller-param", {"controller.c3": 1.0}, "controller.c3"),
+    ("wrong-type", {"simulation.dt": "fast"}, "simulation.dt"),
+    ("non-finite", {"simulation.duration": float("inf")}, "simulation.duration"),
+    ("non-finite-gain", {"controller.c1": float("nan")}, "controller.c1"),
+    ("torque-limit-length", {"plant.torque_limit": [15, 5, 5]}, "plant.torque_limit"),
+    ("seed-length", {"initial.seed": [0, 1, 2]}, "initial.seed"),
+    ("position-length", {"initial.position": [0.2, 0.2, 0.1]}, "initial.position"),
+    ("desired-length", {"reference.desired": ["0", "0", "0"]}, "reference.desired"),
+    ("lower-length", {"reference.lower": ["0.2"]}, "reference.lower"),
+    ("filter-length", {"controller.T": [0.01, 0.01, 0.01]}, "controller.T"),
+    ("disturbance-length", {"plant.disturbance": ["sin(t)"]}, "plant.disturbance"),
+    ("negative-step", {"simulation.dt": -0.001}, "simulation.dt"),
+    ("zero-duration", {"simulation.duration": 0}, "simulation.duration"),
+    ("log-not-multiple", {"simulation.log_interval": 0.0015}, "log_interval"),
+    ("unknown-controller", {"controller": {"name": "udee"}}, "did you mean 'ude'"),
+    ("unknown-robot-name", {"robot": {"name": "pandaa"}}, "did you mean 'panda'"),
+    ("missing-urdf", {"robot.urdf": "/nonexistent/arm.urdf"}, "robot.urdf"),
+    ("missing-frame", {"robot.end_effector": "tipp"}, "robot.end_effector"),
+    ("unknown-locked-joint", {"robot.locked_joints": {"elbow": 0.0}}, "robot.locked_joints"),
+    ("unparsable-expression", {"reference.desired": ["0.2*sin(pi*t", "0"]},
+     "reference.desired[0]"),
+    ("unknown-name", {"reference.desired": ["0.2*sin(omega*t)", "0"]}, "'omega'"),
+    ("unknown-function", {"reference.lower": ["foo(t)", "0.2"]}, "'foo'"),
+    ("not-finite-on-span", {"reference.upper": ["0.24 + log(t)", "0.21"]}, "not finite"),
+    ("initial-outside-box", {"initial.position": [0.3, 0.205]}, "initial.position[0]"),
+    ("desired-outside-box", {"reference.desired": ["0.3*sin(pi*t)", "0.2*cos(pi*t)"]},
+     "reference.desired[0]"),
+    ("bound-not-positive", {"reference.lower": ["0.01 - 0.03*sin(pi*t)", "0.21"]},
+     "reference.lower[0]"),
+    ("singular-start", {"initial": {"q": [0.3, 0.0]}}, "singular"),
+    ("negative-gain", {"controller.c1": -5}, "controller.c1"),
+    ("zero-filter", {"controller.T": 0}, "controller.T"),
+    ("two-robot-sources", {"robot.name": "panda"}, "exactly one of robot.urdf"),
+    ("two-starts", {"initial.q": [0.0, 2.0]}, "exactly one of initial.position"),
+    ("bad-literal", {"controller.ude_input": "both"}, "controller.ude_input"),
+    ("negative-posture", {"task.posture": {"stiffness": -1}}, "task.posture.stiffness"),
+    ("negative-mass-scale", {"plant.uncertainty": {"type": "inertial", "mass_scale": -0.9}},
+     "mass_scale"),
+    ("missing-section", {"reference": _DELETE}, "reference"),
+    ("bad-axis", {"task.axes": ["x", "w"]}, "task.axes"),
+]
+
+
+def _check(result, needle: str) -> None:
+    assert result.exit_code == 2, (result.exit_code, result.output, result.stderr)
+    err = result.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in result.output + result.stderr
+    assert needle in err, err
+
+
+@pytest.mark.parametrize("case,edits,needle", CASES, ids=[c[0] for c in CASES])
+def test_broken_config(tmp_path, case, edits, needle):
+    data = copy.deepcopy(BASE)
+    for dotted, value in edits.items():
+        _set(data, dotted, value)
+    if case == "two-starts":
+        data["initial"].pop("seed", None)
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(data))
+    runner = CliRunner()
+    out = tmp_path / "out"
+    _check(runner.invoke(main, ["run", str(path), "--out", str(out), "--quiet"]), needle)
+    assert not out.exists() and not list(tmp_path.glob(".out.partial-*"))
+    _check(runner.invoke(main, ["validate", str(path)]), needle)
+
+
+def test_malformed_yaml_names_line_and_column(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("robot:\n  urdf: [unclosed\ntask: {axes: [x]}\n")
+    _check(CliRunner().invoke(main, ["validate", str(path)]), "line 3")
+
+
+def test_not_a_mapping(tmp_path):
+    path = tmp_path / "list.yaml"
+    path.write_text("- a\n- b\n")
+    _check(CliRunner().invoke(main, ["validate", str(path)]), "mapping")
+
+
+def test_missing_config_file(tmp_path):
+    _check(CliRunner().invoke(main, ["run", str(tmp_path / "nope.yaml")]), "not found")
+
+
+def test_bad_set_syntax():
+    _check(CliRunner().invoke(main, ["validate", str(CONFIGS / "twolink.yaml"), "--set",
+                                     "simulation.dt"]), "--set")
+
+
+def test_existing_output_folder_is_not_overwritten(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    _check(CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out", str(out),
+                                     "--set", "simulation.duration=0.05"]), "--force")
+    assert (out / "keep.txt").read_text() == "mine"
+    ok = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out", str(out),
+                                   "--set", "simulation.duration=0.05", "--force", "--quiet"])
+    assert ok.exit_code == 0 and not (out / "keep.txt").exists()
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    res = CliRunner().invoke(main, ["validate", str(tmp_path / "nope.yaml"), "--debug"])
+    assert res.exit_code != 0 and res.exception is not None
+
+
+def test_valid_configs_validate():
+    for name in ("twolink", "panda", "ur5", "z1"):
+        res = CliRunner().invoke(main, ["validate", str(CONFIGS / f"{name}.yaml")])
+        assert res.exit_code == 0, res.stderr
