@@ -199,8 +199,14 @@ class Config(_Strict):
         return p if p.is_absolute() else (self.base_dir / p)
 
     def dump(self) -> dict[str, Any]:
-        """The fully resolved config as plain data (for ``config.yaml`` in a results folder)."""
-        return self.model_dump(mode="json", exclude={"base_dir", "source"})
+        """The fully resolved config as plain data (for ``config.yaml`` in a results folder):
+        every default filled in and every path absolute, so it runs from any folder."""
+        data = self.model_dump(mode="json", exclude={"base_dir", "source"})
+        robot = data["robot"]
+        if robot.get("urdf"):
+            robot["urdf"] = str(self.resolve(robot["urdf"]).resolve())
+        robot["package_dirs"] = [str(self.resolve(d).resolve()) for d in robot["package_dirs"]]
+        return data
 
 
 # --------------------------------------------------------------------------- loading
