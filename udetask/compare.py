@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -31,19 +32,35 @@ PAPER_TABLE_III = {
 LABELS = {"ude": "Proposed (UDE)", "adaptive_nn": "Adaptive NN [41]", "idcsmc": "IDCSMC [42]"}
 
 
-def _run_one(args: tuple[str, tuple[str, ...], str]) -> tuple[str, SimResult, dict[str, Any]]:
-    """Worker: build and run one controller from the config file (picklable inputs only)."""
+def _init_worker() -> None:
+    """Ctrl-C in a worker only sets the simulation's stop flag: a run in progress ends with
+    status ``interrupted`` at its next step, a later one at its first, an idle worker lives."""
+    from udetask.sim import request_interrupt
+
+    signal.signal(signal.SIGINT, request_interrupt)
+
+
+def _run_one(args: tuple[str, tuple[str, ...], str]
+             ) -> tuple[str, SimResult | None, dict[str, Any]]:
+    """Worker: build and run one controller from the config file (picklable inputs only).
+
+    A Ctrl-C during the run comes back as a result with status ``interrupted`` (see
+    :func:`_init_worker`); ``None`` is for a run that could not start.
+    """
     import warnings
 
     from udetask.config import load_config
     from udetask.scenario import build_scenario
 
     config, overrides, name = args
-    cfg = load_config(config, overrides)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = build_scenario(cfg, name)
-        result = sc.run()
+    try:
+        cfg = load_config(config, overrides)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sc = build_scenario(cfg, name)
+            result = sc.run()
+    except KeyboardInterrupt:
+        return name, None, {}
     dump = cfg.dump()
     dump["controller"] = {"name": name, **sc.controller.params.model_dump()}
     return name, result, dump
@@ -54,7 +71,7 @@ def _parallel(tasks: list[tuple[str, tuple[str, ...], str]], workers: int
     """Run the tasks in worker processes.  Ctrl-C reaches the workers too (one process
     group): each stops its run with status ``interrupted`` and returns its prefix, which is
     collected here instead of being lost."""
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
         futures = [pool.submit(_run_one, t) for t in tasks]
         results = []
         for fut in futures:
@@ -107,17 +124,25 @@ def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
     try:
         runs: dict[str, dict[str, Any]] = {}
         results: dict[str, SimResult] = {}
+        not_started = []
         for name, result, dump in outcomes:
+            if result is None:
+                not_started.append(name)
+                continue
             write_run(tmp / name, result, dump, extra={"versions": versions or {},
                                                       "config_file": str(config)})
             runs[name] = json.loads((tmp / name / "metrics.json").read_text())
             results[name] = result
+        if not results:
+            raise KeyboardInterrupt
         ref = cfg.compare.reference_controller
         summary = {"config_file": str(config), "overrides": list(overrides),
-                   "controllers": names, "axes": outcomes[0][1].axis_names,
+                   "controllers": names, "axes": next(iter(results.values())).axis_names,
                    "max_error_after": cfg.metrics.max_error_after,
-                   "columns": _columns(outcomes[0][1].axis_names, cfg.metrics.max_error_after),
-                   "runs": runs, "improvement_percent": _improvements(runs, ref),
+                   "columns": _columns(next(iter(results.values())).axis_names,
+                            cfg.metrics.max_error_after),
+                   "runs": runs, "not_started": not_started,
+                   "improvement_percent": _improvements(runs, ref),
                    "reference_controller": ref, "versions": versions or {}}
         (tmp / "comparison.json").write_text(json.dumps(_clean(summary), indent=2))
         from udetask.plots import comparison_figures

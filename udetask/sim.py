@@ -18,6 +18,9 @@ explodes (``diverged``), J loses rank (``singular``), the output leaves its cons
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,6 +60,33 @@ class SimulationOptions:
     def log_stride(self) -> int:
         """Steps between two log samples."""
         return max(1, int(round(self.log_interval / self.dt)))
+
+
+_INTERRUPT = [False]   # set by request_interrupt: the loop stops at the next step
+
+
+def request_interrupt(signum: int | None = None, frame: object = None) -> None:
+    """SIGINT handler for runs: ask the loop to stop at the next step (status interrupted).
+
+    Raising KeyboardInterrupt asynchronously is not safe here: the signal may land while
+    compiled kernels are calling back into Python, which turns it into a SystemError.
+    """
+    _INTERRUPT[0] = True
+
+
+@contextlib.contextmanager
+def _interrupt_as_flag():
+    """During a run on the main thread, make Ctrl-C set the flag instead of raising."""
+    own = (threading.current_thread() is threading.main_thread()
+           and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+    if own:
+        _INTERRUPT[0] = False
+        previous = signal.signal(signal.SIGINT, request_interrupt)
+    try:
+        yield
+    finally:
+        if own:
+            signal.signal(signal.SIGINT, previous)
 
 
 class _Stop(Exception):
@@ -122,9 +152,11 @@ class Simulation:
         first_violation: str | None = None
         hv = 0.5 * h
         h6 = h / 6.0
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"), _interrupt_as_flag():
             try:
                 for k in range(opt.steps + 1):
+                    if _INTERRUPT[0]:
+                        raise KeyboardInterrupt
                     log = k % opt.log_stride == 0
                     i0 = 2 * k
                     a1, out, applied = f(i0, q, v, z, log)
