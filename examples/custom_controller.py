@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from udetask import build_scenario, load_config
-from udetask.controllers import ControlOutput, Controller, ControllerParams, register
+from udetask.controllers import Controller, ControllerParams, ControlOutput, register
 
 
 class TaskPDParams(ControllerParams):

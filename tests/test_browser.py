@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS
 
 pytestmark = pytest.mark.slow
@@ -98,7 +97,7 @@ def test_served_scene_shows_in_the_browser_and_ctrl_c_stops_it(run_dir, tmp_path
         assert_shows_the_scene(screenshot(url, tmp_path / "twolink-served.png", served=True))
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
 

@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import yaml
-
 from conftest import CONFIGS
+
 from udetask.compare import run_comparison
 from udetask.results import SimResult
 

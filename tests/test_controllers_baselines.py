@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import load
+
 from udetask.scenario import build_scenario
 
 CALM = ("plant.disturbance=null", "simulation.duration=4",

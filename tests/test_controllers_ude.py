@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-
 from conftest import load
+
 from udetask.scenario import build_scenario
 
 
@@ -18,7 +18,7 @@ def test_alpha1_dot_matches_finite_differences():
         v = rng.normal(size=2) * 0.5
         z = rng.normal(size=ctrl.state_size()) * 0.01
 
-        def alpha(s):
+        def alpha(s, q=q, v=v, z=z, t0=t0):
             qs = pin.integrate(robot.model, q, v * s)
             terms = robot.evaluate(qs, v)
             return ctrl.compute(t0 + s, terms, ref.at(t0 + s), z, True).signals
@@ -49,7 +49,8 @@ def _known_disturbance_run(duration=1.5):
 
 
 def test_ude_tracks_a_known_injected_disturbance():
-    """Exact model, τ_d known: D_x = J^{-T} τ_d, and D̂ must equal G_f * D_x (dD̂/dt = (D_x - D̂)/T)."""
+    """Exact model, τ_d known: D_x = J^{-T} τ_d, and D̂ must equal G_f * D_x
+    (dD̂/dt = (D_x - D̂)/T)."""
     sc, res = _known_disturbance_run()
     assert res.status == "ok"
     t = res.time

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS
+
 from udetask.config import load_config
 from udetask.results import SimResult
 from udetask.scenario import build_scenario

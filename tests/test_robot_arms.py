@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
-
 from conftest import CONFIGS, load
+
 from udetask.errors import RobotError
 from udetask.robot import KNOWN_ROBOTS, Robot, example_robot_data_dir
 from udetask.scenario import build_scenario
@@ -68,7 +68,7 @@ def test_locked_joint_reduction_matches_the_full_model():
     q_full = full.configuration(np.r_[angles, 0.5, 0.01, 0.01])
     np.testing.assert_allclose(reduced.task_position(reduced.configuration(angles)),
                                full.task_position(q_full), atol=1e-12)
-    with pytest.raises(RobotError, match="no joint 'wrist'"):
+    with pytest.raises(RobotError, match=r"no joint 'wrist'"):
         Robot.from_urdf(path, r.end_effector, ["x"], load_visuals=False,
                         locked_joints={"wrist": 0.0})
 
@@ -108,5 +108,5 @@ def test_missing_mesh_is_named(tmp_path):
     path.write_text(bad)
     from udetask.urdf_check import check_urdf
 
-    with pytest.raises(RobotError, match="nothere.dae"):
+    with pytest.raises(RobotError, match=r"nothere\.dae"):
         check_urdf(path)

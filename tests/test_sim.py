@@ -6,10 +6,10 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-
 from conftest import DATA, load
+
 from udetask.config import config_from_dict
-from udetask.controllers.base import ControlOutput, Controller, ControllerParams, register
+from udetask.controllers.base import Controller, ControllerParams, ControlOutput, register
 from udetask.scenario import build_scenario
 
 

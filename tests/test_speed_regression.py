@@ -8,8 +8,8 @@ import warnings
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, DATA
+
 from udetask.config import load_config
 from udetask.scenario import build_scenario
 

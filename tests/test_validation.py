@@ -8,8 +8,8 @@ import copy
 import pytest
 import yaml
 from click.testing import CliRunner
-
 from conftest import CONFIGS
+
 from udetask.cli import main
 
 BASE = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())

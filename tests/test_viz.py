@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import load
 from meshcat.path import Path as MeshcatPath
 
-from conftest import load
 from udetask.scenario import build_scenario
 from udetask.viz.scene import FLAT, ROOT, build_scene
 
@@ -66,7 +66,7 @@ def test_scene_has_robot_path_trail_box_and_markers(scene):
 
 
 def test_animated_box_equals_the_constraint_functions(scene):
-    sc, _, store, info = scene
+    _, _, store, info = scene
     anim = store["animation"]
     clips = {p.lower(): c for p, c in anim.clips.items()}
     clip = clips[f"/meshcat/{ROOT}/box"]

@@ -105,7 +105,7 @@ class _Progress:
             self._bar.stop()
 
 
-def _console(err: bool = False):  # noqa: ANN202
+def _console(err: bool = False):
     from rich.console import Console
 
     return Console(stderr=err, highlight=False)
@@ -136,7 +136,7 @@ def print_summary(metrics: dict[str, Any], out: Path | None) -> None:
                   f"  (limits {_fmt(metrics['torque_limit'], '{:g}')})")
     table.add_row("time saturated", _fmt([100 * f for f in metrics["saturated_fraction"]],
                                          "{:.1f} %"))
-    if "disturbance_estimate_rms_error" in metrics and metrics["disturbance_estimate_rms_error"]:
+    if metrics.get("disturbance_estimate_rms_error"):
         table.add_row("UDE error RMS (t > 2 s)",
                       _fmt(metrics["disturbance_estimate_rms_error"], "{:.4f}") +
                       f"  (|D_x| RMS {_fmt(metrics['disturbance_rms'], '{:.3f}')})")

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -21,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from udetask.errors import ConfigError
-from udetask.results import SimResult, _clean, write_run
+from udetask.results import SimResult, _clean, atomic_folder, write_run
 
 #: Table III of the paper (RMS from t = 0; MAX over t > 2 s), for the report's side-by-side.
 PAPER_TABLE_III = {
@@ -99,7 +97,7 @@ def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
     from udetask.scenario import build_scenario
 
     out = Path(out)
-    if out.exists() and not force:
+    if out.exists() and not force:    # fail before running anything
         raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
                           "or choose another --out")
     cfg = load_config(config, overrides)
@@ -119,9 +117,7 @@ def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
     else:
         outcomes = [_run_one(t) for t in tasks]
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    try:
+    with atomic_folder(out, force) as tmp:
         runs: dict[str, dict[str, Any]] = {}
         results: dict[str, SimResult] = {}
         not_started = []
@@ -149,12 +145,6 @@ def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
 
         figures = comparison_figures(results, tmp)
         (tmp / "report.md").write_text(_report(summary, figures, cfg.dump()))
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return summary
 
 

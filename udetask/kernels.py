@@ -110,7 +110,8 @@ def task_terms(M_upper, C_in, g_in, J6, dJ6, position, origin, rows, v, damping_
     """Fill the operational-space terms of :mod:`udetask.robot` in place.
 
     Inputs: Pinocchio's M (upper triangle), C, G, the frame's 6 x n Jacobian and its time
-    variation (LOCAL_WORLD_ALIGNED), its world position, the task origin and rows, and q̇.  ``vec`` rows receive J̇q̇, ẋ,
+    variation (LOCAL_WORLD_ALIGNED), its world position, the task origin and rows, and q̇.
+    ``vec`` rows receive J̇q̇, ẋ,
     μ = J̄ᵀCq̇ - ΛJ̇q̇, g_x = J̄ᵀG and Λ̇ẋ.  Returns (σ_min(J), damped, ok); ok is False when M
     or J M⁻¹ Jᵀ is not positive definite (a singular J).
     """

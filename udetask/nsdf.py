@@ -8,7 +8,8 @@ derivative the controller needs has a closed form:
     f_y  = K (ab + y²) / (u² w²)                       = μ1, eq. (12)
     f_t  = -K y (ȧ w + ḃ u) / (u² w²)                  = μ2 (see below), eq. (13)
     f_yy = 2K (y u w + (ab + y²)(u - w)) / (u³ w³)
-    f_yt = f_ya ȧ + f_yb ḃ,  f_ya = K (b u - 2(ab + y²)) / (u³ w²),  f_yb = K (a w - 2(ab + y²)) / (u² w³)
+    f_yt = f_ya ȧ + f_yb ḃ,  f_ya = K (b u - 2(ab + y²)) / (u³ w²),
+                             f_yb = K (a w - 2(ab + y²)) / (u² w³)
     f_tt = f_aa ȧ² + 2 f_ab ȧ ḃ + f_bb ḃ² + f_a ä + f_b b̈,
            f_aa = 2K y / (u³ w), f_bb = 2K y / (u w³), f_ab = K y / (u² w²),
            f_a = -K y / (u² w), f_b = -K y / (u w²)

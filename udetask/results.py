@@ -10,10 +10,12 @@ signals (the UDE's D_hat, η1, η2, α1, ...).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,14 +23,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from udetask.controllers.base import ControlOutput, Controller
+    from udetask.controllers.base import Controller, ControlOutput
     from udetask.references import ReferenceSample
     from udetask.robot import Robot, TaskTerms
     from udetask.sim import SimulationOptions
-
-METRIC_KEYS = ("status", "reason", "t_end", "rms_error", "max_error", "constraint_violations",
-               "min_constraint_margin", "tau_commanded_max", "tau_applied_max", "wall_time_s")
-
 
 @dataclass
 class SimResult:
@@ -200,6 +198,31 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+@contextlib.contextmanager
+def atomic_folder(folder: str | Path, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary sibling of ``folder`` to fill; on success it replaces ``folder``.
+
+    A reader sees either no ``folder`` or a complete one; on an error (or Ctrl-C) the
+    temporary folder is removed.  An existing ``folder`` is replaced only with ``force``.
+    """
+    from udetask.errors import ConfigError
+
+    folder = Path(folder)
+    if folder.exists() and not force:
+        raise ConfigError("--out", f"{str(folder)!r} already exists; pass --force to replace "
+                          "it or choose another --out")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+    try:
+        yield tmp
+        if folder.exists():
+            shutil.rmtree(folder)
+        os.replace(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
               force: bool = False, extra: dict[str, Any] | None = None) -> Path:
     """Write ``metrics.json``, ``timeseries.csv`` and ``config.yaml`` into ``folder`` atomically.
@@ -210,15 +233,7 @@ def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
     """
     import yaml
 
-    from udetask.errors import ConfigError
-
-    folder = Path(folder)
-    if folder.exists() and not force:
-        raise ConfigError("--out", f"{str(folder)!r} already exists; pass --force to replace "
-                          "it or choose another --out")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
-    try:
+    with atomic_folder(folder, force) as tmp:
         names, table = result.columns()
         np.savetxt(tmp / "timeseries.csv", table, delimiter=",", header=",".join(names),
                    comments="", fmt="%.10g")
@@ -228,10 +243,4 @@ def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
             metrics.update(extra)
         (tmp / "metrics.json").write_text(json.dumps(_clean(metrics), indent=2,
                                                      default=_json_default, allow_nan=False))
-        if folder.exists():
-            shutil.rmtree(folder)
-        os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return folder
+    return Path(folder)

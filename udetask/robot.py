@@ -22,6 +22,7 @@ The UDE also needs Λ̇ ẋ, computed from Ṁ = C + Cᵀ (Pinocchio's C satisfi
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -81,8 +82,10 @@ KNOWN_ROBOTS: dict[str, KnownRobot] = {
         KnownRobot("panda", "panda_description/urdf/panda.urdf", "panda_hand_tcp",
                    (("panda_finger_joint1", 0.0), ("panda_finger_joint2", 0.0)),
                    "Franka Emika Panda, 7-DoF"),
-        KnownRobot("ur3", "ur_description/urdf/ur3_robot.urdf", "tool0", (), "Universal Robots UR3"),
-        KnownRobot("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", (), "Universal Robots UR5"),
+        KnownRobot("ur3", "ur_description/urdf/ur3_robot.urdf", "tool0", (),
+                   "Universal Robots UR3"),
+        KnownRobot("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", (),
+                   "Universal Robots UR5"),
         KnownRobot("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", (),
                    "Universal Robots UR10"),
         KnownRobot("z1", "z1_description/urdf/z1.urdf", "gripperStator",
@@ -205,10 +208,8 @@ class Robot:
                              "URDF, or robot.name for a bundled arm")
         dirs = [str(Path(d)) for d in package_dirs] + [str(path.parent)]
         erd = None
-        try:
+        with contextlib.suppress(RobotError):
             erd = example_robot_data_dir()
-        except RobotError:
-            pass
         if erd is not None:
             dirs.append(str(erd.parent.parent))  # .../share, for package://example-robot-data/...
         try:
@@ -220,7 +221,8 @@ class Robot:
         visual = None
         if load_visuals:
             try:
-                visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
+                visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
+                                               package_dirs=dirs)
             except Exception as exc:
                 raise RobotError("robot.urdf", f"cannot load the visual meshes of {str(path)!r} "
                                  f"({str(exc).splitlines()[0]}); add their folder to "

@@ -6,6 +6,7 @@ joint naming a missing link, or a mesh that cannot be found on disk are reported
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -38,10 +39,8 @@ def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
         raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a URDF, "
                          "or robot.name for a bundled arm (see `udetask robots`)")
     dirs = list(package_dirs)
-    try:
+    with contextlib.suppress(RobotError):
         dirs.append(example_robot_data_dir().parent.parent)
-    except RobotError:
-        pass
     try:
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                   build_collision_scene_graph=False,

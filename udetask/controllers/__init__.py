@@ -1,29 +1,29 @@
 """Controllers: the paper's UDE controller and its two baselines, as plugins."""
 
+from udetask.controllers.adaptive_nn import AdaptiveNNController, AdaptiveNNParams
 from udetask.controllers.base import (
-    ControlOutput,
     Controller,
     ControllerParams,
+    ControlOutput,
     ControlSetup,
     PostureTask,
     available_controllers,
     get_controller,
     register,
-    saturate,
 )
-from udetask.controllers.adaptive_nn import AdaptiveNNController, AdaptiveNNParams
 from udetask.controllers.idcsmc import IDCSMCController, IDCSMCParams
 from udetask.controllers.ude import UDEController, UDEParams
+from udetask.kernels import saturate
 
 __all__ = [
     "AdaptiveNNController",
     "AdaptiveNNParams",
-    "IDCSMCController",
-    "IDCSMCParams",
     "ControlOutput",
     "ControlSetup",
     "Controller",
     "ControllerParams",
+    "IDCSMCController",
+    "IDCSMCParams",
     "PostureTask",
     "UDEController",
     "UDEParams",

@@ -36,38 +36,35 @@ from pydantic import Field
 
 from udetask.controllers.base import (
     BarrierBroken,
-    ControlOutput,
     Controller,
     ControllerParams,
+    ControlOutput,
     ControlSetup,
-    per_axis,
+    Gain,
     register,
 )
 from udetask.kernels import joint_torque, mtv, mv, saturate
-from udetask.errors import ControllerError
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
-
-GainT = float | list[float]
 
 
 class AdaptiveNNParams(ControllerParams):
     """Table II's adaptive NN parameters (gains as one number or one per task axis)."""
 
-    K1: GainT = Field(30.0, description="virtual-control gain")
-    K2: GainT = Field(110.0, description="second-step gain")
+    K1: Gain = Field(30.0, description="virtual-control gain")
+    K2: Gain = Field(110.0, description="second-step gain")
     Gamma1: float = Field(80.0, gt=0, description="NN weight adaptation rate Γ1")
     Gamma2: float = Field(80.0, gt=0, description="D̂ adaptation rate Γ2")
     delta1: float = Field(0.001, ge=0, description="σ-modification of Ŵ")
     delta2: float = Field(0.001, ge=0, description="σ-modification of D̂")
-    P1: GainT = Field(3.0, description="auxiliary system gain P1")
-    P2: GainT = Field(5.0, description="auxiliary system gain P2")
+    P1: Gain = Field(3.0, description="auxiliary system gain P1")
+    P2: Gain = Field(5.0, description="auxiliary system gain P2")
     lambda_tau: float = Field(1.0, gt=0, description="Δ̂_τ adaptation rate")
     lambda1: float = Field(1.0, ge=0)
     lambda2: float = Field(1.0, ge=0)
     beta: float = Field(0.1, gt=0, description="K̄ = sqrt((k̇/k)² + β)")
-    L: GainT = Field(6.0, description="NN output scaling L (diagonal)")
-    Mx_bar: GainT = Field(4.0, description="constant nominal task inertia M̄_x (diagonal)")
+    L: Gain = Field(6.0, description="NN output scaling L (diagonal)")
+    Mx_bar: Gain = Field(4.0, description="constant nominal task inertia M̄_x (diagonal)")
     nn_nodes_per_input: int | None = Field(
         None, ge=1, le=7, description="grid points per NN input (reconstruction; nodes = this "
         "** (2 m)); default 3 for m <= 2 task axes, 2 for m = 3 (64 nodes)")
@@ -90,14 +87,9 @@ class AdaptiveNNController(Controller):
         super().__init__(setup, params)
         p: AdaptiveNNParams = self.params  # type: ignore[assignment]
         m = self.m
-        vec = {k: per_axis(getattr(p, k), m, f"controller.{k}")
-               for k in ("K1", "K2", "P1", "P2", "L", "Mx_bar")}
-        for k, arr in vec.items():
-            if np.any(arr <= 0):
-                raise ControllerError(f"controller.{k}", "must be positive")
-        self.K1, self.K2, self.P1, self.P2 = vec["K1"], vec["K2"], vec["P1"], vec["P2"]
-        self.L_inv = 1.0 / vec["L"]
-        self.Mx_bar = vec["Mx_bar"]
+        self.K1, self.K2, self.P1, self.P2, L, self.Mx_bar = self.positive_gains(
+            "K1", "K2", "P1", "P2", "L", "Mx_bar")
+        self.L_inv = 1.0 / L
         self.Mx_bar_inv = 1.0 / self.Mx_bar
         self.inv_norm4 = float(np.max(self.Mx_bar_inv)) ** 4      # ‖M̄_x⁻¹‖⁴, 2-norm
         per_input = p.nn_nodes_per_input or (3 if m <= 2 else 2)

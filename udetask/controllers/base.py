@@ -23,6 +23,9 @@ from udetask.errors import ControllerError
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
+#: a gain given as one number for every task axis or as one number per axis
+Gain = float | list[float]
+
 
 class ControllerParams(BaseModel):
     """Base of every controller's parameters: unknown keys are errors."""
@@ -72,11 +75,6 @@ class ControlOutput(NamedTuple):
     signals: dict[str, np.ndarray] | None = None
 
 
-def saturate(tau: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """U(τ) of eq. (2): sign(τ_i) U_mi where |τ_i| >= U_mi, τ_i otherwise."""
-    return np.minimum(np.maximum(tau, -limit), limit)
-
-
 def per_axis(value: float | Sequence[float], m: int, field: str) -> np.ndarray:
     """A gain given as one number for every axis, or as one number per axis."""
     arr = np.atleast_1d(np.asarray(value, dtype=float))
@@ -122,6 +120,16 @@ class Controller(ABC):
     def signal_names(self) -> dict[str, int]:
         """Names and widths of the signals :meth:`compute` logs."""
         return {}
+
+    def positive_gains(self, *names: str) -> tuple[np.ndarray, ...]:
+        """The parameters ``names`` as per-axis arrays (length m), each checked positive."""
+        out = []
+        for name in names:
+            arr = per_axis(getattr(self.params, name), self.m, f"controller.{name}")
+            if np.any(arr <= 0):
+                raise ControllerError(f"controller.{name}", "must be positive")
+            out.append(arr)
+        return tuple(out)
 
     def posture_torque(self, terms: TaskTerms) -> np.ndarray | None:
         """The null-space posture τ0, for arms with more joints than task axes."""

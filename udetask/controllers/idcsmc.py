@@ -23,28 +23,25 @@ from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import (
-    ControlOutput,
     Controller,
     ControllerParams,
+    ControlOutput,
     ControlSetup,
-    per_axis,
+    Gain,
     register,
 )
-from udetask.errors import ControllerError
 from udetask.kernels import mtv, mv
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
-
-GainT = float | list[float]
 
 
 class IDCSMCParams(ControllerParams):
     """Table II's IDCSMC parameters (gains as one number or one per task axis)."""
 
     k1: float = Field(10.0, ge=0, description="disturbance-estimate gain")
-    Kp: GainT = Field(100.0, description="sliding-surface position gain")
-    Kd: GainT = Field(20.0, description="sliding-surface velocity gain")
-    Ks: GainT = Field(1.0, description="sliding-surface feedback gain")
+    Kp: Gain = Field(100.0, description="sliding-surface position gain")
+    Kd: Gain = Field(20.0, description="sliding-surface velocity gain")
+    Ks: Gain = Field(1.0, description="sliding-surface feedback gain")
     epsilon: float = Field(0.01, gt=0, description="boundary layer of tanh(s/ε) "
                            "(reconstruction)")
 
@@ -60,12 +57,7 @@ class IDCSMCController(Controller):
     def __init__(self, setup: ControlSetup, params: IDCSMCParams | None = None) -> None:
         super().__init__(setup, params)
         p: IDCSMCParams = self.params  # type: ignore[assignment]
-        self.Kp = per_axis(p.Kp, self.m, "controller.Kp")
-        self.Kd = per_axis(p.Kd, self.m, "controller.Kd")
-        self.Ks = per_axis(p.Ks, self.m, "controller.Ks")
-        for k in ("Kp", "Kd", "Ks"):
-            if np.any(getattr(self, k) <= 0):
-                raise ControllerError(f"controller.{k}", "must be positive")
+        self.Kp, self.Kd, self.Ks = self.positive_gains("Kp", "Kd", "Ks")
         self.inv_eps = 1.0 / p.epsilon
 
     def state_size(self) -> int:

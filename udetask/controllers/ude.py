@@ -37,16 +37,15 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from pydantic import Field
 
-from numba import njit
-
 from udetask.controllers.base import (
-    ControlOutput,
     Controller,
     ControllerParams,
+    ControlOutput,
     ControlSetup,
-    per_axis,
+    Gain,
     register,
 )
 from udetask.kernels import joint_torque, mv, saturate
@@ -54,17 +53,15 @@ from udetask.nsdf import nsdf_scalar
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
-GainT = float | list[float]
-
 
 class UDEParams(ControllerParams):
     """Design constants of the proposed controller; defaults are Table II."""
 
-    c1: GainT = Field(40.0, description="backstepping gain of step 1, eq. (20)")
-    c2: GainT = Field(100.0, description="backstepping gain of step 2, eq. (34)")
+    c1: Gain = Field(40.0, description="backstepping gain of step 1, eq. (20)")
+    c2: Gain = Field(100.0, description="backstepping gain of step 2, eq. (34)")
     r1: float = Field(1.0, gt=0, description="robust term constant of eq. (34)")
     K: float = Field(0.01, gt=0, description="NSDF constant of eq. (7)")
-    T: GainT = Field(0.014, description="UDE filter time constants T_i of eq. (30), s")
+    T: Gain = Field(0.014, description="UDE filter time constants T_i of eq. (30), s")
     ude_input: Literal["applied", "commanded"] = Field(
         "applied", description="torque fed to the UDE: applied U(τ) (eq. 25) or commanded τ "
         "(literal eq. 34, winds up under saturation)")
@@ -83,15 +80,7 @@ class UDEController(Controller):
     def __init__(self, setup: ControlSetup, params: UDEParams | None = None) -> None:
         super().__init__(setup, params)
         p: UDEParams = self.params  # type: ignore[assignment]
-        m = self.m
-        self.c1 = per_axis(p.c1, m, "controller.c1")
-        self.c2 = per_axis(p.c2, m, "controller.c2")
-        self.T = per_axis(p.T, m, "controller.T")
-        for field, arr in (("c1", self.c1), ("c2", self.c2), ("T", self.T)):
-            if np.any(arr <= 0):
-                from udetask.errors import ControllerError
-
-                raise ControllerError(f"controller.{field}", "must be positive")
+        self.c1, self.c2, self.T = self.positive_gains("c1", "c2", "T")
         self.inv_T = 1.0 / self.T
         self.K = p.K
         self.robust = 1.0 / (2.0 * p.r1 * p.r1)

@@ -20,7 +20,7 @@ __all__ = ["ROOT", "build_scene", "open_visualizer", "sample_frames", "show_resu
            "write_html"]
 
 
-def open_visualizer(zmq_url: str | None = None):  # noqa: ANN201
+def open_visualizer(zmq_url: str | None = None):
     """A meshcat Visualizer with its own server subprocess (the viewer files ship with the
     meshcat package: nothing is fetched).  meshcat's banner goes to stderr."""
     import meshcat

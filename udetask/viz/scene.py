@@ -197,4 +197,4 @@ def build_scene(vis, robot: Robot, result: SimResult, fps: int = FPS) -> dict[st
     return {"frames": len(frames.times), "fps": fps, "segments": len(seg_start),
             "min_margin": float(margin[k_min, axis_min]), "min_margin_time":
             float(result.time[k_min]), "min_margin_axis": robot.axis_names[axis_min],
-            "violations": int(len(violating)), "frames_data": frames}
+            "violations": len(violating), "frames_data": frames}
