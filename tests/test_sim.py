@@ -92,3 +92,14 @@ def test_default_ude_input_keeps_the_constraints_through_saturation():
 def test_metrics_have_the_documented_keys(status_key):
     res = build_scenario(load("twolink.yaml", "simulation.duration=0.05")).run()
     assert status_key in res.metrics()
+
+
+def test_a_diverging_run_stops_with_the_reason_and_a_finite_prefix():
+    # c2 = 3000 is too stiff for RK4 at dt = 1e-3: the commanded torque explodes
+    res = build_scenario(load("twolink.yaml", "simulation.duration=2",
+                              "controller.c2=3000")).run()
+    assert res.status == "diverged", res.reason
+    assert "max_torque" in res.reason and 0 < res.t_end < 1
+    assert len(res.time) >= 3 and np.all(np.isfinite(res.series["tau_cmd"]))
+    m = res.metrics()
+    assert np.all(np.isfinite(m["rms_error"]))

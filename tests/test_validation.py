@@ -109,6 +109,28 @@ def test_malformed_yaml_names_line_and_column(tmp_path):
     _check(CliRunner().invoke(main, ["validate", str(path)]), "line 3")
 
 
+def _broken_urdf(tmp_path, text):
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(text)
+    data = copy.deepcopy(BASE)
+    data["robot"]["urdf"] = str(urdf)
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_malformed_urdf_names_the_line(tmp_path):
+    text = (CONFIGS.parent / "robots" / "twolink.urdf").read_text().replace("</link>", "</lnk>", 1)
+    _check(CliRunner().invoke(main, ["validate", str(_broken_urdf(tmp_path, text))]), "line")
+
+
+def test_urdf_joint_naming_a_missing_link(tmp_path, monkeypatch):
+    monkeypatch.setenv("UDETASK_CACHE_DIR", str(tmp_path / "cache"))
+    text = (CONFIGS.parent / "robots" / "twolink.urdf").read_text().replace(
+        '<child link="link2"/>', '<child link="link9"/>')
+    _check(CliRunner().invoke(main, ["validate", str(_broken_urdf(tmp_path, text))]), "link9")
+
+
 def test_not_a_mapping(tmp_path):
     path = tmp_path / "list.yaml"
     path.write_text("- a\n- b\n")

@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
-from udetask.kernels import task_terms
+from udetask.kernels import smallest_singular_value, task_terms
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -160,13 +160,12 @@ class Robot:
 
     def __init__(self, model: pin.Model, end_effector: str, axes: Sequence[str],
                  origin: Sequence[float] | None = None, *, visual_model: pin.GeometryModel | None
-                 = None, collision_model: pin.GeometryModel | None = None, source: str = "",
+                 = None, source: str = "",
                  damping_threshold: float = 1e-2, damping: float = 1e-3,
                  name: str = "") -> None:
         self.model = model
         self.data = model.createData()
         self.visual_model = visual_model
-        self.collision_model = collision_model
         self.source = source
         self.name = name or model.name
         if not model.existFrame(end_effector):
@@ -299,9 +298,8 @@ class Robot:
                          " from the seed; check it is reachable, or give initial.q")
 
     def min_singular_value(self, q: np.ndarray) -> float:
-        """Smallest singular value of J(q)."""
-        J = self.task_jacobian(q)
-        return float(np.sqrt(max(np.linalg.eigvalsh(J @ J.T)[0], 0.0)))
+        """Smallest singular value of J(q) (the loop's own closed form)."""
+        return float(smallest_singular_value(np.ascontiguousarray(self.task_jacobian(q))))
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

@@ -162,14 +162,15 @@ class Simulation:
                     a1, out, applied = f(i0, q, v, z, log)
                     zd1 = out.state_derivative
                     ref = ReferenceSample(ref_rows[i0])
+                    code, i = step_status(terms.q, terms.v, out.torque, terms.x, ref.lower,
+                                          ref.upper, opt.max_velocity, opt.max_torque)
+                    if code in (1, 2, 3):      # nothing non-finite or exploding is logged
+                        raise _Stop("diverged", self._divergence(code, i, terms, out.torque,
+                                                                 grid[i0]))
                     if log:
                         result.record(sample, grid[i0], robot, terms, ref, out, applied, a1,
                                       dist[i0])
                         sample += 1
-                    code, i = step_status(terms.q, terms.v, out.torque, terms.x, ref.lower,
-                                          ref.upper, opt.max_velocity, opt.max_torque)
-                    if code:
-                        self._check(terms, out.torque, grid[i0])   # raises for codes 1-3
                     if terms.sigma_min < opt.singular_threshold:
                         raise _Stop("singular", f"Jacobian singular (smallest singular value "
                                     f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
@@ -210,19 +211,14 @@ class Simulation:
         result.finish(sample, status, reason, t_end, _time.perf_counter() - wall0)
         return result
 
-    def _check(self, terms: TaskTerms, tau: np.ndarray, t: float) -> None:
+    def _divergence(self, code: int, i: int, terms: TaskTerms, tau: np.ndarray, t: float
+                    ) -> str:
+        """The reason for a :func:`step_status` code 1-3."""
         opt = self.options
-        if not (np.all(np.isfinite(terms.v)) and np.all(np.isfinite(terms.q))
-                and np.all(np.isfinite(tau))):
-            raise _Stop("diverged", f"non-finite state or torque at t={t:.4g}")
-        vmax = float(np.max(np.abs(terms.v)))
-        if vmax > opt.max_velocity:
-            raise _Stop("diverged", f"joint speed {vmax:.3g} rad/s exceeds "
-                        f"simulation.max_velocity={opt.max_velocity:g} at t={t:.4g}")
-        tmax = float(np.max(np.abs(tau)))
-        if tmax > opt.max_torque:
-            raise _Stop("diverged", f"commanded torque {tmax:.3g} N m exceeds "
-                        f"simulation.max_torque={opt.max_torque:g} at t={t:.4g}")
-        if terms.sigma_min < opt.singular_threshold:
-            raise _Stop("singular", f"Jacobian singular (smallest singular value "
-                        f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at t={t:.4g}")
+        if code == 1:
+            return f"non-finite state or torque at t={t:.4g}"
+        if code == 2:
+            return (f"joint {i + 1} speed {abs(terms.v[i]):.3g} rad/s exceeds "
+                    f"simulation.max_velocity={opt.max_velocity:g} at t={t:.4g}")
+        return (f"commanded torque {abs(tau[i]):.3g} N m on joint {i + 1} exceeds "
+                f"simulation.max_torque={opt.max_torque:g} at t={t:.4g}")

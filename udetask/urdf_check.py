@@ -1,12 +1,19 @@
-"""Check a URDF with yourdfpy before Pinocchio sees it, for one-line errors.
+"""Check a URDF before Pinocchio sees it, for one-line errors.
 
-Pinocchio's own messages on a broken file are long and name no fix; here a malformed file, a
-joint naming a missing link, or a mesh that cannot be found on disk are reported by name.
+Pinocchio's own messages on a broken file are long and name no fix.  Here, on every run:
+the XML must parse (the error names line and column), and every visual mesh must be found on
+disk (``package://`` against the package folders).  Then yourdfpy parses the robot and checks
+that every joint names links that exist.  yourdfpy pulls in trimesh, close to a second of
+imports, so a URDF whose exact content already passed is remembered by its SHA-1 in the user
+cache (``$UDETASK_CACHE_DIR`` or ``~/.cache/udetask``) and not parsed again.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import os
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,25 +36,65 @@ def resolve_mesh(filename: str, urdf_dir: Path, package_dirs: Sequence[Path]) ->
     return p if p.is_file() else None
 
 
+def _cache_file() -> Path:
+    base = os.environ.get("UDETASK_CACHE_DIR") or Path("~/.cache/udetask").expanduser()
+    return Path(base) / "urdf-checked.txt"
+
+
+def _already_checked(digest: str) -> bool:
+    with contextlib.suppress(OSError):
+        return digest in _cache_file().read_text().split()
+    return False
+
+
+def _remember(digest: str) -> None:
+    with contextlib.suppress(OSError):
+        path = _cache_file()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as fh:
+            fh.write(digest + "\n")
+
+
 def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
     """Raise :class:`RobotError` naming the problem when ``path`` is not a usable URDF."""
-    import yourdfpy
-
     from udetask.robot import example_robot_data_dir
 
     if not path.is_file():
         raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a URDF, "
                          "or robot.name for a bundled arm (see `udetask robots`)")
+    data = path.read_bytes()
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as exc:
+        line, col = exc.position
+        raise RobotError("robot.urdf", f"{path.name} is not well-formed XML at line {line}, "
+                         f"column {col + 1}") from None
+    if root.tag != "robot":
+        raise RobotError("robot.urdf", f"{path.name}: the root element is <{root.tag}>, "
+                         "a URDF needs <robot>")
     dirs = list(package_dirs)
     with contextlib.suppress(RobotError):
         dirs.append(example_robot_data_dir().parent.parent)
+    for link in root.iter("link"):
+        for visual in link.iter("visual"):
+            for mesh in visual.iter("mesh"):
+                name = mesh.get("filename", "")
+                if resolve_mesh(name, path.parent, dirs) is None:
+                    raise RobotError("robot.urdf", f"{path.name}: mesh {name!r} of link "
+                                     f"{link.get('name')!r} not found; add its package folder "
+                                     "to robot.package_dirs")
+    digest = hashlib.sha1(data).hexdigest()
+    if _already_checked(digest):
+        return
+    import yourdfpy
+
     try:
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                   build_collision_scene_graph=False,
                                   load_collision_meshes=False)
-    except Exception as exc:  # lxml / yourdfpy raise several types
+    except Exception as exc:  # yourdfpy raises several types on bad URDF
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RobotError("robot.urdf", f"{path.name} is not valid URDF XML ({first})") from None
+        raise RobotError("robot.urdf", f"{path.name} is not valid URDF ({first})") from None
     robot = urdf.robot
     links = {link.name for link in robot.links}
     for joint in robot.joints:
@@ -55,10 +102,4 @@ def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
             if link not in links:
                 raise RobotError("robot.urdf", f"{path.name}: joint {joint.name!r} names "
                                  f"{role} link {link!r}, which is not defined")
-    for link in robot.links:
-        for visual in link.visuals:
-            mesh = getattr(visual.geometry, "mesh", None)
-            if mesh is not None and resolve_mesh(mesh.filename, path.parent, dirs) is None:
-                raise RobotError("robot.urdf", f"{path.name}: mesh {mesh.filename!r} of link "
-                                 f"{link.name!r} not found; add its package folder to "
-                                 "robot.package_dirs")
+    _remember(digest)

@@ -22,10 +22,11 @@ __all__ = ["ROOT", "build_scene", "open_visualizer", "sample_frames", "show_resu
 
 def open_visualizer(zmq_url: str | None = None):
     """A meshcat Visualizer with its own server subprocess (the viewer files ship with the
-    meshcat package: nothing is fetched).  meshcat's banner goes to stderr."""
+    meshcat package: nothing is fetched).  meshcat's own banner is dropped: the CLI prints the
+    URL when it serves."""
     import meshcat
 
-    with contextlib.redirect_stdout(sys.stderr):
+    with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
         return meshcat.Visualizer(zmq_url=zmq_url)
 
 
