@@ -23,7 +23,14 @@ def test_metrics_match_the_pure_numpy_implementation(case):
     cfg = load_config(CONFIGS / spec["config"], spec["overrides"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        metrics = build_scenario(cfg, spec["controller"]).run().metrics()
+        res = build_scenario(cfg, spec["controller"]).run()
+    # the numpy implementation logged only the 0.01 s grid; a run now also logs the state it
+    # stopped at: compare like with like
+    on_grid = np.isclose(res.time / cfg.simulation.log_interval,
+                         np.round(res.time / cfg.simulation.log_interval), atol=1e-9)
+    res.time = res.time[on_grid]
+    res.series = {k: v[on_grid] for k, v in res.series.items()}
+    metrics = res.metrics()
     for key, expected in spec["metrics"].items():
         got = metrics[key]
         if isinstance(expected, str):

@@ -167,3 +167,13 @@ def test_valid_configs_validate():
     for name in ("twolink", "panda", "ur5", "z1"):
         res = CliRunner().invoke(main, ["validate", str(CONFIGS / f"{name}.yaml")])
         assert res.exit_code == 0, res.stderr
+
+
+def test_a_failed_run_prints_its_summary_and_exits_1(tmp_path):
+    """A run that stops before the MAX window (t > 2 s) still gets a table, no traceback."""
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out",
+                                    str(tmp_path / "lit"), "--set",
+                                    "controller.ude_input=commanded"])
+    assert res.exit_code == 1, res.output + res.stderr
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+    assert "constraint_violated" in res.output and "Traceback" not in res.output + res.stderr

@@ -25,6 +25,14 @@ EXIT_FAILED_RUN = 1
 EXIT_BAD_INPUT = 2
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings (a damped inverse near a singularity, ...) as one line on stderr."""
+    click.echo(f"warning: {message}", err=True)
+
+
+warnings.showwarning = _show_warning
+
+
 def _fail(exc: Exception, debug: bool) -> None:
     if debug:
         raise exc
@@ -111,8 +119,11 @@ def _console(err: bool = False):
     return Console(stderr=err, highlight=False)
 
 
-def _fmt(values: list[float], fmt: str = "{:.6f}") -> str:
-    return ", ".join(fmt.format(v) for v in values)
+def _fmt(values: list[float | None] | float | None, fmt: str = "{:.6f}") -> str:
+    """Numbers for the summary; a missing one (null in metrics.json) is "-"."""
+    if not isinstance(values, list):
+        values = [values]
+    return ", ".join("-" if v is None else fmt.format(v) for v in values) or "-"
 
 
 def print_summary(metrics: dict[str, Any], out: Path | None) -> None:
@@ -130,12 +141,13 @@ def print_summary(metrics: dict[str, Any], out: Path | None) -> None:
     table.add_row("RMS error (from t=0)", _fmt(metrics["rms_error"]))
     table.add_row(f"MAX error (t > {metrics['max_error_after']:g} s)", _fmt(metrics["max_error"]))
     table.add_row("constraint violations", str(metrics["constraint_violations"]))
-    table.add_row("min constraint margin", f"{metrics['min_constraint_margin']:.5f} m")
+    table.add_row("min constraint margin", _fmt(metrics["min_constraint_margin"], "{:.5f}") +
+                  " m")
     table.add_row("max |τ| commanded", _fmt(metrics["tau_commanded_max"], "{:.3g}"))
     table.add_row("max |τ| applied", _fmt(metrics["tau_applied_max"], "{:.3g}") +
                   f"  (limits {_fmt(metrics['torque_limit'], '{:g}')})")
-    table.add_row("time saturated", _fmt([100 * f for f in metrics["saturated_fraction"]],
-                                         "{:.1f} %"))
+    table.add_row("time saturated", _fmt([None if f is None else 100 * f
+                                          for f in metrics["saturated_fraction"]], "{:.1f} %"))
     if metrics.get("disturbance_estimate_rms_error"):
         table.add_row("UDE error RMS (t > 2 s)",
                       _fmt(metrics["disturbance_estimate_rms_error"], "{:.4f}") +

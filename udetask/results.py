@@ -1,5 +1,8 @@
 """A run's sampled time series, its status and its metrics, travelling together.
 
+Rows are the log samples (every ``log_interval`` from t = 0); a run that stops early between
+two samples (singular, constraint violated) ends with one more row: the state it stopped at.
+
 Columns (each a block of named columns ``name_1 .. name_k`` in ``timeseries.csv``):
 t; q, dq (joint angles unwrapped, velocities); y, yd (task output and desired output, relative
 to the task origin); bound_lower = -F_i1, bound_upper = F_i2; tau_cmd, tau_applied (commanded τ

@@ -125,7 +125,7 @@ class Simulation:
         h = opt.dt
         grid, ref_table, dist = self._tables()
         ref_rows = ref_table.values
-        n_samples = opt.steps // opt.log_stride + 1
+        n_samples = opt.steps // opt.log_stride + 2   # + the row of an early stop
         result = SimResult.allocate(n_samples, robot, ctrl, plant.torque_limit, opt)
         integrate = pin.integrate
         evaluate = robot.evaluate
@@ -167,21 +167,24 @@ class Simulation:
                     if code in (1, 2, 3):      # nothing non-finite or exploding is logged
                         raise _Stop("diverged", self._divergence(code, i, terms, out.torque,
                                                                  grid[i0]))
-                    if log:
-                        result.record(sample, grid[i0], robot, terms, ref, out, applied, a1,
-                                      dist[i0])
-                        sample += 1
+                    stop = None
                     if terms.sigma_min < opt.singular_threshold:
-                        raise _Stop("singular", f"Jacobian singular (smallest singular value "
-                                    f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
-                                    f"t={grid[i0]:.4g}")
-                    if code == 4:
+                        stop = _Stop("singular", f"Jacobian singular (smallest singular value "
+                                     f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
+                                     f"t={grid[i0]:.4g}")
+                    elif code == 4:
                         y = terms.x
                         msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} left "
                                f"[{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at t={grid[i0]:.4g}")
                         if strict:
-                            raise _Stop("constraint_violated", msg)
+                            stop = _Stop("constraint_violated", msg)
                         first_violation = first_violation or msg
+                    if log or stop is not None:   # the state a run stops at is the last row
+                        result.record(sample, grid[i0], robot, terms, ref, out, applied, a1,
+                                      dist[i0])
+                        sample += 1
+                    if stop is not None:
+                        raise stop
                     if k == opt.steps:
                         break
                     v2 = axpy(v, hv, a1)
