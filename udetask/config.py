@@ -7,10 +7,10 @@ Relative paths in the file are relative to the file's folder.
 from __future__ import annotations
 
 import difflib
-import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import (
     BaseModel,
@@ -338,7 +338,14 @@ def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."), source: s
         raise format_validation_error(exc, Config) from None
     cfg.base_dir = base_dir
     cfg.source = source
-    for name, val in (("simulation.duration", cfg.simulation.duration),):
-        if not math.isfinite(val):
-            raise ConfigError(name, "must be finite")
     return cfg
+
+
+def as_vector(value: Any, n: int, field: str, what: str) -> np.ndarray:
+    """``value`` as n floats: one number stands for all n; otherwise exactly n are needed."""
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        return np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise ConfigError(field, f"needs 1 or {n} values ({what}), got {arr.size}")
+    return arr

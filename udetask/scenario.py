@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from udetask.config import Config, format_validation_error
+from udetask.config import Config, as_vector, format_validation_error
 from udetask.controllers.base import Controller, ControlSetup, PostureTask, get_controller
 from udetask.errors import ConfigError, ControllerError, InfeasibleStartError, RobotError
 from udetask.plant import InertialPlant, Plant, ScaledPlant
@@ -34,7 +34,6 @@ class Scenario:
     controller: Controller
     reference: Reference
     disturbance: TimeFunctions | None
-    torque_limit: np.ndarray
     q0: np.ndarray
     v0: np.ndarray
     options: SimulationOptions
@@ -84,15 +83,6 @@ def load_robot(cfg: Config, *, load_visuals: bool = True) -> Robot:
                            damping_threshold=rc.damping_threshold, damping=rc.damping)
 
 
-def _vector(value: Any, n: int, field: str, what: str) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, float))
-    if arr.size == 1 and n > 1:
-        arr = np.full(n, float(arr[0]))
-    if arr.shape != (n,):
-        raise ConfigError(field, f"needs {n} values ({what}), got {arr.size}")
-    return arr
-
-
 def controller_params(cfg: Config, name: str) -> dict[str, Any]:
     """Parameters of controller ``name``: the ``controller`` section when it names this
     controller, else ``compare.params[name]``, else the controller's defaults (Table II)."""
@@ -126,7 +116,7 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
 
     # saturation limits U_m, eq. (2)
     if cfg.plant.torque_limit is not None:
-        limit = _vector(cfg.plant.torque_limit, n, "plant.torque_limit", "one per joint")
+        limit = as_vector(cfg.plant.torque_limit, n, "plant.torque_limit", "one per joint")
     else:
         limit = np.asarray(robot.model.effortLimit, float).copy()
         if limit.shape != (n,) or np.any(~np.isfinite(limit)) or np.any(limit <= 0):
@@ -156,13 +146,13 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
     # initial state
     ini = cfg.initial
     if ini.q is not None:
-        q0 = robot.configuration(_vector(ini.q, n, "initial.q", "one per joint"))
+        q0 = robot.configuration(as_vector(ini.q, n, "initial.q", "one per joint"))
     else:
-        target = _vector(ini.position, m, "initial.position", "one per task axis")
-        seed_angles = np.zeros(n) if ini.seed is None else _vector(ini.seed, n, "initial.seed",
+        target = as_vector(ini.position, m, "initial.position", "one per task axis")
+        seed_angles = np.zeros(n) if ini.seed is None else as_vector(ini.seed, n, "initial.seed",
                                                                    "one per joint")
         q0 = robot.inverse_kinematics(target, robot.configuration(seed_angles))
-    v0 = np.zeros(n) if ini.velocity is None else _vector(ini.velocity, n, "initial.velocity",
+    v0 = np.zeros(n) if ini.velocity is None else as_vector(ini.velocity, n, "initial.velocity",
                                                           "one per joint")
 
     sim = cfg.simulation
@@ -192,10 +182,10 @@ def build_scenario(cfg: Config, controller: str | None = None, *, load_visuals: 
     posture = None
     if n > m:
         pc = cfg.task.posture
-        ref_q = robot.joint_angles(q0) if pc.q is None else _vector(pc.q, n, "task.posture.q",
+        ref_q = robot.joint_angles(q0) if pc.q is None else as_vector(pc.q, n, "task.posture.q",
                                                                      "one per joint")
         posture = PostureTask(pc.stiffness, pc.damping, ref_q, robot.joint_angles)
     setup = ControlSetup(n, m, limit, posture)
     name = controller or cfg.controller.name
     ctrl = make_controller(name, controller_params(cfg, name), setup)
-    return Scenario(cfg, robot, plant, ctrl, reference, disturbance, limit, q0, v0, options)
+    return Scenario(cfg, robot, plant, ctrl, reference, disturbance, q0, v0, options)

@@ -19,7 +19,8 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from udetask.errors import ControllerError
+from udetask.config import as_vector
+from udetask.errors import ConfigError, ControllerError
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
@@ -77,12 +78,10 @@ class ControlOutput(NamedTuple):
 
 def per_axis(value: float | Sequence[float], m: int, field: str) -> np.ndarray:
     """A gain given as one number for every axis, or as one number per axis."""
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.size == 1:
-        return np.full(m, float(arr[0]))
-    if arr.shape != (m,):
-        raise ControllerError(field, f"needs 1 or {m} values (one per task axis), got {arr.size}")
-    return arr
+    try:
+        return as_vector(value, m, field, "one per task axis")
+    except ConfigError as exc:
+        raise ControllerError(exc.field, str(exc).split(": ", 1)[-1]) from None
 
 
 class Controller(ABC):
