@@ -118,13 +118,12 @@ class AdaptiveNNController(Controller):
                 want_signals: bool = False) -> ControlOutput:
         """τ_x of the quoted law and the adaptation and auxiliary dynamics."""
         p: AdaptiveNNParams = self.params  # type: ignore[assignment]
-        posture = self.posture_torque(terms)
         tau, zdot, sig, broken = adaptive_nn_law(
             terms.x, terms.x_dot, terms.J, terms.force_map, ref.row, state, self.centers,
             self.input_scale, self.inv_width2, self.K1, self.K2, self.P1, self.P2, self.L_inv,
             self.Mx_bar, self.Mx_bar_inv, self.inv_norm4, p.Gamma1, p.Gamma2, p.delta1,
             p.delta2, p.lambda_tau, p.lambda1, p.lambda2, p.beta, self.setup.torque_limit,
-            _NO_POSTURE if posture is None else posture)
+            self.posture_for_kernel(terms))
         if broken >= 0:
             z1 = terms.x - ref.yd - state[:self.m]
             raise BarrierBroken(f"adaptive_nn: BLF error z1_{broken + 1} = {z1[broken]:.4g} "
@@ -135,9 +134,6 @@ class AdaptiveNNController(Controller):
                        "nn_output": sig[2].copy(), "D_hat_nn": sig[3].copy(),
                        "task_force": sig[4].copy(), "weight_norm": sig[5, :1].copy()}
         return ControlOutput(tau, zdot, signals)
-
-
-_NO_POSTURE = np.zeros(0)
 
 
 @njit(cache=True)

@@ -136,6 +136,14 @@ class Controller(ABC):
             return None
         return self.setup.posture.torque(terms)
 
+    def posture_for_kernel(self, terms: TaskTerms) -> np.ndarray:
+        """τ0 for a compiled kernel: an empty array stands for "no posture term"."""
+        posture = self.posture_torque(terms)
+        return _NO_POSTURE if posture is None else posture
+
+
+_NO_POSTURE = np.zeros(0)
+
 
 _REGISTRY: dict[str, type[Controller]] = {}
 

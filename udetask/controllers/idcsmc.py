@@ -75,16 +75,12 @@ class IDCSMCController(Controller):
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """The quoted IDCSMC law and the estimate's derivative."""
-        posture = self.posture_torque(terms)
         tau, d_hat_dot, s = idcsmc_law(
             terms.x, terms.x_dot, terms.J, terms.J_dot_v, terms.task_inertia, terms.force_map,
             terms.Cv, terms.g, ref.row, state, self.Kp, self.Kd, self.Ks, self.params.k1,
-            self.inv_eps, _NO_POSTURE if posture is None else posture)
+            self.inv_eps, self.posture_for_kernel(terms))
         signals = {"d_hat": state.copy(), "sliding_surface": s} if want_signals else None
         return ControlOutput(tau, d_hat_dot, signals)
-
-
-_NO_POSTURE = np.zeros(0)
 
 
 @njit(cache=True)

@@ -106,12 +106,11 @@ class UDEController(Controller):
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """τ from eq. (34) and ż from eqs. (21), (36) and the UDE filter."""
-        posture = self.posture_torque(terms)
         tau, zdot, sig = ude_law(
             terms.x, terms.x_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
             terms.J, terms.task_coriolis, terms.task_gravity, terms.lamdot_xdot, ref.row, state,
             self.c1, self.c2, self.K, self.inv_T, self.robust, self.sign, self.literal,
-            self.setup.torque_limit, _NO_POSTURE if posture is None else posture)
+            self.setup.torque_limit, self.posture_for_kernel(terms))
         signals = None
         if want_signals:
             signals = dict(zip(_SIGNALS, sig.copy()))
@@ -119,9 +118,6 @@ class UDEController(Controller):
 
 
 _SIGNALS = ("D_hat", "eta1", "eta2", "alpha1", "alpha1_dot", "zeta", "e1", "task_force")
-_NO_POSTURE = np.zeros(0)
-
-
 @njit(cache=True)
 def ude_law(x, x2, Lam, Lam_inv, force_map, J, mu, g_x, lamdot_xdot, ref, state,
             c1, c2, K, inv_T, robust, s, literal, limit, posture):
