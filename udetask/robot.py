@@ -174,8 +174,14 @@ class Robot:
                              f"{source or model.name}; frames include {', '.join(frames[-6:])}")
         self.frame_name = end_effector
         self.frame_id = find_frame(model, end_effector)
-        # a reference into data.oMf, updated in place by updateFramePlacements (cheap to read)
+        # views into Pinocchio's data, updated in place by its algorithms: reading them once
+        # here saves building a numpy wrapper at every stage
+        n = model.nv
         self._placement = self.data.oMf[self.frame_id]
+        self._position = self._placement.translation
+        self._M_upper = self.data.M.reshape(n, n)
+        self._C = self.data.C.reshape(n, n)
+        self._g = self.data.g
         bad = [a for a in axes if a not in AXES]
         if bad or not axes or len(set(axes)) != len(axes):
             raise RobotError("task.axes", f"{list(axes)!r} must be distinct names from x, y, z")
@@ -315,17 +321,16 @@ class Robot:
         """
         model, data = self.model, self.data
         terms = out if out is not None else TaskTerms(self.n, self.m)
-        pin.computeAllTerms(model, data, q, v)
-        C = pin.computeCoriolisMatrix(model, data, q, v)
+        pin.computeAllTerms(model, data, q, v)           # data.M (upper), data.g, joint J, J̇
+        pin.computeCoriolisMatrix(model, data, q, v)     # data.C
         pin.updateFramePlacements(model, data)
         J6 = pin.getFrameJacobian(model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
         dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.frame_id,
                                                 pin.LOCAL_WORLD_ALIGNED)
-        M_upper = data.M
         if self.n == 1:  # eigenpy returns n x 1 matrices as 1-D arrays
-            M_upper, C, J6, dJ6 = (a.reshape(-1, 1) for a in (M_upper, C, J6, dJ6))
+            J6, dJ6 = J6.reshape(-1, 1), dJ6.reshape(-1, 1)
         terms.sigma_min, terms.damped, ok = task_terms(
-            M_upper, C, data.g, J6, dJ6, self._placement.translation, self.origin, self.axes, v,
+            self._M_upper, self._C, self._g, J6, dJ6, self._position, self.origin, self.axes, v,
             self.damping_threshold, self.damping, terms.M, terms.M_inv, terms.C, terms.g,
             terms.J, terms.J_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
             terms.Cv, terms.x, terms.vec)
