@@ -99,3 +99,19 @@ def test_min_margin_marker_sits_where_the_margin_is_smallest(scene):
     T = store["transforms"][f"/meshcat/{ROOT}/markers/min_margin"]
     np.testing.assert_allclose(T[[0, 2], 3], s["y"][k], atol=1e-12)
     assert info["min_margin"] == pytest.approx(margin[k])
+
+
+def test_trail_segments_appear_when_the_arm_reaches_them(scene):
+    _, res, store, info = scene
+    clips = {p.lower(): c for p, c in store["animation"].clips.items()}
+    appears = []
+    for j in range(info["segments"]):
+        track = clips[f"/meshcat/{ROOT}/trail/seg_{j:03d}"].tracks["visible"]
+        frames, values = list(track.frames), list(track.values)
+        assert frames[0] == 0 and values[-1] is True
+        assert values == ([True] if j == 0 else [False, True])
+        appears.append(frames[-1])
+    assert appears[0] == 0
+    assert all(b >= a for a, b in zip(appears, appears[1:]))       # in time order
+    last = appears[-1] / info["fps"]
+    assert 0.9 * res.time[-1] <= last <= res.time[-1] + 1.0 / info["fps"]

@@ -175,7 +175,7 @@ def build_scene(vis, robot: Robot, result: SimResult, fps: int = FPS) -> dict[st
     anim = mca.Animation(default_framerate=fps)
     seg_start = result.time[cuts[:-1]] if len(cuts) > 1 else np.zeros(0)
     geom_data = robot.visual_model.createData() if viz is not None else None
-    for i, t in enumerate(frames.times):
+    for i in range(len(frames.times)):
         with anim.at_frame(root, i) as frame:
             if viz is not None:
                 pin.forwardKinematics(robot.model, robot.data, frames.configurations[i])
@@ -188,10 +188,15 @@ def build_scene(vis, robot: Robot, result: SimResult, fps: int = FPS) -> dict[st
             frame["end_effector"].set_transform(tf.translation_matrix(frames.ee[i]))
             frame["box"].set_transform(tf.translation_matrix(frames.box_center[i]))
             frame["box"].set_property("scale", "vector3", frames.box_size[i].tolist())
-            if i == 0 or np.any((seg_start > frames.times[i - 1]) & (seg_start <= t)) or i == 1:
-                for j, t0 in enumerate(seg_start):
-                    frame["trail"][f"seg_{j:03d}"].set_property("visible", "boolean",
-                                                                bool(t0 <= t))
+    # each trail segment: hidden from frame 0 until the frame its first sample is reached
+    for j, t0 in enumerate(seg_start):
+        first = int(np.searchsorted(frames.times, t0 - 1e-9))
+        name = f"seg_{j:03d}"
+        with anim.at_frame(root, 0) as frame:
+            frame["trail"][name].set_property("visible", "boolean", first == 0)
+        if 0 < first < len(frames.times):
+            with anim.at_frame(root, first) as frame:
+                frame["trail"][name].set_property("visible", "boolean", True)
     vis.set_animation(anim, play=True, repetitions=1)
     _aim_camera(vis, robot, frames)
     return {"frames": len(frames.times), "fps": fps, "segments": len(seg_start),
