@@ -34,5 +34,5 @@ if __name__ == "__main__":
         print(f"seed {seed:3d}: {status:>4}, worst MAX error (t > 2 s) {err:.2e} m, "
               f"smallest margin {1000 * margin:.1f} mm")
     errs = np.array([r[2] for r in results])
-    print(f"{sum(r[1] == 'ok' for r in results)}/{runs} ok; MAX error median {np.median(errs):.2e}, "
-          f"worst {errs.max():.2e}")
+    ok = sum(r[1] == "ok" for r in results)
+    print(f"{ok}/{runs} ok; MAX error median {np.median(errs):.2e}, worst {errs.max():.2e}")

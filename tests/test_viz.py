@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from conftest import load
@@ -112,6 +114,6 @@ def test_trail_segments_appear_when_the_arm_reaches_them(scene):
         assert values == ([True] if j == 0 else [False, True])
         appears.append(frames[-1])
     assert appears[0] == 0
-    assert all(b >= a for a, b in zip(appears, appears[1:]))       # in time order
+    assert all(b >= a for a, b in itertools.pairwise(appears))      # in time order
     last = appears[-1] / info["fps"]
     assert 0.9 * res.time[-1] <= last <= res.time[-1] + 1.0 / info["fps"]
