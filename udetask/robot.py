@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
-from udetask.kernels import smallest_singular_value, task_terms
+from udetask.kernels import joint_torque, smallest_singular_value, task_terms
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -149,10 +149,8 @@ class TaskTerms:
     def joint_torque(self, task_force: np.ndarray, posture_torque: np.ndarray | None = None
                      ) -> np.ndarray:
         """τ = Jᵀ F + Nᵀ τ0 with Nᵀ = I - Jᵀ J̄ᵀ (Nᵀ τ0 leaves the task acceleration alone)."""
-        tau = self.J.T @ task_force
-        if posture_torque is not None:
-            tau = tau + posture_torque - self.J.T @ (self.force_map @ posture_torque)
-        return tau
+        posture = np.zeros(0) if posture_torque is None else np.asarray(posture_torque, float)
+        return joint_torque(self.J, self.force_map, np.asarray(task_force, float), posture)
 
 
 class Robot:
@@ -165,6 +163,7 @@ class Robot:
                  name: str = "") -> None:
         self.model = model
         self.data = model.createData()
+        self.q_neutral = pin.neutral(model)
         self.visual_model = visual_model
         self.source = source
         self.name = name or model.name
@@ -273,14 +272,14 @@ class Robot:
 
     def joint_angles(self, q: np.ndarray) -> np.ndarray:
         """q as n angles/positions: the tangent vector from the neutral configuration."""
-        return pin.difference(self.model, pin.neutral(self.model), q)
+        return pin.difference(self.model, self.q_neutral, q)
 
     def configuration(self, angles: Sequence[float]) -> np.ndarray:
         """The configuration (nq) with joint angles/positions ``angles`` (n)."""
         angles = np.asarray(angles, float)
         if angles.shape != (self.n,):
             raise RobotError("initial.q", f"needs {self.n} joint values, got {angles.size}")
-        return pin.integrate(self.model, pin.neutral(self.model), angles)
+        return pin.integrate(self.model, self.q_neutral, angles)
 
     def inverse_kinematics(self, target: np.ndarray, seed: np.ndarray, *, tol: float = 1e-12,
                            iterations: int = 200) -> np.ndarray:

@@ -141,9 +141,10 @@ class Simulation:
 
         def f(index: int, q: np.ndarray, v: np.ndarray, z: np.ndarray, log: bool = False):
             evaluate(q, v, terms)
-            out = compute(grid[index], terms, ReferenceSample(ref_rows[index]), z, log)
+            ref = ReferenceSample(ref_rows[index])
+            out = compute(grid[index], terms, ref, z, log)
             a, applied = respond(terms, out.torque, dist[index])
-            return a, out, applied
+            return a, out, applied, ref
 
         status: Status = "ok"
         reason = ""
@@ -159,9 +160,8 @@ class Simulation:
                         raise KeyboardInterrupt
                     log = k % opt.log_stride == 0
                     i0 = 2 * k
-                    a1, out, applied = f(i0, q, v, z, log)
+                    a1, out, applied, ref = f(i0, q, v, z, log)
                     zd1 = out.state_derivative
-                    ref = ReferenceSample(ref_rows[i0])
                     code, i = step_status(terms.q, terms.v, out.torque, terms.x, ref.lower,
                                           ref.upper, opt.max_velocity, opt.max_torque)
                     if code in (1, 2, 3):      # nothing non-finite or exploding is logged
@@ -188,13 +188,13 @@ class Simulation:
                     if k == opt.steps:
                         break
                     v2 = axpy(v, hv, a1)
-                    a2, out, _ = f(i0 + 1, integrate(model, q, v * hv), v2, axpy(z, hv, zd1))
+                    a2, out, *_ = f(i0 + 1, integrate(model, q, v * hv), v2, axpy(z, hv, zd1))
                     zd2 = out.state_derivative
                     v3 = axpy(v, hv, a2)
-                    a3, out, _ = f(i0 + 1, integrate(model, q, v2 * hv), v3, axpy(z, hv, zd2))
+                    a3, out, *_ = f(i0 + 1, integrate(model, q, v2 * hv), v3, axpy(z, hv, zd2))
                     zd3 = out.state_derivative
                     v4 = axpy(v, h, a3)
-                    a4, out, _ = f(i0 + 2, integrate(model, q, v3 * h), v4, axpy(z, h, zd3))
+                    a4, out, *_ = f(i0 + 2, integrate(model, q, v3 * h), v4, axpy(z, h, zd3))
                     q = integrate(model, q, rk4_increment(v, v2, v3, v4, h6))
                     v = rk4_sum(v, a1, a2, a3, a4, h6)
                     z = rk4_sum(z, zd1, zd2, zd3, out.state_derivative, h6)

@@ -30,7 +30,7 @@ from udetask.controllers.base import (
     Gain,
     register,
 )
-from udetask.kernels import mtv, mv
+from udetask.kernels import joint_torque, mtv, mv
 from udetask.references import ReferenceSample
 from udetask.robot import TaskTerms
 
@@ -89,7 +89,5 @@ def idcsmc_law(x, x_dot, J, J_dot_v, Lam, force_map, Cv, g, ref, d_hat, Kp, Kd, 
     """τ = Jᵀ Λ (ÿ_d - J̇q̇ + K_s s) + C0 q̇ + G0 - d̂ (+ Nᵀ τ0) and d̂̇ = -k1 Jᵀ Λ tanh(s/ε)."""
     s = Kd * (ref[1] - x_dot) + Kp * (ref[0] - x)
     # Jᵀ Λ is M0 J⁻¹ when J is square
-    tau = mtv(J, mv(Lam, ref[2] - J_dot_v + Ks * s)) + Cv + g - d_hat
-    if posture.shape[0] > 0:
-        tau += posture - mtv(J, mv(force_map, posture))
+    tau = joint_torque(J, force_map, mv(Lam, ref[2] - J_dot_v + Ks * s), posture) + Cv + g - d_hat
     return tau, -k1 * mtv(J, mv(Lam, np.tanh(s * inv_eps))), s
