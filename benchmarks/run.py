@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from udetask.config import load_config  # noqa: E402
-from udetask.scenario import build_scenario  # noqa: E402
+from udetask.spec import resolve  # noqa: E402
 
 CASES = {"twolink": "configs/twolink.yaml", "panda": "configs/panda.yaml"}
 CONTROLLERS = ["ude", "adaptive_nn", "idcsmc"]
@@ -72,7 +72,7 @@ def one_run(config: str, controller: str, overrides: list[str]) -> dict:
     cfg = load_config(ROOT / config, [*overrides, "simulation.on_violation=continue"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = build_scenario(cfg, controller)
+        sc = resolve(cfg, controller)
         sim = sc.simulation()
         ev, cp, rs = Timer(sc.robot.evaluate), Timer(sc.controller.compute), Timer(
             sc.plant.respond)
@@ -94,7 +94,7 @@ def one_run(config: str, controller: str, overrides: list[str]) -> dict:
             "us_per_step": 1e6 * wall / max(steps, 1), "us_per_stage": 1e6 * per_stage,
             "real_time_factor": res.t_end / wall,
             "split_us_per_stage": {k: 1e6 * v for k, v in split.items()},
-            "status": m["status"], "rms_error": m["rms_error"], "max_error": m["max_error"]}
+            "status": m.status, "rms_error": m.rms_error, "max_error": m.max_error}
 
 
 def median_of(runs: list[dict]) -> dict:
@@ -118,7 +118,7 @@ def cold_start(config: str, repeats: int) -> dict:
                            capture_output=True)
             times.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import udetask.cli, udetask.scenario"],
+        subprocess.run([sys.executable, "-c", "import udetask.cli, udetask.spec"],
                        check=True)
         imports = time.perf_counter() - t0
     return {"command_wall_s": statistics.median(times), "imports_s": imports}

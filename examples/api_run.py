@@ -5,13 +5,13 @@
 
 from pathlib import Path
 
-from udetask import build_scenario, load_config
+from udetask import load_config, resolve
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "twolink.yaml"
 
 for c2 in (50.0, 100.0, 200.0):
     cfg = load_config(CONFIG, [f"controller.c2={c2}", "simulation.duration=6"])
-    result = build_scenario(cfg).run()
+    result = resolve(cfg).run()
     m = result.metrics()
     print(f"c2={c2:5.0f}: status {m['status']:>4}, RMS {m['rms_error'][0]:.5f} "
           f"{m['rms_error'][1]:.6f}, MAX(t>2s) {m['max_error'][0]:.2e} {m['max_error'][1]:.2e}, "

@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from udetask import build_scenario, load_config
+from udetask import load_config, resolve
 from udetask.controllers import Controller, ControllerParams, ControlOutput, register
 
 
@@ -46,6 +46,6 @@ class TaskPD(Controller):
 if __name__ == "__main__":
     config = Path(__file__).resolve().parent.parent / "configs" / "twolink.yaml"
     cfg = load_config(config, ["simulation.duration=6", "simulation.on_violation=continue"])
-    m = build_scenario(cfg, "task_pd").run().metrics()
+    m = resolve(cfg, "task_pd").run().metrics()
     print(f"task_pd: {m['status']}, RMS {m['rms_error']}, MAX(t>2s) {m['max_error']}, "
           f"violations {m['constraint_violations']}")

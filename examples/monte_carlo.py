@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from udetask import build_scenario, load_config
+from udetask import load_config, resolve
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "twolink.yaml"
 
@@ -22,8 +22,8 @@ def one(seed: int) -> tuple[int, str, float, float]:
         "plant.uncertainty={type: inertial, mass_scale: 0.9, mass_spread: 0.3}"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        m = build_scenario(cfg).run().metrics()
-    return seed, m["status"], max(m["max_error"]), m["min_constraint_margin"]
+        m = resolve(cfg).run().metrics()
+    return seed, m.status, max(m.max_error), m.min_constraint_margin
 
 
 if __name__ == "__main__":

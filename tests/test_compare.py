@@ -9,21 +9,22 @@ import yaml
 from conftest import CONFIGS
 
 from udetask.compare import run_comparison
-from udetask.results import SimResult
+from udetask.config import load_config
+from udetask.results import load_run
 
 
 def test_comparison_runs_every_controller_on_an_identical_plant(tmp_path):
     out = tmp_path / "cmp"
-    summary = run_comparison(CONFIGS / "twolink.yaml", ["simulation.duration=2.5"], None, out,
-                             jobs=2)
-    names = summary["controllers"]
+    cfg = load_config(CONFIGS / "twolink.yaml", ["simulation.duration=2.5"])
+    cmp_ = run_comparison(cfg, CONFIGS / "twolink.yaml", None, out, jobs=2)
+    names = cmp_.controllers
     assert names == ["ude", "adaptive_nn", "idcsmc"]
     configs = {n: yaml.safe_load((out / n / "config.yaml").read_text()) for n in names}
     for n in names:
         assert configs[n]["controller"]["name"] == n
         for section in ("robot", "task", "reference", "initial", "plant", "simulation"):
             assert configs[n][section] == configs[names[0]][section], (n, section)
-    runs = {n: SimResult.load(out / n) for n in names}
+    runs = {n: load_run(out / n) for n in names}
     base = runs[names[0]]
     for n in names[1:]:
         r = runs[n]
@@ -41,3 +42,23 @@ def test_comparison_runs_every_controller_on_an_identical_plant(tmp_path):
     report = (out / "report.md").read_text()
     assert "fig4_disturbance.png" in report and "Table III" in report
     assert not list(tmp_path.glob(".cmp.partial-*"))
+    # what was printed and tabulated is what was written: the same numbers, from memory
+    for n in names:
+        assert cmp_.metrics[n].to_json()["rms_error"] == cmp["runs"][n]["rms_error"]
+
+
+def test_a_run_interrupted_before_its_first_step_still_tabulates(tmp_path):
+    """A run with only its initial row (NaN MAX, say) must print and tabulate as "-"."""
+    import math
+
+    from udetask.compare import Comparison, print_comparison
+    from udetask.spec import resolve
+
+    cfg = load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.01"])
+    res = resolve(cfg).run()
+    res.time, res.series = res.time[:1], {k: v[:1] for k, v in res.series.items()}
+    res.status = "interrupted"
+    cmp_ = Comparison("x.yaml", [], ["ude"], "ude", 2.0, {"ude": res}, {"ude": res.metrics()})
+    assert math.isnan(cmp_.row("ude")[-1])
+    print_comparison(cmp_, tmp_path)
+    assert "null" not in json.dumps(cmp_.to_json()["runs"]["ude"]["status"])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import load
 
-from udetask.scenario import build_scenario
+from udetask.spec import resolve
 
 CALM = ("plant.disturbance=null", "simulation.duration=4",
         # a start on the desired trajectory's neighbourhood, well inside the box
@@ -15,15 +15,15 @@ CALM = ("plant.disturbance=null", "simulation.duration=4",
 
 @pytest.mark.parametrize("name", ["adaptive_nn", "idcsmc", "ude"])
 def test_every_controller_tracks_a_reachable_trajectory_without_disturbance(name):
-    res = build_scenario(load("twolink.yaml", *CALM), name).run()
+    res = resolve(load("twolink.yaml", *CALM), name).run()
     m = res.metrics()
-    assert m["status"] == "ok", m["reason"]
-    assert max(m["max_error"]) < 5e-3, m["max_error"]
-    assert m["constraint_violations"] == 0
+    assert m.status == "ok", m.reason
+    assert max(m.max_error) < 5e-3, m.max_error
+    assert m.constraint_violations == 0
 
 
 def test_nn_weights_stay_bounded():
-    res = build_scenario(load("twolink.yaml", "simulation.duration=6",
+    res = resolve(load("twolink.yaml", "simulation.duration=6",
                                   "simulation.on_violation=continue"), "adaptive_nn").run()
     w = res.series["weight_norm"][:, 0]
     assert np.all(np.isfinite(w))
@@ -36,7 +36,7 @@ def test_nn_weights_stay_bounded():
 def test_idcsmc_estimate_converges_to_a_constant_disturbance():
     """Exact model, constant τ_d: d̂ must converge to τ_d (the quoted law cancels -d̂)."""
     tau_d = [1.5, -0.7]
-    res = build_scenario(load(
+    res = resolve(load(
         "twolink.yaml", "plant.uncertainty.inertia=1", "plant.uncertainty.coriolis=1",
         "plant.uncertainty.gravity=1", f"plant.disturbance={tau_d}",
         "plant.torque_limit=[1e4,1e4]", "simulation.duration=6", "simulation.on_violation=continue",
@@ -49,9 +49,7 @@ def test_idcsmc_estimate_converges_to_a_constant_disturbance():
 
 
 def test_baselines_take_per_axis_gains():
-    sc = build_scenario(load("twolink.yaml"), "idcsmc")
-    from udetask.scenario import make_controller
-
-    ctrl = make_controller("idcsmc", {"Kp": [100, 50], "Kd": 20}, sc.controller.setup)
+    ctrl = resolve(load("twolink.yaml", "compare.params.idcsmc={Kp: [100, 50], Kd: 20}"),
+                   "idcsmc").controller
     np.testing.assert_array_equal(ctrl.Kp, [100, 50])
     np.testing.assert_array_equal(ctrl.Kd, [20, 20])

@@ -6,11 +6,11 @@ import numpy as np
 import pinocchio as pin
 from conftest import load
 
-from udetask.scenario import build_scenario
+from udetask.spec import resolve
 
 
 def test_alpha1_dot_matches_finite_differences():
-    sc = build_scenario(load())
+    sc = resolve(load())
     robot, ctrl, ref = sc.robot, sc.controller, sc.reference
     rng = np.random.default_rng(3)
     for t0 in (0.13, 0.9, 1.61):
@@ -29,8 +29,8 @@ def test_alpha1_dot_matches_finite_differences():
 
 
 def test_mu2_sign_option_changes_the_law():
-    a = build_scenario(load())
-    b = build_scenario(load("twolink.yaml", "controller.mu2_sign=paper"))
+    a = resolve(load())
+    b = resolve(load("twolink.yaml", "controller.mu2_sign=paper"))
     terms = a.robot.evaluate(a.q0, np.zeros(2))
     r = a.reference.at(0.3)
     z = a.controller.initial_state(terms, r)
@@ -40,7 +40,7 @@ def test_mu2_sign_option_changes_the_law():
 
 
 def _known_disturbance_run(duration=1.5):
-    sc = build_scenario(load(
+    sc = resolve(load(
         "twolink.yaml", "plant.uncertainty.inertia=1", "plant.uncertainty.coriolis=1",
         "plant.uncertainty.gravity=1", "plant.torque_limit=[1e6,1e6]",
         "plant.disturbance=['2 + sin(3*t)', '-1 + 0.5*cos(2*t)']",

@@ -14,8 +14,8 @@ import pytest
 from conftest import CONFIGS
 
 from udetask.config import load_config
-from udetask.results import SimResult
-from udetask.scenario import build_scenario
+from udetask.results import load_run
+from udetask.spec import resolve
 
 
 def _start(args):
@@ -43,7 +43,7 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["reason"]
     assert 0 < metrics["t_end"] < 400
-    res = SimResult.load(out)
+    res = load_run(out)
     assert len(res.time) > 10 and np.all(np.isfinite(res.series["y"]))
     assert res.time[-1] <= metrics["t_end"] + 1e-9
 
@@ -64,7 +64,7 @@ def test_sigint_during_compare_keeps_every_prefix(tmp_path):
 
 
 def _series(cfg_overrides):
-    res = build_scenario(load_config(CONFIGS / "twolink.yaml", cfg_overrides)).run()
+    res = resolve(load_config(CONFIGS / "twolink.yaml", cfg_overrides)).run()
     return res.columns()[1]
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from udetask.nsdf import nsdf
+from udetask.controllers.nsdf import nsdf
 
 K = 0.01
 

@@ -54,7 +54,7 @@ def test_square_task_terms_equal_eq5(twolink, rng):
         np.testing.assert_allclose(t.task_coriolis, Cx @ t.x_dot, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(t.task_gravity, Ji.T @ t.g, rtol=1e-10, atol=1e-10)
         # Property 2: Ṁ_x = C_x + C_xᵀ, so Λ̇ẋ = (C_x + C_xᵀ) ẋ
-        np.testing.assert_allclose(t.task_inertia_rate_times_velocity(), (Cx + Cx.T) @ t.x_dot,
+        np.testing.assert_allclose(t.lamdot_xdot, (Cx + Cx.T) @ t.x_dot,
                                    rtol=1e-9, atol=1e-10)
 
 
@@ -65,7 +65,7 @@ def test_task_inertia_rate_matches_finite_differences(twolink, rng):
     lam = [twolink.evaluate(_along(twolink, q, v, s * h), v).task_inertia for s in (1, -1)]
     fd = (lam[0] - lam[1]) / (2 * h)
     t = twolink.evaluate(q, v)
-    np.testing.assert_allclose(t.task_inertia_rate_times_velocity(), fd @ t.x_dot, atol=1e-7)
+    np.testing.assert_allclose(t.lamdot_xdot, fd @ t.x_dot, atol=1e-7)
 
 
 def test_inverse_kinematics_picks_the_seeded_elbow_branch(twolink):

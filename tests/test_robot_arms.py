@@ -12,7 +12,7 @@ from conftest import CONFIGS, load
 
 from udetask.errors import RobotError
 from udetask.robot import KNOWN_ROBOTS, Robot, example_robot_data_dir
-from udetask.scenario import build_scenario
+from udetask.spec import resolve
 
 
 @pytest.fixture(scope="module")
@@ -78,11 +78,11 @@ def test_every_controller_runs_on_a_7dof_arm(name):
     cfg = load("panda.yaml", "simulation.duration=2.5", "simulation.on_violation=continue")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = build_scenario(cfg, name).run()
+        res = resolve(cfg, name).run()
     m = res.metrics()
-    assert m["t_end"] == 2.5, m["reason"]
+    assert m.t_end == 2.5, m.reason
     assert np.all(np.isfinite(res.series["y"]))
-    assert max(m["max_error"]) < 0.02, m["max_error"]
+    assert max(m.max_error) < 0.02, m.max_error
     assert np.all(np.abs(res.series["tau_applied"]) <= res.torque_limit + 1e-9)
 
 
@@ -97,7 +97,7 @@ def test_a_user_urdf_runs_after_changing_only_the_robot_section(tmp_path):
     path.write_text(yaml.safe_dump(data))
     from udetask.config import load_config
 
-    res = build_scenario(load_config(path)).run()
+    res = resolve(load_config(path)).run()
     assert res.status == "ok"
 
 
@@ -106,7 +106,7 @@ def test_missing_mesh_is_named(tmp_path):
     bad = src.replace("meshes/ur5/visual/base.dae", "meshes/ur5/visual/nothere.dae", 1)
     path = tmp_path / "ur5_bad.urdf"
     path.write_text(bad)
-    from udetask.urdf_check import check_urdf
+    from udetask.robot.urdf_check import check_urdf
 
     with pytest.raises(RobotError, match=r"nothere\.dae"):
         check_urdf(path)

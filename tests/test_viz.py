@@ -9,7 +9,7 @@ import pytest
 from conftest import load
 from meshcat.path import Path as MeshcatPath
 
-from udetask.scenario import build_scenario
+from udetask.spec import resolve
 from udetask.viz.scene import FLAT, ROOT, build_scene
 
 
@@ -48,7 +48,7 @@ class RecordingVisualizer:
 
 @pytest.fixture(scope="module")
 def scene():
-    sc = build_scenario(load("twolink.yaml", "simulation.duration=2"), load_visuals=True)
+    sc = resolve(load("twolink.yaml", "simulation.duration=2"), load_visuals=True)
     res = sc.run()
     vis = RecordingVisualizer()
     info = build_scene(vis, sc.robot, res)

@@ -1,11 +1,11 @@
 """udetask: task-space tracking control of uncertain robot manipulators under input
 saturation and output constraints, on Pinocchio.
 
-The closed loop reads robot -> controller -> integrator::
+The closed loop reads robot -> controller and plant -> integrator -> results::
 
-    from udetask import load_config, build_scenario
-    result = build_scenario(load_config("configs/twolink.yaml")).run()
-    print(result.metrics()["rms_error"])
+    from udetask import simulate
+    result = simulate("configs/twolink.yaml")
+    print(result.metrics().rms_error)
 """
 
 import os as _os
@@ -17,24 +17,29 @@ if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_os.path.dirname(__fi
     _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(
         _os.environ.get("XDG_CACHE_HOME", _os.path.expanduser("~/.cache")), "udetask", "numba")
 
+from udetask.api import prepare, simulate
 from udetask.config import Config, load_config
 from udetask.errors import ConfigError, UdetaskError
-from udetask.results import SimResult
+from udetask.results import RunMetrics, SimResult, load_run
 from udetask.robot import Robot, TaskTerms
-from udetask.scenario import Scenario, build_scenario
-from udetask.sim import Simulation, SimulationOptions
+from udetask.sim import Simulation, SimulationSettings
+from udetask.spec import RunSpec, resolve
 
 __all__ = [
     "Config",
     "ConfigError",
     "Robot",
-    "Scenario",
+    "RunMetrics",
+    "RunSpec",
     "SimResult",
     "Simulation",
-    "SimulationOptions",
+    "SimulationSettings",
     "TaskTerms",
     "UdetaskError",
-    "build_scenario",
     "load_config",
+    "load_run",
+    "prepare",
+    "resolve",
+    "simulate",
 ]
 __version__ = "0.1.0"

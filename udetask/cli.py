@@ -15,22 +15,21 @@ import warnings
 from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from udetask.errors import ConfigError, UdetaskError
 
+if TYPE_CHECKING:
+    from udetask.results.metrics import RunMetrics
+
 EXIT_FAILED_RUN = 1
-EXIT_BAD_INPUT = 2
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Warnings (a damped inverse near a singularity, ...) as one line on stderr."""
+    """Python warnings (from libraries) as one line on stderr."""
     click.echo(f"warning: {message}", err=True)
-
-
-warnings.showwarning = _show_warning
 
 
 def _fail(exc: Exception, debug: bool) -> None:
@@ -119,42 +118,45 @@ def _console(err: bool = False):
     return Console(stderr=err, highlight=False)
 
 
-def _fmt(values: list[float | None] | float | None, fmt: str = "{:.6f}") -> str:
-    """Numbers for the summary; a missing one (null in metrics.json) is "-"."""
-    if not isinstance(values, list):
-        values = [values]
-    return ", ".join("-" if v is None else fmt.format(v) for v in values) or "-"
-
-
-def print_summary(metrics: dict[str, Any], out: Path | None) -> None:
-    """A short table of one run's metrics."""
+def print_summary(metrics: RunMetrics, out: Path | None) -> None:
+    """A short table of one run's metrics (missing values print as "-")."""
     from rich.table import Table
 
-    table = Table(title=f"udetask run: {metrics.get('controller', '')}", show_header=False)
+    from udetask.results.format import number, numbers
+
+    m = metrics
+    table = Table(title=f"udetask run: {m.controller}", show_header=False)
     table.add_column("metric", style="bold")
     table.add_column("value")
-    status = metrics["status"]
-    table.add_row("status", status if status == "ok" else f"[red]{status}[/red]")
-    if metrics.get("reason"):
-        table.add_row("reason", metrics["reason"])
-    table.add_row("simulated", f"{metrics['t_end']:g} s in {metrics['wall_time_s']:.2f} s wall")
-    table.add_row("RMS error (from t=0)", _fmt(metrics["rms_error"]))
-    table.add_row(f"MAX error (t > {metrics['max_error_after']:g} s)", _fmt(metrics["max_error"]))
-    table.add_row("constraint violations", str(metrics["constraint_violations"]))
-    table.add_row("min constraint margin", _fmt(metrics["min_constraint_margin"], "{:.5f}") +
-                  " m")
-    table.add_row("max |τ| commanded", _fmt(metrics["tau_commanded_max"], "{:.3g}"))
-    table.add_row("max |τ| applied", _fmt(metrics["tau_applied_max"], "{:.3g}") +
-                  f"  (limits {_fmt(metrics['torque_limit'], '{:g}')})")
-    table.add_row("time saturated", _fmt([None if f is None else 100 * f
-                                          for f in metrics["saturated_fraction"]], "{:.1f} %"))
-    if metrics.get("disturbance_estimate_rms_error"):
-        table.add_row("UDE error RMS (t > 2 s)",
-                      _fmt(metrics["disturbance_estimate_rms_error"], "{:.4f}") +
-                      f"  (|D_x| RMS {_fmt(metrics['disturbance_rms'], '{:.3f}')})")
+    table.add_row("status", m.status if m.ok else f"[red]{m.status}[/red]")
+    if m.reason:
+        table.add_row("reason", m.reason)
+    table.add_row("simulated", f"{number(m.t_end, '{:g}')} s in "
+                  f"{number(m.wall_time_s, '{:.2f}')} s wall")
+    table.add_row("RMS error (from t=0)", numbers(m.rms_error))
+    table.add_row(f"MAX error (t > {m.max_error_after:g} s)", numbers(m.max_error))
+    table.add_row("constraint violations", str(m.constraint_violations))
+    table.add_row("min constraint margin", number(m.min_constraint_margin, "{:.5f}") + " m")
+    table.add_row("max |τ| commanded", numbers(m.tau_commanded_max, "{:.3g}"))
+    table.add_row("max |τ| applied", numbers(m.tau_applied_max, "{:.3g}") +
+                  f"  (limits {numbers(m.torque_limit, '{:g}')})")
+    table.add_row("time saturated", numbers([100 * f for f in m.saturated_fraction],
+                                            "{:.1f} %"))
+    if m.disturbance_estimate_rms_error is not None:
+        table.add_row(f"UDE error RMS (t > {m.max_error_after:g} s)",
+                      numbers(m.disturbance_estimate_rms_error, "{:.4f}") +
+                      f"  (|D_x| RMS {numbers(m.disturbance_rms, '{:.3f}')})")
+    if m.warnings:
+        table.add_row("warnings", str(len(m.warnings)))
     if out is not None:
         table.add_row("results", str(out))
     _console().print(table)
+
+
+def _echo_warnings(lines: list[str] | tuple[str, ...]) -> None:
+    """A run's warnings, one line each on stderr (always, even with --quiet)."""
+    for line in lines:
+        click.echo(f"warning: {line}", err=True)
 
 
 common_options = [
@@ -176,6 +178,7 @@ def _apply(options: list[Callable[..., Any]]) -> Callable[..., Any]:
 @click.version_option(package_name="udetask")
 def main() -> None:
     """Task-space tracking control of uncertain manipulators (UDE + NSDF), on Pinocchio."""
+    warnings.showwarning = _show_warning
 
 
 @main.command()
@@ -198,33 +201,31 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         overrides: tuple[str, ...], debug: bool) -> None:
     """Simulate CONFIG and write metrics.json, timeseries.csv and config.yaml."""
     from udetask.config import load_config
-    from udetask.results import write_run
-    from udetask.scenario import build_scenario
+    from udetask.results.folders import write_run
+    from udetask.spec import resolve
 
     cfg = load_config(config, overrides)
     name = controller_name or cfg.controller.name
     if out is not None and out.exists() and not force:
         raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
                           "or choose another --out")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore" if quiet else "default")
-        scenario = build_scenario(cfg, name, load_visuals=viz or html is not None)
-        with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
-            result = scenario.run(bar)
-    dump = cfg.dump()
-    dump["controller"] = {"name": name, **scenario.controller.params.model_dump()}
+    spec = resolve(cfg, name, load_visuals=viz or html is not None)
+    with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
+        result = spec.run(bar)
     out = out or _default_out(config, name)
-    folder = write_run(out, result, dump, force=force, extra={"versions": _versions(),
-                                                             "config_file": str(config)})
-    metrics = json.loads((folder / "metrics.json").read_text())
+    metrics = write_run(out, result, spec.config, force=force,
+                        extra={"versions": _versions(), "config_file": str(config),
+                               "controller_label": result.label,
+                               "controller_color": result.controller_color})
+    _echo_warnings(metrics.warnings)
     if as_json:
-        click.echo(json.dumps(metrics, indent=2))
+        click.echo(json.dumps(metrics.to_json(), indent=2))
     elif not quiet:
-        print_summary(metrics, folder)
+        print_summary(metrics, out)
     if html is not None or viz:
         from udetask.viz import show_result
 
-        show_result(scenario.robot, result, html=html, serve=viz, open_browser=open_browser)
+        show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser)
     if result.status != "ok":
         sys.exit(EXIT_FAILED_RUN)
 
@@ -236,17 +237,16 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
     """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating."""
     from udetask.config import load_config
-    from udetask.scenario import build_scenario
+    from udetask.spec import resolve
 
     cfg = load_config(config, overrides)
     names = [cfg.controller.name, *[c for c in cfg.compare.controllers
                                     if c != cfg.controller.name]]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for name in names:
-            sc = build_scenario(cfg, name)
-    click.echo(f"{config}: ok ({sc.robot.name}, {sc.robot.n} joints, {sc.robot.m} task axes "
-               f"{sc.robot.axis_names}; controllers {', '.join(names)})")
+    for name in names:
+        spec = resolve(cfg, name)
+    robot = spec.robot
+    click.echo(f"{config}: ok ({robot.name}, {robot.n} joints, {robot.m} task axes "
+               f"{robot.axis_names}; controllers {', '.join(names)})")
 
 
 @main.command()
@@ -265,19 +265,21 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
             jobs: int | None, quiet: bool, as_json: bool, overrides: tuple[str, ...],
             debug: bool) -> None:
     """Run several controllers on the same plant and write Table III, Figs. 1-4, a report."""
-    from udetask.compare import run_comparison
+    from udetask.compare import print_comparison, run_comparison
+    from udetask.config import load_config
 
+    cfg = load_config(config, overrides)
     out = out or _default_out(config, "compare")
     names = [c.strip() for c in controllers.split(",")] if controllers else None
-    summary = run_comparison(config, overrides, names, out, force=force, jobs=jobs,
-                             versions=_versions())
+    cmp = run_comparison(cfg, config, names, out, overrides=overrides, force=force, jobs=jobs,
+                         versions=_versions())
+    for name, m in cmp.metrics.items():
+        _echo_warnings([f"{name}: {w}" for w in m.warnings])
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(json.dumps(cmp.to_json(), indent=2))
     elif not quiet:
-        from udetask.compare import print_comparison
-
-        print_comparison(summary, out)
-    if any(r["status"] not in ("ok", "constraint_violated") for r in summary["runs"].values()):
+        print_comparison(cmp, out)
+    if cmp.failed:
         sys.exit(EXIT_FAILED_RUN)
 
 
@@ -317,20 +319,17 @@ def view(results: Path, html: Path | None, open_browser: bool, no_serve: bool,
          debug: bool) -> None:
     """Show a finished run (a results folder) in meshcat."""
     from udetask.config import config_from_dict, read_yaml
-    from udetask.results import SimResult
-    from udetask.scenario import load_robot
+    from udetask.results.folders import load_run
+    from udetask.spec import load_robot
     from udetask.viz import show_result
 
-    if not (results / "metrics.json").is_file() or not (results / "timeseries.csv").is_file():
-        raise ConfigError(str(results), "is not a results folder (no metrics.json and "
-                          "timeseries.csv); give the --out folder of a run")
+    result = load_run(results)
     data = read_yaml(results / "config.yaml")
-    metrics = json.loads((results / "metrics.json").read_text())
-    base = Path(metrics.get("config_file", str(results / "config.yaml"))).resolve().parent
+    config_file = json.loads((results / "metrics.json").read_text()).get("config_file")
+    base = Path(config_file).resolve().parent if config_file else results.resolve()
     cfg = config_from_dict(data, base_dir=base)
     robot = load_robot(cfg, load_visuals=True)
-    show_result(robot, SimResult.load(results), html=html, serve=not no_serve,
-                open_browser=open_browser)
+    show_result(robot, result, html=html, serve=not no_serve, open_browser=open_browser)
 
 
 if __name__ == "__main__":  # pragma: no cover

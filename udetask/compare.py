@@ -1,10 +1,12 @@
 """``udetask compare``: several controllers on exactly the same plant, reference, constraints
 and disturbance (section 4 of the paper), run in parallel processes.
 
-Writes, into one folder (atomically: a temporary sibling renamed into place):
-each controller's run folder (as ``udetask run`` writes it), ``comparison.json`` (Table III's
-four columns and more per controller, and the paper's "improvement of the proposed
-controller" rows), Figs. 1-4 as PNG, and ``report.md`` embedding both.
+The config is validated and every run resolved once, in the parent; the workers receive the
+resolved :class:`~udetask.spec.RunSpec` objects and only simulate.  Writes, into one folder
+(atomically: a temporary sibling renamed into place): each controller's run folder (as
+``udetask run`` writes it), ``comparison.json`` (Table III's columns and more per controller,
+and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG, and
+``report.md`` embedding both.  Tables are printed from the results in memory.
 """
 
 from __future__ import annotations
@@ -13,13 +15,20 @@ import json
 import os
 import signal
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from udetask.config import Config
 from udetask.errors import ConfigError
-from udetask.results import SimResult, _clean, atomic_folder, write_run
+from udetask.results.folders import atomic_folder, write_run_files
+from udetask.results.format import number, numbers
+from udetask.results.metrics import RunMetrics, plain_json
+from udetask.results.plots import comparison_figures
+from udetask.results.result import SimResult
+from udetask.spec import RunSpec, resolve
 
 #: Table III of the paper (RMS from t = 0; MAX over t > 2 s), for the report's side-by-side.
 PAPER_TABLE_III = {
@@ -27,214 +36,226 @@ PAPER_TABLE_III = {
     "adaptive_nn": [0.007745, 0.000804, 0.001423, 0.001435],
     "idcsmc": [0.010259, 0.000754, 0.001818, 0.001677],
 }
-LABELS = {"ude": "Proposed (UDE)", "adaptive_nn": "Adaptive NN [41]", "idcsmc": "IDCSMC [42]"}
+HEADER_TAIL = ["violations", "min margin (m)", "peak |τ| cmd", "time saturated"]
+
+
+@dataclass
+class Comparison:
+    """The runs of one comparison and what is tabulated from them."""
+
+    config_file: str
+    overrides: list[str]
+    controllers: list[str]
+    reference_controller: str
+    max_error_after: float
+    results: dict[str, SimResult] = field(default_factory=dict)
+    metrics: dict[str, RunMetrics] = field(default_factory=dict)
+    not_started: dict[str, str] = field(default_factory=dict)   # name -> why
+    versions: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def axes(self) -> list[str]:
+        """Task axis names."""
+        return next(iter(self.results.values())).axis_names if self.results else []
+
+    @property
+    def columns(self) -> list[str]:
+        """Table III's column names."""
+        m = len(self.axes)
+        return ([f"RMS(e3{i + 1})" for i in range(m)] +
+                [f"MAX(e3{i + 1}), t>{self.max_error_after:g}s" for i in range(m)])
+
+    def row(self, name: str) -> list[float]:
+        """Table III's numbers of one controller (NaN where missing)."""
+        mt = self.metrics[name]
+        return [*mt.rms_error, *mt.max_error]
+
+    def improvements(self) -> dict[str, list[float]]:
+        """(other - proposed) / other in percent, per Table III column (the paper's last rows);
+        NaN where undefined."""
+        ref = self.reference_controller
+        if ref not in self.metrics:
+            return {}
+        mine = np.array(self.row(ref), float)
+        out = {}
+        for name in self.metrics:
+            if name == ref:
+                continue
+            other = np.array(self.row(name), float)
+            with np.errstate(all="ignore"):
+                out[name] = [float(p) for p in 100.0 * (other - mine) / other]
+        return out
+
+    @property
+    def failed(self) -> bool:
+        """True when a run diverged, went singular, was interrupted or did not start (a
+        baseline leaving its box is a result, counted in the table, not a failure)."""
+        return bool(self.not_started) or any(
+            m.status not in ("ok", "constraint_violated") for m in self.metrics.values())
+
+    def to_json(self) -> dict[str, Any]:
+        """``comparison.json``."""
+        return plain_json({
+            "config_file": self.config_file, "overrides": self.overrides,
+            "controllers": self.controllers, "axes": self.axes,
+            "max_error_after": self.max_error_after, "columns": self.columns,
+            "runs": {n: m.to_json() for n, m in self.metrics.items()},
+            "not_started": self.not_started, "improvement_percent": self.improvements(),
+            "reference_controller": self.reference_controller, "versions": self.versions})
+
+    def label(self, name: str) -> str:
+        """A controller's display name."""
+        res = self.results.get(name)
+        return res.label if res is not None else name
+
+    def checks_rows(self) -> list[list[str]]:
+        """Status, constraint and saturation cells per controller."""
+        rows = []
+        for name, m in self.metrics.items():
+            rows.append([name, m.status, str(m.constraint_violations),
+                         number(m.min_constraint_margin, "{:.4f}"),
+                         numbers(m.tau_commanded_max, "{:.3g}"),
+                         numbers([100 * f for f in m.saturated_fraction], "{:.1f}%")])
+        return rows
 
 
 def _init_worker() -> None:
     """Ctrl-C in a worker only sets the simulation's stop flag: a run in progress ends with
     status ``interrupted`` at its next step, a later one at its first, an idle worker lives."""
-    from udetask.sim import request_interrupt
+    from udetask.sim.loop import request_interrupt
 
     signal.signal(signal.SIGINT, request_interrupt)
 
 
-def _run_one(args: tuple[str, tuple[str, ...], str]
-             ) -> tuple[str, SimResult | None, dict[str, Any]]:
-    """Worker: build and run one controller from the config file (picklable inputs only).
-
-    A Ctrl-C during the run comes back as a result with status ``interrupted`` (see
-    :func:`_init_worker`); ``None`` is for a run that could not start.
-    """
-    import warnings
-
-    from udetask.config import load_config
-    from udetask.scenario import build_scenario
-
-    config, overrides, name = args
-    try:
-        cfg = load_config(config, overrides)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            sc = build_scenario(cfg, name)
-            result = sc.run()
-    except KeyboardInterrupt:
-        return name, None, {}
-    dump = cfg.dump()
-    dump["controller"] = {"name": name, **sc.controller.params.model_dump()}
-    return name, result, dump
+def _simulate(spec: RunSpec) -> SimResult:
+    """Worker: simulate one resolved run (nothing is validated or loaded here)."""
+    return spec.run()
 
 
-def _parallel(tasks: list[tuple[str, tuple[str, ...], str]], workers: int
-              ) -> list[tuple[str, SimResult, dict[str, Any]]]:
-    """Run the tasks in worker processes.  Ctrl-C reaches the workers too (one process
-    group): each stops its run with status ``interrupted`` and returns its prefix, which is
-    collected here instead of being lost."""
+def _run_all(specs: list[RunSpec], workers: int
+             ) -> tuple[dict[str, SimResult], dict[str, str]]:
+    """Run the specs (in worker processes when ``workers`` > 1).  Ctrl-C reaches the workers
+    too (one process group): each stops its run with status ``interrupted`` and returns its
+    prefix, which is collected here instead of being lost."""
+    results: dict[str, SimResult] = {}
+    failed: dict[str, str] = {}
+    if workers <= 1 or len(specs) <= 1:
+        for spec in specs:
+            results[spec.controller_name] = spec.run()
+        return results, failed
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
-        futures = [pool.submit(_run_one, t) for t in tasks]
-        results = []
-        for fut in futures:
+        futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
+        for name, fut in futures.items():
             while True:
                 try:
-                    results.append(fut.result())
+                    results[name] = fut.result()
                     break
                 except KeyboardInterrupt:
                     continue        # the workers are finishing their interrupted runs
-        return results
+                except Exception as exc:   # a worker that died (killed, out of memory)
+                    failed[name] = f"{type(exc).__name__}: {exc}" if str(exc) else \
+                        type(exc).__name__
+                    break
+    return results, failed
 
 
-def _row(metrics: dict[str, Any]) -> list[float]:
-    return [*metrics["rms_error"], *metrics["max_error"]]
+def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None,
+                   out: str | Path, *, overrides: list[str] | tuple[str, ...] = (),
+                   force: bool = False, jobs: int | None = None,
+                   versions: dict[str, str] | None = None) -> Comparison:
+    """Run every controller of ``names`` (default ``compare.controllers``) and write the set.
 
-
-def run_comparison(config: str | Path, overrides: tuple[str, ...] | list[str],
-                   names: list[str] | None, out: str | Path, *, force: bool = False,
-                   jobs: int | None = None, versions: dict[str, str] | None = None
-                   ) -> dict[str, Any]:
-    """Run every controller of ``names`` (default ``compare.controllers``) and write the set."""
-    import warnings
-
-    from udetask.config import load_config
-    from udetask.scenario import build_scenario
-
+    Raises KeyboardInterrupt (nothing written) when Ctrl-C came before any run finished.
+    """
     out = Path(out)
     if out.exists() and not force:    # fail before running anything
         raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
                           "or choose another --out")
-    cfg = load_config(config, overrides)
     names = names or list(cfg.compare.controllers)
     if len(set(names)) != len(names):
         raise ConfigError("--controllers", "names a controller twice")
-    overrides = (*overrides, f"simulation.on_violation={cfg.compare.on_violation}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for name in names:            # validate every controller before running any
-            build_scenario(load_config(config, overrides), name)
+    settings = cfg.simulation.model_copy(update={"on_violation": cfg.compare.on_violation})
+    cfg = cfg.model_copy(update={"simulation": settings})
+    specs = [resolve(cfg, name) for name in names]   # every run checked before any starts
     jobs = jobs or os.cpu_count() or 1
-    tasks = [(str(config), tuple(overrides), n) for n in names]
-    if jobs > 1 and len(tasks) > 1:
-        # every run starts at once (so Ctrl-C reaches all of them), up to two per core
-        outcomes = _parallel(tasks, min(2 * jobs, len(tasks)))
-    else:
-        outcomes = [_run_one(t) for t in tasks]
-
+    # every run starts at once (so Ctrl-C reaches all of them), up to two per core
+    results, failed = _run_all(specs, min(2 * jobs, len(specs)))
+    if not results:
+        raise KeyboardInterrupt
+    cmp = Comparison(str(config_file), [*overrides, f"simulation.on_violation="
+                                        f"{cfg.compare.on_violation}"], names,
+                     cfg.compare.reference_controller, cfg.metrics.max_error_after,
+                     versions=versions or {}, not_started=failed)
+    extra = {"versions": versions or {}, "config_file": str(config_file)}
     with atomic_folder(out, force) as tmp:
-        runs: dict[str, dict[str, Any]] = {}
-        results: dict[str, SimResult] = {}
-        not_started = []
-        for name, result, dump in outcomes:
-            if result is None:
-                not_started.append(name)
+        for spec in specs:
+            name = spec.controller_name
+            if name not in results:
                 continue
-            write_run(tmp / name, result, dump, extra={"versions": versions or {},
-                                                      "config_file": str(config)})
-            runs[name] = json.loads((tmp / name / "metrics.json").read_text())
-            results[name] = result
-        if not results:
-            raise KeyboardInterrupt
-        ref = cfg.compare.reference_controller
-        summary = {"config_file": str(config), "overrides": list(overrides),
-                   "controllers": names, "axes": next(iter(results.values())).axis_names,
-                   "max_error_after": cfg.metrics.max_error_after,
-                   "columns": _columns(next(iter(results.values())).axis_names,
-                            cfg.metrics.max_error_after),
-                   "runs": runs, "not_started": not_started,
-                   "improvement_percent": _improvements(runs, ref),
-                   "reference_controller": ref, "versions": versions or {}}
-        (tmp / "comparison.json").write_text(json.dumps(_clean(summary), indent=2))
-        from udetask.plots import comparison_figures
-
-        figures = comparison_figures(results, tmp)
-        (tmp / "report.md").write_text(_report(summary, figures, cfg.dump()))
-    return summary
+            (tmp / name).mkdir()
+            cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config, extra)
+            cmp.results[name] = results[name]
+        (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))
+        figures = comparison_figures(cmp.results, tmp)
+        (tmp / "report.md").write_text(_report(cmp, figures, cfg.dump()))
+    return cmp
 
 
-def _columns(axes: list[str], after: float) -> list[str]:
-    return ([f"RMS(e3{i + 1})" for i in range(len(axes))] +
-            [f"MAX(e3{i + 1}), t>{after:g}s" for i in range(len(axes))])
-
-
-def _improvements(runs: dict[str, dict[str, Any]], ref: str) -> dict[str, list[float | None]]:
-    """(other - proposed) / other in percent, per Table III column (the paper's last rows)."""
-    if ref not in runs:
-        return {}
-    mine = np.array(_row(runs[ref]), float)
-    out = {}
-    for name, m in runs.items():
-        if name == ref:
-            continue
-        other = np.array(_row(m), float)
-        with np.errstate(all="ignore"):
-            pct = 100.0 * (other - mine) / other
-        out[name] = [None if not np.isfinite(p) else float(p) for p in pct]
-    return out
-
-
-def _table_rows(summary: dict[str, Any]) -> list[list[str]]:
-    rows = []
-    for name, m in summary["runs"].items():
-        rows.append([LABELS.get(name, name), m["status"],
-                     *[f"{v:.6f}" if v is not None else "-" for v in _row(m)],
-                     str(m["constraint_violations"]), f"{m['min_constraint_margin']:.4f}",
-                     ", ".join(f"{v:.3g}" for v in m["tau_commanded_max"]),
-                     ", ".join(f"{100 * v:.1f}%" for v in m["saturated_fraction"])])
-    return rows
-
-
-HEADER_TAIL = ["violations", "min margin (m)", "peak |τ| cmd", "time saturated"]
-
-
-def print_comparison(summary: dict[str, Any], out: Path) -> None:
+def print_comparison(cmp: Comparison, out: Path) -> None:
     """Table III with the improvement rows, then the constraint and saturation checks."""
     from rich.console import Console
     from rich.table import Table
 
     console = Console(highlight=False)
     table = Table(title="Table III (RMS from t = 0, MAX after the transient)")
-    for col in ["controller", *summary["columns"]]:
+    for col in ["controller", *cmp.columns]:
         table.add_column(col, justify="right")
-    for name, m in summary["runs"].items():
-        table.add_row(name, *[f"{v:.6f}" if v is not None else "-" for v in _row(m)])
-    for name, pct in summary["improvement_percent"].items():
-        table.add_row(f"{summary['reference_controller']} vs {name}",
-                      *[f"{p:.0f}%" if p is not None else "-" for p in pct])
+    for name in cmp.metrics:
+        table.add_row(name, *[number(v) for v in cmp.row(name)])
+    for name, pct in cmp.improvements().items():
+        table.add_row(f"{cmp.reference_controller} vs {name}",
+                      *[number(p, "{:.0f}%") for p in pct])
     console.print(table)
     checks = Table(title="Constraints and saturation")
     for col in ["controller", "status", *HEADER_TAIL]:
         checks.add_column(col)
-    for name, row in zip(summary["runs"], _table_rows(summary)):
-        checks.add_row(name, row[1], *row[-4:])
+    for row in cmp.checks_rows():
+        checks.add_row(*row)
     console.print(checks)
+    for name, why in cmp.not_started.items():
+        console.print(f"[red]{name}: did not run ({why})[/red]")
     console.print(f"results: {out}")
 
 
-def _report(summary: dict[str, Any], figures: dict[str, str], config: dict[str, Any]) -> str:
+def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) -> str:
     import yaml
 
-    cols = ["controller", "status", *summary["columns"], *HEADER_TAIL]
+    cols = ["controller", "status", *cmp.columns, *HEADER_TAIL]
     lines = ["# udetask comparison", "",
-             f"Config: `{summary['config_file']}`"
-             + (f" with `{' '.join(summary['overrides'])}`" if summary["overrides"] else ""), "",
-             "RMS over every 0.01 s sample from t = 0; MAX over t > "
-             f"{summary['max_error_after']:g} s.", "",
-             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(r) + " |" for r in _table_rows(summary)]
-    ref = LABELS.get(summary["reference_controller"], summary["reference_controller"])
-    for name, pct in summary["improvement_percent"].items():
-        cells = [f"{p:.0f}%" if p is not None else "-" for p in pct]
-        lines.append(f"| improvement of {ref} vs {LABELS.get(name, name)} | | "
+             f"Config: `{cmp.config_file}`"
+             + (f" with `{' '.join(cmp.overrides)}`" if cmp.overrides else ""), "",
+             f"RMS over every logged sample from t = 0; MAX over t > {cmp.max_error_after:g} s.",
+             "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in cmp.checks_rows():
+        name = row[0]
+        cells = [cmp.label(name), row[1], *[number(v) for v in cmp.row(name)], *row[2:]]
+        lines.append("| " + " | ".join(cells) + " |")
+    ref = cmp.label(cmp.reference_controller)
+    for name, pct in cmp.improvements().items():
+        cells = [number(p, "{:.0f}%") for p in pct]
+        lines.append(f"| improvement of {ref} vs {cmp.label(name)} | | "
                      + " | ".join(cells) + " |" + " |" * len(HEADER_TAIL))
-    if set(summary["runs"]) & set(PAPER_TABLE_III) and len(summary["axes"]) == 2:
+    if set(cmp.metrics) & set(PAPER_TABLE_III) and len(cmp.axes) == 2:
         lines += ["", "The paper's Table III, for reference (its two-link case):", "",
-                  "| controller | " + " | ".join(summary["columns"]) + " |",
-                  "|---|" + "---|" * 4]
+                  "| controller | " + " | ".join(cmp.columns) + " |", "|---|" + "---|" * 4]
         for name, vals in PAPER_TABLE_III.items():
-            lines.append(f"| {LABELS[name]} | " + " | ".join(f"{v:.6f}" for v in vals) + " |")
+            lines.append(f"| {name} | " + " | ".join(f"{v:.6f}" for v in vals) + " |")
     for title, fname in figures.items():
         lines += ["", f"## {title}", "", f"![{title}]({fname})"]
-    reasons = [f"- {LABELS.get(n, n)}: {m['status']}" + (f" ({m['reason']})" if m["reason"]
-                                                         else "")
-               for n, m in summary["runs"].items()]
+    reasons = [f"- {cmp.label(n)}: {m.status}" + (f" ({m.reason})" if m.reason else "")
+               for n, m in cmp.metrics.items()]
+    reasons += [f"- {n}: did not run ({why})" for n, why in cmp.not_started.items()]
     lines += ["", "## Runs", "", *reasons, "", "## Configuration", "", "```yaml",
               yaml.safe_dump(config, sort_keys=False).rstrip(), "```", "",
-              "Versions: " + ", ".join(f"{k} {v}" for k, v in summary["versions"].items()), ""]
+              "Versions: " + ", ".join(f"{k} {v}" for k, v in cmp.versions.items()), ""]
     return "\n".join(lines)

@@ -1,7 +1,10 @@
 """The run configuration: a YAML file validated by pydantic before anything is simulated.
 
-Every error becomes one :class:`ConfigError` line naming the dotted field and the fix.
-Relative paths in the file are relative to the file's folder.
+Every error becomes one :class:`ConfigError` naming the dotted field and the fix, controller
+parameters included: ``controller.c1`` and ``compare.params.idcsmc.Kp`` are validated by the
+controller's own ``Params`` model as part of the config.  Relative paths in the file are
+relative to the file's folder.  :mod:`udetask.spec` turns a validated config into a resolved
+run specification (robot loaded, vectors at their lengths, assumptions checked).
 """
 
 from __future__ import annotations
@@ -10,18 +13,21 @@ import difflib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
 )
 
-from udetask.errors import ConfigError
+from udetask.controllers.base import ControllerParams
+from udetask.controllers.registry import get_controller
+from udetask.errors import ConfigError, ControllerError
+from udetask.sim.settings import SimulationSettings
 
 Expr = str | float
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -123,32 +129,11 @@ class PlantConfig(_Strict):
 
 
 class ControllerConfig(BaseModel):
-    """``name`` picks the controller; every other key is one of its parameters."""
+    """``name`` picks the controller; every other key is one of its parameters, validated by
+    that controller's ``Params`` model (see :meth:`Config.params_for`)."""
 
     model_config = ConfigDict(extra="allow")
     name: str = "ude"
-
-
-class SimulationConfig(_Strict):
-    """Fixed-step RK4 settings."""
-
-    duration: PositiveFloat = 20.0
-    dt: PositiveFloat = 1e-3
-    log_interval: PositiveFloat = 0.01
-    on_violation: Literal["stop", "continue"] = "stop"
-    singular_threshold: PositiveFloat = 1e-4
-    max_velocity: PositiveFloat = 1e3
-    max_torque: PositiveFloat = 1e7
-
-    @model_validator(mode="after")
-    def _grid(self) -> SimulationConfig:
-        ratio = self.log_interval / self.dt
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise ValueError(f"simulation.log_interval ({self.log_interval:g}) must be a whole "
-                             f"multiple of simulation.dt ({self.dt:g})")
-        if self.dt > self.duration:
-            raise ValueError("simulation.dt is longer than simulation.duration")
-        return self
 
 
 class MetricsConfig(_Strict):
@@ -177,7 +162,7 @@ class Config(_Strict):
     initial: InitialConfig
     plant: PlantConfig = PlantConfig()
     controller: ControllerConfig = ControllerConfig()
-    simulation: SimulationConfig = SimulationConfig()
+    simulation: SimulationSettings = SimulationSettings()
     metrics: MetricsConfig = MetricsConfig()
     compare: CompareConfig = CompareConfig()
     seed: int = 0
@@ -190,8 +175,45 @@ class Config(_Strict):
         return v
 
     # set by load_config, not part of the file
-    base_dir: Path = Field(default=Path("."), exclude=True)
-    source: str = Field(default="", exclude=True)
+    _base_dir: Path = PrivateAttr(default=Path("."))
+    _params: dict[str, ControllerParams] = PrivateAttr(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _controller_params(self) -> Config:
+        """Every controller named anywhere, with its parameters, validated by its own model:
+        errors name ``controller.X`` or ``compare.params.NAME.X``."""
+        params: dict[str, ControllerParams] = {}
+        main = self.controller.name
+        params[main] = _validate_params(main, dict(self.controller.model_extra or {}),
+                                        "controller", "controller.name")
+        for name, values in self.compare.params.items():
+            field = f"compare.params.{name}"
+            if name == main and values:
+                raise ControllerError(field, f"{name!r} is also controller.name: give its "
+                                      "parameters once, under controller")
+            if name != main:
+                if not isinstance(values, dict):
+                    raise ConfigError(field, "must be a mapping of parameter names to values")
+                params[name] = _validate_params(name, values, field, field)
+        for i, name in enumerate(self.compare.controllers):
+            if name not in params:
+                params[name] = _validate_params(name, {}, f"compare.params.{name}",
+                                                f"compare.controllers[{i}]")
+        self._params = params
+        return self
+
+    def params_for(self, name: str) -> ControllerParams:
+        """The validated parameters of controller ``name``: the ``controller`` section when
+        it names it, else ``compare.params[name]``, else its defaults (Table II)."""
+        if name not in self._params:
+            self._params[name] = _validate_params(name, {}, f"compare.params.{name}",
+                                                  "--controller")
+        return self._params[name]
+
+    @property
+    def base_dir(self) -> Path:
+        """The folder relative paths in the file are relative to."""
+        return self._base_dir
 
     def resolve(self, path: str) -> Path:
         """A path from the file, relative to the file's folder."""
@@ -201,11 +223,23 @@ class Config(_Strict):
     def dump(self) -> dict[str, Any]:
         """The fully resolved config as plain data (for ``config.yaml`` in a results folder):
         every default filled in and every path absolute, so it runs from any folder."""
-        data = self.model_dump(mode="json", exclude={"base_dir", "source"})
+        data = self.model_dump(mode="json")
         robot = data["robot"]
         if robot.get("urdf"):
             robot["urdf"] = str(self.resolve(robot["urdf"]).resolve())
         robot["package_dirs"] = [str(self.resolve(d).resolve()) for d in robot["package_dirs"]]
+        return data
+
+    def dump_for(self, controller: str) -> dict[str, Any]:
+        """:meth:`dump` with the ``controller`` section set to ``controller`` and every one
+        of its parameters (defaults filled in): the config that reruns exactly this run."""
+        data = self.dump()
+        main = self.controller.name
+        if controller != main:   # the config's own controller keeps its parameters
+            data["compare"]["params"][main] = self.params_for(main).model_dump(mode="json")
+        data["controller"] = {"name": controller,
+                              **self.params_for(controller).model_dump(mode="json")}
+        data["compare"]["params"].pop(controller, None)
         return data
 
 
@@ -246,35 +280,54 @@ def _loc_name(loc: tuple[Any, ...]) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("scaled", "inertial") or "[" in str(part):
-            continue  # pydantic union tags
+        elif part in ("scaled", "inertial", "float", "int", "str", "bool") \
+                or any(c in str(part) for c in "[-"):
+            continue  # pydantic union tags (field names have neither '[' nor '-')
         else:
             out += ("." if out else "") + str(part)
     return out
 
 
-def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseModel
+def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseModel,
+                            prefix: str = "", error: type[ConfigError] = ConfigError
                             ) -> ConfigError:
-    """The first pydantic error as a one-line :class:`ConfigError` with a fix."""
-    err = exc.errors()[0]
+    """The first pydantic error as a one-line :class:`ConfigError` with a fix; ``prefix`` is
+    the dotted path of ``root`` in the config (``controller``, ``compare.params.idcsmc``)."""
+    errors = exc.errors()
+    head = tuple(errors[0].get("loc", ()))[:1]
+    # the branches of a union (a number or a list) fail together: the deepest error is the
+    # one about the value actually given (an element of the list, say)
+    err = max((e for e in errors if tuple(e.get("loc", ()))[:1] == head),
+              key=lambda e: len(e.get("loc", ())))
     loc = tuple(err.get("loc", ()))
     name = _loc_name(loc)
+    name = f"{prefix}.{name}" if prefix and name else (prefix or name)
     kind = err.get("type", "")
     if kind == "extra_forbidden":
         owner = _model_at(root, loc[:-1])
         valid = sorted(owner.model_fields) if owner else []
         close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.5)
         hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(valid)}"
-        return ConfigError(name, f"unknown key; {hint}")
+        return error(name, f"unknown key; {hint}")
     if kind == "missing":
-        return ConfigError(name, "is required but missing; add it to the config")
+        return error(name, "is required but missing; add it to the config")
     msg = err.get("msg", "invalid value").replace("Value error, ", "")
     got = err.get("input")
     if kind in ("finite_number",):
         msg = "must be a finite number"
     if not isinstance(got, (dict, list)) and kind not in ("value_error",):
         msg = f"{msg} (got {got!r})"
-    return ConfigError(name, msg)
+    return error(name, msg)
+
+
+def _validate_params(name: str, values: dict[str, Any], prefix: str, name_field: str
+                     ) -> ControllerParams:
+    """``values`` validated by controller ``name``'s Params (errors under ``prefix``)."""
+    cls = get_controller(name, name_field)
+    try:
+        return cls.Params.model_validate(values)
+    except ValidationError as exc:
+        raise format_validation_error(exc, cls.Params, prefix, ControllerError) from None
 
 
 def set_dotted(data: dict[str, Any], assignment: str) -> None:
@@ -326,26 +379,14 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
     data = read_yaml(path)
     for item in overrides:
         set_dotted(data, item)
-    return config_from_dict(data, base_dir=Path(path).resolve().parent, source=str(path))
+    return config_from_dict(data, base_dir=Path(path).resolve().parent)
 
 
-def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."), source: str = ""
-                     ) -> Config:
-    """Validate plain data as a :class:`Config`."""
+def config_from_dict(data: dict[str, Any], base_dir: Path = Path(".")) -> Config:
+    """Validate plain data as a :class:`Config` (relative paths against ``base_dir``)."""
     try:
         cfg = Config.model_validate(data)
     except ValidationError as exc:
         raise format_validation_error(exc, Config) from None
-    cfg.base_dir = base_dir
-    cfg.source = source
+    cfg._base_dir = Path(base_dir)
     return cfg
-
-
-def as_vector(value: Any, n: int, field: str, what: str) -> np.ndarray:
-    """``value`` as n floats: one number stands for all n; otherwise exactly n are needed."""
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.size == 1:
-        return np.full(n, float(arr[0]))
-    if arr.shape != (n,):
-        raise ConfigError(field, f"needs 1 or {n} values ({what}), got {arr.size}")
-    return arr

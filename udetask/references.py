@@ -66,11 +66,17 @@ def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
     return expr
 
 
+#: Rows of a tabulated reference sample (``ReferenceSample.row``, what compiled kernels take):
+#: y_d, ẏ_d, ÿ_d, then F_i1 (``lower``) and F_i2 (``upper``) with their two derivatives.
+YD, YD_DOT, YD_DDOT, LOWER, LOWER_DOT, LOWER_DDOT, UPPER, UPPER_DOT, UPPER_DDOT = range(9)
+ROWS = 9
+
+
 class ReferenceSample:
     """Desired output and constraint functions at one time, each an array of length m.
 
     The constraint is ``-lower <= y <= upper`` (the paper's -F_i1 <= y_i <= F_i2).  ``row`` is
-    the (9, m) array of all nine in the order of :data:`FIELDS` (what compiled kernels take).
+    the (9, m) array of all nine, indexed by the row constants :data:`YD` ... :data:`UPPER_DDOT`.
     """
 
     __slots__ = ("row",)
@@ -80,15 +86,15 @@ class ReferenceSample:
     def __init__(self, row: np.ndarray) -> None:
         self.row = row
 
-    yd = property(lambda self: self.row[0], doc="y_d")
-    yd_dot = property(lambda self: self.row[1], doc="ẏ_d")
-    yd_ddot = property(lambda self: self.row[2], doc="ÿ_d")
-    lower = property(lambda self: self.row[3], doc="F_i1")
-    lower_dot = property(lambda self: self.row[4], doc="Ḟ_i1")
-    lower_ddot = property(lambda self: self.row[5], doc="F̈_i1")
-    upper = property(lambda self: self.row[6], doc="F_i2")
-    upper_dot = property(lambda self: self.row[7], doc="Ḟ_i2")
-    upper_ddot = property(lambda self: self.row[8], doc="F̈_i2")
+    yd = property(lambda self: self.row[YD], doc="y_d")
+    yd_dot = property(lambda self: self.row[YD_DOT], doc="ẏ_d")
+    yd_ddot = property(lambda self: self.row[YD_DDOT], doc="ÿ_d")
+    lower = property(lambda self: self.row[LOWER], doc="F_i1")
+    lower_dot = property(lambda self: self.row[LOWER_DOT], doc="Ḟ_i1")
+    lower_ddot = property(lambda self: self.row[LOWER_DDOT], doc="F̈_i1")
+    upper = property(lambda self: self.row[UPPER], doc="F_i2")
+    upper_dot = property(lambda self: self.row[UPPER_DOT], doc="Ḟ_i2")
+    upper_ddot = property(lambda self: self.row[UPPER_DDOT], doc="F̈_i2")
 
 
 class ReferenceTable(NamedTuple):
@@ -111,6 +117,7 @@ class TimeFunctions:
 
     def __init__(self, texts: Sequence[str | float], field: str, orders: int = 3) -> None:
         self.texts = list(texts)
+        self.field = field
         self.exprs = [parse_time_expression(x, f"{field}[{i}]") for i, x in enumerate(texts)]
         self.orders = orders
         self.count = len(self.exprs)
@@ -123,6 +130,10 @@ class TimeFunctions:
         # flattened order: derivative-major, then expression
         flat = [rows[i][k] for k in range(orders) for i in range(self.count)]
         self._fn = sp.lambdify(T, flat, modules="numpy")
+
+    def __reduce__(self) -> tuple:
+        """Pickled as its texts (the compiled function is rebuilt from them)."""
+        return (TimeFunctions, (self.texts, self.field, self.orders))
 
     def evaluate(self, times: np.ndarray) -> np.ndarray:
         """Values and derivatives at ``times``: shape (len(times), orders, count)."""
@@ -145,9 +156,14 @@ class Reference:
                 raise ConfigError(f"{field}.{name}", f"has {len(seq)} entries but "
                                   f"{field}.desired has {m}; give one per task axis")
         self.m = m
+        self._args = (list(desired), list(lower), list(upper), field)
         self._desired = TimeFunctions(desired, f"{field}.desired")
         self._lower = TimeFunctions(lower, f"{field}.lower")
         self._upper = TimeFunctions(upper, f"{field}.upper")
+
+    def __reduce__(self) -> tuple:
+        """Pickled as its expression texts."""
+        return (Reference, self._args)
 
     def table(self, times: np.ndarray) -> ReferenceTable:
         """Every quantity at every time in ``times`` in one vectorised evaluation."""
@@ -174,7 +190,7 @@ class Reference:
             k, _, i = np.argwhere(~np.isfinite(tab))[0]
             raise ConfigError(field, f"an expression of axis {axis_names[i]} (or a derivative) "
                               f"is not finite at t={times[k]:.4g}")
-        yd, lower, upper = tab[:, 0], tab[:, 3], tab[:, 6]
+        yd, lower, upper = tab[:, YD], tab[:, LOWER], tab[:, UPPER]
         checks = (
             (lower > 0, "lower", "constraint function F_i1 must be positive (Assumption 2)"),
             (upper > 0, "upper", "constraint function F_i2 must be positive (Assumption 2)"),

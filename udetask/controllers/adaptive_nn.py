@@ -7,7 +7,7 @@ quotes only
 
     τ_x = -M̄_x (K2 z2 + L⁻¹ Ŵᵀ φ(Z) + D̂ - α̇ + θ1 + P2 θ2 + z2 ‖θ2‖² ‖M̄_x⁻¹‖⁴ λ1 Δ̂_τ + φ_b)
 
-Reconstruction (``../shared/design/paper-notes.md``):
+Reconstruction (``docs/reconstruction.md`` gives the reasons):
 
 * model ẋ2 = M̄_x⁻¹ τ_x + f(Z) with a constant nominal task inertia M̄_x; τ = Jᵀ τ_x
   (plus the null-space posture term for n > m);
@@ -36,16 +36,28 @@ from pydantic import Field
 
 from udetask.controllers.base import (
     BarrierBroken,
+    Block,
     Controller,
     ControllerParams,
     ControlOutput,
-    ControlSetup,
     Gain,
-    register,
 )
-from udetask.kernels import joint_torque, mtv, mv, saturate
-from udetask.references import ReferenceSample
-from udetask.robot import TaskTerms
+from udetask.controllers.registry import register
+from udetask.linalg import mtv, mv
+from udetask.plant.saturation import saturate
+from udetask.references import (
+    LOWER,
+    LOWER_DDOT,
+    LOWER_DOT,
+    UPPER,
+    UPPER_DDOT,
+    UPPER_DOT,
+    YD,
+    YD_DDOT,
+    YD_DOT,
+    ReferenceSample,
+)
+from udetask.robot.task_space import TaskTerms, joint_torque
 
 
 class AdaptiveNNParams(ControllerParams):
@@ -73,21 +85,41 @@ class AdaptiveNNParams(ControllerParams):
     nn_width: float = Field(1.0, gt=0, description="Gaussian width b on the scaled inputs")
 
 
+def _weights(ctrl: AdaptiveNNController) -> int:
+    return ctrl.nodes * ctrl.m
+
+
 @register
-class AdaptiveNNController(Controller):
+class AdaptiveNNController(Controller[AdaptiveNNParams]):
     """Adaptive RBF-NN backstepping with BLF and auxiliary system (reconstruction of [41])."""
 
     name = "adaptive_nn"
+    label = "Adaptive NN [41]"
+    color = "tab:blue"
     Params = AdaptiveNNParams
     # the BLF bounds z1 = x1 - x_d - θ1, not the output itself: the law stays defined (and
     # the run may go on) after the output leaves its box, but not once |z1| reaches k
     needs_feasible_output = False
+    state_blocks = (
+        Block("theta1", doc="θ1, auxiliary saturation state"),
+        Block("theta2", doc="θ2, auxiliary saturation state"),
+        Block("D_hat_nn", doc="D̂, adaptive disturbance bound"),
+        Block("W", _weights, doc="Ŵ, RBF weights (nodes x m, row-major)"),
+        Block("Delta_hat", 1, doc="Δ̂_τ"),
+    )
+    signal_blocks = (
+        Block("theta1"), Block("theta2"),
+        Block("nn_output", doc="L⁻¹ Ŵᵀ φ(Z)"),
+        Block("D_hat_nn"),
+        Block("task_force", doc="τ_x"),
+        Block("weight_norm", 1, doc="‖Ŵ‖ (Frobenius)"),
+    )
 
-    def __init__(self, setup: ControlSetup, params: AdaptiveNNParams | None = None) -> None:
+    def __init__(self, setup, params: AdaptiveNNParams | None = None) -> None:
         super().__init__(setup, params)
-        p: AdaptiveNNParams = self.params  # type: ignore[assignment]
+        p = self.params
         m = self.m
-        self.K1, self.K2, self.P1, self.P2, L, self.Mx_bar = self.positive_gains(
+        self.K1, self.K2, self.P1, self.P2, L, self.Mx_bar = self.per_axis(
             "K1", "K2", "P1", "P2", "L", "Mx_bar")
         self.L_inv = 1.0 / L
         self.Mx_bar_inv = 1.0 / self.Mx_bar
@@ -100,56 +132,44 @@ class AdaptiveNNController(Controller):
                                            np.full(m, 1.0 / p.nn_velocity_range)])
         self.inv_width2 = 1.0 / p.nn_width**2
 
-    def state_size(self) -> int:
-        """θ1, θ2, D̂ (m each), Ŵ (nodes x m), Δ̂_τ (1)."""
-        return 3 * self.m + self.nodes * self.m + 1
-
-    def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
-        """θ(0) = 0 and every adaptive state zero."""
-        return np.zeros(self.state_size())
-
-    def signal_names(self) -> dict[str, int]:
-        """Logged internals."""
-        m = self.m
-        return {"theta1": m, "theta2": m, "nn_output": m, "D_hat_nn": m, "task_force": m,
-                "weight_norm": 1}
-
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """τ_x of the quoted law and the adaptation and auxiliary dynamics."""
-        p: AdaptiveNNParams = self.params  # type: ignore[assignment]
+        p = self.params
         tau, zdot, sig, broken = adaptive_nn_law(
-            terms.x, terms.x_dot, terms.J, terms.force_map, ref.row, state, self.centers,
-            self.input_scale, self.inv_width2, self.K1, self.K2, self.P1, self.P2, self.L_inv,
-            self.Mx_bar, self.Mx_bar_inv, self.inv_norm4, p.Gamma1, p.Gamma2, p.delta1,
-            p.delta2, p.lambda_tau, p.lambda1, p.lambda2, p.beta, self.setup.torque_limit,
-            self.posture_for_kernel(terms))
+            terms.x, terms.x_dot, terms.J, terms.force_map, ref.row, state,
+            self.state_layout.offsets, self.signal_layout.offsets, self.signal_layout.size,
+            self.centers, self.input_scale, self.inv_width2, self.K1, self.K2, self.P1, self.P2,
+            self.L_inv, self.Mx_bar, self.Mx_bar_inv, self.inv_norm4, p.Gamma1, p.Gamma2,
+            p.delta1, p.delta2, p.lambda_tau, p.lambda1, p.lambda2, p.beta,
+            self.setup.torque_limit, self.posture_for_kernel(terms))
         if broken >= 0:
-            z1 = terms.x - ref.yd - state[:self.m]
+            z1 = terms.x - ref.yd - state[self.state_layout.slice("theta1")]
             raise BarrierBroken(f"adaptive_nn: BLF error z1_{broken + 1} = {z1[broken]:.4g} "
                                 f"reached its bound at t={t:.4g}")
-        signals = None
-        if want_signals:
-            signals = {"theta1": sig[0].copy(), "theta2": sig[1].copy(),
-                       "nn_output": sig[2].copy(), "D_hat_nn": sig[3].copy(),
-                       "task_force": sig[4].copy(), "weight_norm": sig[5, :1].copy()}
-        return ControlOutput(tau, zdot, signals)
+        return ControlOutput(tau, zdot, self.signal_layout.split(sig) if want_signals else None)
 
 
 @njit(cache=True)
-def adaptive_nn_law(x1, x2, J, force_map, ref, state, centers, input_scale, inv_width2, K1, K2,
-                    P1, P2, L_inv, Mx_bar, Mx_bar_inv, inv_norm4, Gamma1, Gamma2, delta1,
-                    delta2, lambda_tau, lambda1, lambda2, beta, limit, posture):
-    """The reconstructed adaptive NN law: τ, ż, signals and the index of a broken barrier
-    (-1 when |z1| < k on every axis)."""
+def adaptive_nn_law(x1, x2, J, force_map, ref, state, so, go, n_signals, centers, input_scale,
+                    inv_width2, K1, K2, P1, P2, L_inv, Mx_bar, Mx_bar_inv, inv_norm4, Gamma1,
+                    Gamma2, delta1, delta2, lambda_tau, lambda1, lambda2, beta, limit, posture):
+    """The reconstructed adaptive NN law: τ, ż, the flat signal vector and the index of a
+    broken barrier (-1 when |z1| < k on every axis).
+
+    ``so`` and ``go`` are the starts of the state blocks (θ1, θ2, D̂, Ŵ, Δ̂_τ) and the signal
+    blocks (θ1, θ2, NN output, D̂, τ_x, ‖Ŵ‖) of :class:`AdaptiveNNController`.
+    """
     m = x1.shape[0]
     N = centers.shape[0]
-    th1, th2, D_hat = state[:m], state[m: 2 * m], state[2 * m: 3 * m]
-    W = state[3 * m: 3 * m + N * m].reshape(N, m)
-    Delta_hat = state[-1]
-    yd, yd_dot, yd_ddot = ref[0], ref[1], ref[2]
+    th1 = state[so[0]: so[0] + m]
+    th2 = state[so[1]: so[1] + m]
+    D_hat = state[so[2]: so[2] + m]
+    W = state[so[3]: so[3] + N * m].reshape(N, m)
+    Delta_hat = state[so[4]]
+    yd, yd_dot, yd_ddot = ref[YD], ref[YD_DOT], ref[YD_DDOT]
     zdot = np.zeros_like(state)
-    sig = np.zeros((6, m))
+    sig = np.zeros(n_signals)
 
     z1 = x1 - yd - th1
     k = np.empty(m)
@@ -157,11 +177,11 @@ def adaptive_nn_law(x1, x2, J, force_map, ref, state, centers, input_scale, inv_
     k_ddot = np.empty(m)
     for i in range(m):
         if z1[i] >= 0:          # above: k_b = F_i2 - x_di
-            k[i], k_dot[i], k_ddot[i] = ref[6, i] - yd[i], ref[7, i] - yd_dot[i], \
-                ref[8, i] - yd_ddot[i]
+            k[i], k_dot[i], k_ddot[i] = ref[UPPER, i] - yd[i], ref[UPPER_DOT, i] - yd_dot[i], \
+                ref[UPPER_DDOT, i] - yd_ddot[i]
         else:                   # below: k_a = F_i1 + x_di
-            k[i], k_dot[i], k_ddot[i] = ref[3, i] + yd[i], ref[4, i] + yd_dot[i], \
-                ref[5, i] + yd_ddot[i]
+            k[i], k_dot[i], k_ddot[i] = ref[LOWER, i] + yd[i], ref[LOWER_DOT, i] + yd_dot[i], \
+                ref[LOWER_DDOT, i] + yd_ddot[i]
         if abs(z1[i]) >= k[i]:
             return np.zeros(J.shape[1]), zdot, sig, i
     r = k_dot / k
@@ -192,18 +212,19 @@ def adaptive_nn_law(x1, x2, J, force_map, ref, state, centers, input_scale, inv_
     applied = saturate(tau, limit)
     deficit = mv(force_map, applied - tau)                   # Δτ_x
 
-    zdot[:m] = th1_dot
-    zdot[m: 2 * m] = -P2 * th2 - th1 + Mx_bar_inv * deficit
-    zdot[2 * m: 3 * m] = Gamma2 * (z2 - delta2 * D_hat)
+    zdot[so[0]: so[0] + m] = th1_dot
+    zdot[so[1]: so[1] + m] = -P2 * th2 - th1 + Mx_bar_inv * deficit
+    zdot[so[2]: so[2] + m] = Gamma2 * (z2 - delta2 * D_hat)
     Lz2 = L_inv * z2
     for j in range(N):
         for c in range(m):
-            zdot[3 * m + j * m + c] = Gamma1 * (phi[j] * Lz2[c] - delta1 * W[j, c])
-    zdot[-1] = lambda_tau * (lambda1 * np.sum(z2 * z2) * th2_sq * inv_norm4 - lambda2 * Delta_hat)
-    sig[0] = th1
-    sig[1] = th2
-    sig[2] = nn
-    sig[3] = D_hat
-    sig[4] = force
-    sig[5, 0] = np.sqrt(np.sum(W * W))
+            zdot[so[3] + j * m + c] = Gamma1 * (phi[j] * Lz2[c] - delta1 * W[j, c])
+    zdot[so[4]] = lambda_tau * (lambda1 * np.sum(z2 * z2) * th2_sq * inv_norm4
+                                - lambda2 * Delta_hat)
+    sig[go[0]: go[0] + m] = th1
+    sig[go[1]: go[1] + m] = th2
+    sig[go[2]: go[2] + m] = nn
+    sig[go[3]: go[3] + m] = D_hat
+    sig[go[4]: go[4] + m] = force
+    sig[go[5]] = np.sqrt(np.sum(W * W))
     return tau, zdot, sig, -1

@@ -1,47 +1,44 @@
-"""What every controller gives the simulation, and the registry that finds one by name.
+"""The controller contract: what every controller declares and gives the simulation.
 
-A controller is a plugin: a :class:`Controller` subclass with a pydantic ``Params`` model (its
-defaults are the paper's Table II), registered under a name.  Third-party packages add one
-through the ``udetask.controllers`` entry-point group::
+A controller is a :class:`Controller` subclass that declares
 
-    [project.entry-points."udetask.controllers"]
-    my_ctrl = "my_package.module:MyController"
+* ``name`` (its registry key), ``label`` and ``color`` (tables and figures);
+* ``Params``, a pydantic :class:`ControllerParams` model whose defaults are the paper's
+  Table II: the config validates a controller's parameters with it, field by field;
+* ``state_blocks`` and ``signal_blocks``: named blocks of its internal state z and of the
+  signals it logs, each with a width (a number, ``"m"`` task axes, ``"n"`` joints, or a
+  function of the controller).  The state size, the default initial state (zeros), the
+  logged column names and the offsets its compiled kernel uses all follow from them;
+* :meth:`Controller.compute`: the commanded torque and ż for one state.
+
+The simulation integrates z with the arm's (q, q̇) and, at log samples, asks for the signals;
+a signal that was not declared is a :class:`~udetask.errors.ContractError`, not dropped.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
-from typing import Any, ClassVar, NamedTuple
+from functools import cached_property
+from typing import Annotated, Any, ClassVar, Generic, NamedTuple, TypeVar, cast
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
-from udetask.config import as_vector
-from udetask.errors import ConfigError, ControllerError
 from udetask.references import ReferenceSample
-from udetask.robot import TaskTerms
+from udetask.robot.task_space import NO_POSTURE, TaskTerms
+from udetask.vectors import as_vector
 
-#: a gain given as one number for every task axis or as one number per axis
-Gain = float | list[float]
+#: a positive gain given as one number for every task axis or as one number per axis
+Gain = Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=0)]],
+                                                 Field(min_length=1)]
 
 
 class ControllerParams(BaseModel):
-    """Base of every controller's parameters: unknown keys are errors."""
+    """Base of every controller's parameters: unknown keys are errors, values are frozen."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-@dataclass(frozen=True)
-class ControlSetup:
-    """What a controller knows of the loop besides its parameters."""
-
-    n_joints: int
-    n_task: int
-    torque_limit: np.ndarray          # U_m of eq. (2), (n,)
-    posture: PostureTask | None = None
 
 
 @dataclass(frozen=True)
@@ -51,11 +48,26 @@ class PostureTask:
     stiffness: float
     damping: float
     reference: np.ndarray  # (n,) joint angles
-    angles: Any            # callable q -> joint angles (n,)
+    angles: Callable[[np.ndarray], np.ndarray]  # q -> joint angles (n,)
 
     def torque(self, terms: TaskTerms) -> np.ndarray:
         """τ0 at the state of ``terms``."""
         return -self.stiffness * (self.angles(terms.q) - self.reference) - self.damping * terms.v
+
+
+@dataclass(frozen=True)
+class ControlSetup:
+    """What a controller knows of the loop besides its parameters.
+
+    ``field`` is where its parameters live in the config (``controller`` or
+    ``compare.params.NAME``), so an error names the right place.
+    """
+
+    n_joints: int
+    n_task: int
+    torque_limit: np.ndarray          # U_m of eq. (2), (n,)
+    posture: PostureTask | None = None
+    field: str = "controller"
 
 
 class BarrierBroken(Exception):
@@ -68,7 +80,7 @@ class BarrierBroken(Exception):
 class ControlOutput(NamedTuple):
     """A controller's answer for one state: commanded torque and internal-state derivative.
 
-    ``signals`` holds named internal quantities worth logging; it is filled only when asked for.
+    ``signals`` maps declared signal names to values; it is filled only when asked for.
     """
 
     torque: np.ndarray
@@ -76,59 +88,118 @@ class ControlOutput(NamedTuple):
     signals: dict[str, np.ndarray] | None = None
 
 
-def per_axis(value: float | Sequence[float], m: int, field: str) -> np.ndarray:
-    """A gain given as one number for every axis, or as one number per axis."""
-    try:
-        return as_vector(value, m, field, "one per task axis")
-    except ConfigError as exc:
-        raise ControllerError(exc.field, str(exc).split(": ", 1)[-1]) from None
+Width = int | str | Callable[[Any], int]
 
 
-class Controller(ABC):
-    """A task-space tracking controller with an internal state z.
+@dataclass(frozen=True)
+class Block:
+    """A named block of a controller's state or signals; ``width`` is a number, ``"m"`` (one
+    per task axis), ``"n"`` (one per joint) or a function of the controller."""
 
-    The simulation integrates z together with the arm's (q, q̇): at every RK4 stage it calls
-    :meth:`compute` and applies the saturated torque U(τ) to the plant.
-    """
+    name: str
+    width: Width = "m"
+    doc: str = ""
+
+
+class Layout:
+    """Resolved blocks: each name's start and width in one flat vector."""
+
+    def __init__(self, blocks: Sequence[tuple[str, int]]) -> None:
+        names = [b for b, _ in blocks]
+        if len(set(names)) != len(names):
+            raise ValueError(f"block names repeat: {names}")
+        self.widths = {name: int(w) for name, w in blocks}
+        self.starts: dict[str, int] = {}
+        offset = 0
+        for name, w in blocks:
+            self.starts[name] = offset
+            offset += int(w)
+        self.size = offset
+        #: the starts as an array, in declaration order (what compiled kernels take)
+        self.offsets = np.array([self.starts[n] for n in names], dtype=np.int64)
+
+    @property
+    def names(self) -> list[str]:
+        """Block names in declaration order."""
+        return list(self.widths)
+
+    def slice(self, name: str) -> slice:
+        """Where block ``name`` lives in the flat vector."""
+        start = self.starts[name]
+        return slice(start, start + self.widths[name])
+
+    def split(self, vector: np.ndarray) -> dict[str, np.ndarray]:
+        """The flat ``vector`` as {name: view} (blocks of width 0 left out)."""
+        return {n: vector[self.slice(n)] for n, w in self.widths.items() if w > 0}
+
+
+P = TypeVar("P", bound=ControllerParams)
+
+
+class Controller(ABC, Generic[P]):
+    """A task-space tracking controller with an internal state z (module docstring)."""
 
     name: ClassVar[str] = ""
+    label: ClassVar[str] = ""
+    color: ClassVar[str] = ""
     Params: ClassVar[type[ControllerParams]] = ControllerParams
+    state_blocks: ClassVar[tuple[Block, ...]] = ()
+    signal_blocks: ClassVar[tuple[Block, ...]] = ()
     #: True when the control law is undefined outside the constraint box (a barrier or NSDF):
     #: the run must stop at a violation whatever ``simulation.on_violation`` says.
     needs_feasible_output: ClassVar[bool] = False
 
-    def __init__(self, setup: ControlSetup, params: ControllerParams | None = None) -> None:
+    def __init__(self, setup: ControlSetup, params: P | None = None) -> None:
         self.setup = setup
-        self.params = params if params is not None else self.Params()
+        self.params: P = params if params is not None else cast(P, self.Params())
         self.m = setup.n_task
         self.n = setup.n_joints
 
-    @abstractmethod
+    # ------------------------------------------------------------------ layouts
+    def _resolve(self, blocks: Sequence[Block]) -> Layout:
+        out = []
+        for b in blocks:
+            w = b.width
+            width = self.m if w == "m" else self.n if w == "n" else w(self) if callable(w) else w
+            if not isinstance(width, (int, np.integer)) or width < 0:
+                raise TypeError(f"{type(self).__name__}: block {b.name!r} has width {w!r}")
+            out.append((b.name, int(width)))
+        return Layout(out)
+
+    @cached_property
+    def state_layout(self) -> Layout:
+        """The declared state blocks, resolved for this arm."""
+        return self._resolve(self.state_blocks)
+
+    @cached_property
+    def signal_layout(self) -> Layout:
+        """The declared signal blocks, resolved for this arm."""
+        return self._resolve(self.signal_blocks)
+
     def state_size(self) -> int:
         """Length of the internal state z."""
+        return self.state_layout.size
 
-    @abstractmethod
+    def signal_names(self) -> dict[str, int]:
+        """Names and widths of the signals :meth:`compute` logs (width-0 blocks left out)."""
+        return {k: w for k, w in self.signal_layout.widths.items() if w > 0}
+
     def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
-        """z(0), given the terms and the reference at t = 0."""
+        """z(0), given the terms and the reference at t = 0 (default: zeros)."""
+        return np.zeros(self.state_size())
 
     @abstractmethod
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
         """Commanded torque τ and ż at time t."""
 
-    def signal_names(self) -> dict[str, int]:
-        """Names and widths of the signals :meth:`compute` logs."""
-        return {}
-
-    def positive_gains(self, *names: str) -> tuple[np.ndarray, ...]:
-        """The parameters ``names`` as per-axis arrays (length m), each checked positive."""
-        out = []
-        for name in names:
-            arr = per_axis(getattr(self.params, name), self.m, f"controller.{name}")
-            if np.any(arr <= 0):
-                raise ControllerError(f"controller.{name}", "must be positive")
-            out.append(arr)
-        return tuple(out)
+    # ------------------------------------------------------------------ helpers
+    def per_axis(self, *names: str) -> tuple[np.ndarray, ...]:
+        """The gains ``names`` as arrays of length m (one number stands for every axis);
+        a wrong length names ``<setup.field>.<name>``."""
+        return tuple(as_vector(getattr(self.params, name), self.m,
+                               f"{self.setup.field}.{name}", "one per task axis")
+                     for name in names)
 
     def posture_torque(self, terms: TaskTerms) -> np.ndarray | None:
         """The null-space posture τ0, for arms with more joints than task axes."""
@@ -139,52 +210,4 @@ class Controller(ABC):
     def posture_for_kernel(self, terms: TaskTerms) -> np.ndarray:
         """τ0 for a compiled kernel: an empty array stands for "no posture term"."""
         posture = self.posture_torque(terms)
-        return _NO_POSTURE if posture is None else posture
-
-
-_NO_POSTURE = np.zeros(0)
-
-
-_REGISTRY: dict[str, type[Controller]] = {}
-
-
-def register(cls: type[Controller]) -> type[Controller]:
-    """Class decorator: make ``cls`` available under ``cls.name``."""
-    if not cls.name:
-        raise TypeError(f"{cls.__name__} needs a non-empty `name`")
-    _REGISTRY[cls.name] = cls
-    return cls
-
-
-def _load_entry_points() -> None:
-    for ep in metadata.entry_points(group="udetask.controllers"):
-        if ep.name in _REGISTRY:
-            continue
-        try:
-            cls = ep.load()
-        except Exception as exc:  # a broken third-party plugin must not break the others
-            raise ControllerError("controller.name", f"plugin {ep.name!r} ({ep.value}) failed "
-                                  f"to load: {exc}") from None
-        _REGISTRY.setdefault(ep.name, cls)
-
-
-def available_controllers() -> list[str]:
-    """Names of every registered controller, built-in and from entry points."""
-    _load_entry_points()
-    return sorted(_REGISTRY)
-
-
-def get_controller(name: str) -> type[Controller]:
-    """The controller class registered as ``name``."""
-    if name not in _REGISTRY:
-        _load_entry_points()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        import difflib
-
-        names = available_controllers()
-        close = difflib.get_close_matches(name, names, n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise ControllerError("controller.name", f"unknown controller {name!r}; {hint}"
-                              f"available: {', '.join(names)}") from None
+        return NO_POSTURE if posture is None else posture

@@ -22,17 +22,11 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from udetask.controllers.base import (
-    Controller,
-    ControllerParams,
-    ControlOutput,
-    ControlSetup,
-    Gain,
-    register,
-)
-from udetask.kernels import joint_torque, mtv, mv
-from udetask.references import ReferenceSample
-from udetask.robot import TaskTerms
+from udetask.controllers.base import Block, Controller, ControllerParams, ControlOutput, Gain
+from udetask.controllers.registry import register
+from udetask.linalg import mtv, mv
+from udetask.references import YD, YD_DDOT, YD_DOT, ReferenceSample
+from udetask.robot.task_space import TaskTerms, joint_torque
 
 
 class IDCSMCParams(ControllerParams):
@@ -47,30 +41,21 @@ class IDCSMCParams(ControllerParams):
 
 
 @register
-class IDCSMCController(Controller):
+class IDCSMCController(Controller[IDCSMCParams]):
     """Inverse dynamics + continuous sliding-mode disturbance estimate (reconstruction of [42])."""
 
     name = "idcsmc"
+    label = "IDCSMC [42]"
+    color = "tab:green"
     Params = IDCSMCParams
     needs_feasible_output = False
+    state_blocks = (Block("d_hat", "n", doc="d̂, joint-space disturbance estimate"),)
+    signal_blocks = (Block("d_hat", "n"), Block("sliding_surface", doc="s"))
 
-    def __init__(self, setup: ControlSetup, params: IDCSMCParams | None = None) -> None:
+    def __init__(self, setup, params: IDCSMCParams | None = None) -> None:
         super().__init__(setup, params)
-        p: IDCSMCParams = self.params  # type: ignore[assignment]
-        self.Kp, self.Kd, self.Ks = self.positive_gains("Kp", "Kd", "Ks")
-        self.inv_eps = 1.0 / p.epsilon
-
-    def state_size(self) -> int:
-        """d̂, one per joint."""
-        return self.n
-
-    def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
-        """d̂(0) = 0."""
-        return np.zeros(self.n)
-
-    def signal_names(self) -> dict[str, int]:
-        """Logged internals."""
-        return {"d_hat": self.n, "sliding_surface": self.m}
+        self.Kp, self.Kd, self.Ks = self.per_axis("Kp", "Kd", "Ks")
+        self.inv_eps = 1.0 / self.params.epsilon
 
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
@@ -87,7 +72,8 @@ class IDCSMCController(Controller):
 def idcsmc_law(x, x_dot, J, J_dot_v, Lam, force_map, Cv, g, ref, d_hat, Kp, Kd, Ks, k1,
                inv_eps, posture):
     """τ = Jᵀ Λ (ÿ_d - J̇q̇ + K_s s) + C0 q̇ + G0 - d̂ (+ Nᵀ τ0) and d̂̇ = -k1 Jᵀ Λ tanh(s/ε)."""
-    s = Kd * (ref[1] - x_dot) + Kp * (ref[0] - x)
+    s = Kd * (ref[YD_DOT] - x_dot) + Kp * (ref[YD] - x)
     # Jᵀ Λ is M0 J⁻¹ when J is square
-    tau = joint_torque(J, force_map, mv(Lam, ref[2] - J_dot_v + Ks * s), posture) + Cv + g - d_hat
+    tau = joint_torque(J, force_map, mv(Lam, ref[YD_DDOT] - J_dot_v + Ks * s), posture) + Cv \
+        + g - d_hat
     return tau, -k1 * mtv(J, mv(Lam, np.tanh(s * inv_eps))), s

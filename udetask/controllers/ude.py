@@ -18,7 +18,7 @@ without acceleration through the task momentum p = M_x x2:
 
     D̂ = (p - ξ) / T,   ξ̇ = Ṁ_x x2 - C_x x2 - G_x + F + D̂,   ξ(0) = p(0),
 
-so that dD̂/dt = (D_x - D̂)/T exactly (``../shared/design/paper-notes.md``).  For n > m joints
+so that dD̂/dt = (D_x - D̂)/T exactly (``docs/reconstruction.md`` derives it).  For n > m joints
 M_x, C_x x2, G_x are the operational-space terms of :mod:`udetask.robot`, τ = Jᵀ F + Nᵀ τ0.
 
 UDE input (``ude_input``).  ``applied`` (default) feeds the UDE F = J^{+T} U(τ), the applied
@@ -40,18 +40,24 @@ import numpy as np
 from numba import njit
 from pydantic import Field
 
-from udetask.controllers.base import (
-    Controller,
-    ControllerParams,
-    ControlOutput,
-    ControlSetup,
-    Gain,
-    register,
+from udetask.controllers.base import Block, Controller, ControllerParams, ControlOutput, Gain
+from udetask.controllers.nsdf import nsdf_scalar
+from udetask.controllers.registry import register
+from udetask.linalg import mv
+from udetask.plant.saturation import saturate
+from udetask.references import (
+    LOWER,
+    LOWER_DDOT,
+    LOWER_DOT,
+    UPPER,
+    UPPER_DDOT,
+    UPPER_DOT,
+    YD,
+    YD_DDOT,
+    YD_DOT,
+    ReferenceSample,
 )
-from udetask.kernels import joint_torque, mv, saturate
-from udetask.nsdf import nsdf_scalar
-from udetask.references import ReferenceSample
-from udetask.robot import TaskTerms
+from udetask.robot.task_space import TaskTerms, joint_torque
 
 
 class UDEParams(ControllerParams):
@@ -69,39 +75,50 @@ class UDEParams(ControllerParams):
         "consistent", description="sign of μ2, μ_d2: ∂ζ/∂t (consistent) or as printed (paper)")
 
 
+def _filter_width(ctrl: UDEController) -> int:
+    return ctrl.m if ctrl.params.ude_input == "commanded" else 0
+
+
 @register
-class UDEController(Controller):
+class UDEController(Controller[UDEParams]):
     """UDE + NSDF + auxiliary-system backstepping controller (the paper's proposal)."""
 
     name = "ude"
+    label = "Proposed (UDE)"
+    color = "tab:red"
     Params = UDEParams
     needs_feasible_output = True
+    state_blocks = (
+        Block("eta1", doc="η1, auxiliary state of step 1, eq. (21)"),
+        Block("eta2", doc="η2, auxiliary state of step 2, eq. (36)"),
+        Block("xi", doc="ξ, the UDE filter state: D̂ = (Λẋ - ξ)/T"),
+        Block("deficit_filter", _filter_width,
+              doc="G_f * (J^{+T}Δu) of eq. (36), literal variant only"),
+    )
+    signal_blocks = (
+        Block("D_hat", doc="UDE estimate D̂_x of the lumped disturbance, eq. (30)"),
+        Block("eta1"), Block("eta2"),
+        Block("alpha1", doc="virtual control, eq. (20)"),
+        Block("alpha1_dot"),
+        Block("zeta", doc="NSDF ζ of the output, eq. (7)"),
+        Block("e1", doc="ζ - ζ_d"),
+        Block("task_force", doc="J^{+T}τ of eq. (34)"),
+    )
 
-    def __init__(self, setup: ControlSetup, params: UDEParams | None = None) -> None:
+    def __init__(self, setup, params: UDEParams | None = None) -> None:
         super().__init__(setup, params)
-        p: UDEParams = self.params  # type: ignore[assignment]
-        self.c1, self.c2, self.T = self.positive_gains("c1", "c2", "T")
+        p = self.params
+        self.c1, self.c2, self.T = self.per_axis("c1", "c2", "T")
         self.inv_T = 1.0 / self.T
-        self.K = p.K
         self.robust = 1.0 / (2.0 * p.r1 * p.r1)
         self.sign = 1.0 if p.mu2_sign == "consistent" else -1.0
         self.literal = p.ude_input == "commanded"
 
-    def state_size(self) -> int:
-        """η1, η2, ξ (and the G_f * J^{+T}Δu filter in the literal variant), m each."""
-        return (4 if self.literal else 3) * self.m
-
     def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
         """η1 = η2 = 0 (section 4.1) and ξ = p(0), so D̂(0) = 0."""
         z = np.zeros(self.state_size())
-        z[2 * self.m: 3 * self.m] = terms.task_momentum
+        z[self.state_layout.slice("xi")] = terms.task_momentum
         return z
-
-    def signal_names(self) -> dict[str, int]:
-        """Logged internals."""
-        m = self.m
-        return {"D_hat": m, "eta1": m, "eta2": m, "alpha1": m, "alpha1_dot": m, "zeta": m,
-                "e1": m, "task_force": m}
 
     def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
                 want_signals: bool = False) -> ControlOutput:
@@ -109,33 +126,36 @@ class UDEController(Controller):
         tau, zdot, sig = ude_law(
             terms.x, terms.x_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
             terms.J, terms.task_coriolis, terms.task_gravity, terms.lamdot_xdot, ref.row, state,
-            self.c1, self.c2, self.K, self.inv_T, self.robust, self.sign, self.literal,
+            self.state_layout.offsets, self.signal_layout.offsets, self.signal_layout.size,
+            self.c1, self.c2, self.params.K, self.inv_T, self.robust, self.sign, self.literal,
             self.setup.torque_limit, self.posture_for_kernel(terms))
-        signals = None
-        if want_signals:
-            signals = dict(zip(_SIGNALS, sig.copy()))
-        return ControlOutput(tau, zdot, signals)
+        return ControlOutput(tau, zdot, self.signal_layout.split(sig) if want_signals else None)
 
 
-_SIGNALS = ("D_hat", "eta1", "eta2", "alpha1", "alpha1_dot", "zeta", "e1", "task_force")
 @njit(cache=True)
-def ude_law(x, x2, Lam, Lam_inv, force_map, J, mu, g_x, lamdot_xdot, ref, state,
-            c1, c2, K, inv_T, robust, s, literal, limit, posture):
-    """The proposed law for one state: returns τ, ż and the signals (rows of _SIGNALS).
+def ude_law(x, x2, Lam, Lam_inv, force_map, J, mu, g_x, lamdot_xdot, ref, state, so, go,
+            n_signals, c1, c2, K, inv_T, robust, s, literal, limit, posture):
+    """The proposed law for one state: returns τ, ż and the flat signal vector.
 
-    ``ref`` rows: y_d, ẏ_d, ÿ_d, F_i1, Ḟ_i1, F̈_i1, F_i2, Ḟ_i2, F̈_i2.  ``s`` is +1 for the
-    consistent μ2 sign, -1 for the printed one; ``literal`` selects the commanded-torque UDE.
+    ``so`` and ``go`` are the starts of the state blocks (η1, η2, ξ, deficit filter) and the
+    signal blocks (D̂, η1, η2, α1, α̇1, ζ, e1, task force) of :class:`UDEController`.  ``s``
+    is +1 for the consistent μ2 sign, -1 for the printed one; ``literal`` selects the
+    commanded-torque UDE.
     """
     m = x.shape[0]
-    eta1 = state[:m]
-    eta2 = state[m: 2 * m]
-    xi = state[2 * m: 3 * m]
-    sig = np.empty((8, m))
-    zeta, e1, mu1, alpha1, alpha1_dot = sig[5], sig[6], np.empty(m), sig[3], sig[4]
+    eta1 = state[so[0]: so[0] + m]
+    eta2 = state[so[1]: so[1] + m]
+    xi = state[so[2]: so[2] + m]
+    sig = np.empty(n_signals)
+    zeta = np.empty(m)
+    e1 = np.empty(m)
+    mu1 = np.empty(m)
+    alpha1 = np.empty(m)
+    alpha1_dot = np.empty(m)
     for i in range(m):  # Step 1 is diagonal: one axis at a time, eqs. (7)-(20)
-        yd, yd_dot, yd_ddot = ref[0, i], ref[1, i], ref[2, i]
-        lo, lo_d, lo_dd, up, up_d, up_dd = ref[3, i], ref[4, i], ref[5, i], ref[6, i], \
-            ref[7, i], ref[8, i]
+        yd, yd_dot, yd_ddot = ref[YD, i], ref[YD_DOT, i], ref[YD_DDOT, i]
+        lo, lo_d, lo_dd = ref[LOWER, i], ref[LOWER_DOT, i], ref[LOWER_DDOT, i]
+        up, up_d, up_dd = ref[UPPER, i], ref[UPPER_DOT, i], ref[UPPER_DDOT, i]
         z, z_y, z_t, z_yy, z_yt, z_tt = nsdf_scalar(K, x[i], lo, lo_d, lo_dd, up, up_d, up_dd)
         zd, zd_y, zd_t, zd_yy, zd_yt, zd_tt = nsdf_scalar(K, yd, lo, lo_d, lo_dd, up, up_d,
                                                           up_dd)
@@ -167,19 +187,23 @@ def ude_law(x, x2, Lam, Lam_inv, force_map, J, mu, g_x, lamdot_xdot, ref, state,
 
     # Step 3: auxiliary system, eqs. (21), (36), and the UDE filter state
     zdot = np.empty_like(state)
-    zdot[:m] = -c1 * eta1 + mu1 * eta2                                      # eq. (21)
+    zdot[so[0]: so[0] + m] = -c1 * eta1 + mu1 * eta2                        # eq. (21)
     eta2_dot = -c2 * eta2 - mu1 * eta1 + mv(Lam_inv, deficit)
     known = lamdot_xdot - mu - g_x                                          # Ṁ_x x2 - C_x x2 - G_x
     if literal:
-        filtered_deficit = state[3 * m:]
+        filtered_deficit = state[so[3]: so[3] + m]
         eta2_dot -= mv(Lam_inv, filtered_deficit)                              # eq. (36)
-        zdot[3 * m:] = (deficit - filtered_deficit) * inv_T
-        zdot[2 * m: 3 * m] = known + mv(force_map, tau) + D_hat
+        zdot[so[3]: so[3] + m] = (deficit - filtered_deficit) * inv_T
+        zdot[so[2]: so[2] + m] = known + mv(force_map, tau) + D_hat
     else:
-        zdot[2 * m: 3 * m] = known + mv(force_map, tau_applied) + D_hat
-    zdot[m: 2 * m] = eta2_dot
-    sig[0] = D_hat
-    sig[1] = eta1
-    sig[2] = eta2
-    sig[7] = force
+        zdot[so[2]: so[2] + m] = known + mv(force_map, tau_applied) + D_hat
+    zdot[so[1]: so[1] + m] = eta2_dot
+    sig[go[0]: go[0] + m] = D_hat
+    sig[go[1]: go[1] + m] = eta1
+    sig[go[2]: go[2] + m] = eta2
+    sig[go[3]: go[3] + m] = alpha1
+    sig[go[4]: go[4] + m] = alpha1_dot
+    sig[go[5]: go[5] + m] = zeta
+    sig[go[6]: go[6] + m] = e1
+    sig[go[7]: go[7] + m] = force
     return tau, zdot, sig

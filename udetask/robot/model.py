@@ -1,57 +1,27 @@
 """The robot: a Pinocchio model, an end-effector frame and the task axes.
 
-:meth:`Robot.evaluate` makes one set of Pinocchio calls for a state (q, q̇) and returns a
-:class:`TaskTerms` holding everything a controller or the plant reads in one integrator stage:
-M, C, G, J, J̇ of the nominal model and the task-space terms of eq. (5).
-
-Task space.  The task output is y = p[axes] - origin, where p is the end-effector frame's world
-position and ``axes`` a subset of (x, y, z).  For m task axes and n joints the terms are the
-dynamically consistent operational-space ones (Khatib):
-
-    Λ   = (J M⁻¹ Jᵀ)⁻¹                       task inertia        (M_x of eq. 5)
-    J̄ᵀ  = Λ J M⁻¹                            maps joint torque to task force (J^{+T} of eq. 5)
-    μ   = J̄ᵀ C q̇ - Λ J̇ q̇                      task Coriolis force (C_x x2 of eq. 5)
-    g_x = J̄ᵀ G                               task gravity        (G_x of eq. 5)
-
-so that Λ ẍ + μ + g_x = J̄ᵀ (τ + D) for τ = Jᵀ F + Nᵀ τ0, with Nᵀ = I - Jᵀ J̄ᵀ.  When J is
-square these are exactly eq. (5)'s J^{-T} M J^{-1}, J^{-T}(C - M J^{-1} J̇) J^{-1} ẋ and J^{-T} G.
-The UDE also needs Λ̇ ẋ, computed from Ṁ = C + Cᵀ (Pinocchio's C satisfies Property 2):
-
-    Λ̇ ẋ = -Λ (J̇ u + J M⁻¹ (J̇ᵀ p - (C + Cᵀ) u)),   p = Λ ẋ,  u = M⁻¹ Jᵀ p.
+:meth:`Robot.evaluate` makes one set of Pinocchio calls for a state (q, q̇) and fills a
+:class:`~udetask.robot.task_space.TaskTerms` with everything a controller or the plant reads in
+one integrator stage: M, C, G, J, J̇ of the nominal model and the task-space terms of eq. (5)
+(:mod:`udetask.robot.task_space`).  A robot pickles by its model (Pinocchio's serialisation),
+so a resolved run can be sent to worker processes.
 """
 
 from __future__ import annotations
 
 import contextlib
-import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
-from udetask.kernels import joint_torque, smallest_singular_value, task_terms
+from udetask.robot.catalogue import example_robot_data_dir
+from udetask.robot.task_space import TaskTerms, task_terms
+from udetask.linalg import smallest_singular_value
 
 AXES = {"x": 0, "y": 1, "z": 2}
-
-
-def example_robot_data_dir() -> Path:
-    """The ``robots`` folder of the installed example-robot-data wheel (data only, no loader)."""
-    from importlib import metadata
-
-    try:
-        dist = metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError:
-        raise RobotError("robot.name", "example-robot-data is not installed; "
-                         "pip install example-robot-data, or give robot.urdf") from None
-    for f in dist.files or []:
-        parts = Path(str(f)).parts
-        if "example-robot-data" in parts and "robots" in parts:
-            i = parts.index("robots")
-            return Path(str(dist.locate_file(Path(*parts[: i + 1]))))
-    raise RobotError("robot.name", "example-robot-data is installed but ships no robots folder")
 
 
 def find_frame(model: pin.Model, name: str) -> int:
@@ -65,94 +35,6 @@ def find_frame(model: pin.Model, name: str) -> int:
                if model.frames[i].type in order else len(order))
 
 
-@dataclass(frozen=True)
-class KnownRobot:
-    """An arm that ships with example-robot-data, by name."""
-
-    name: str
-    urdf: str                        # relative to the robots folder
-    end_effector: str
-    locked_joints: tuple[tuple[str, float], ...] = ()
-    description: str = ""
-
-
-KNOWN_ROBOTS: dict[str, KnownRobot] = {
-    r.name: r
-    for r in (
-        KnownRobot("panda", "panda_description/urdf/panda.urdf", "panda_hand_tcp",
-                   (("panda_finger_joint1", 0.0), ("panda_finger_joint2", 0.0)),
-                   "Franka Emika Panda, 7-DoF"),
-        KnownRobot("ur3", "ur_description/urdf/ur3_robot.urdf", "tool0", (),
-                   "Universal Robots UR3"),
-        KnownRobot("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0", (),
-                   "Universal Robots UR5"),
-        KnownRobot("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0", (),
-                   "Universal Robots UR10"),
-        KnownRobot("z1", "z1_description/urdf/z1.urdf", "gripperStator",
-                   (("jointGripper", 0.0),), "Unitree Z1, 6-DoF with gripper"),
-        # its jaw joint and the body it moves share the name "gripper", which Pinocchio's
-        # model reduction rejects: the jaw stays a joint, held by the null-space posture
-        KnownRobot("so100", "so_arm_description/urdf/so100.urdf", "jaw", (),
-                   "SO-ARM100, 5-DoF + jaw"),
-        KnownRobot("so101", "so_arm_description/urdf/so101.urdf", "gripper_frame_link",
-                   (("gripper", 0.0),), "SO-101, 5-DoF with gripper"),
-    )
-}
-
-
-class TaskTerms:
-    """Nominal dynamics and task-space terms at one state, shared by plant and controller.
-
-    Arrays: n = model.nv joints, m task axes.  The simulation reuses one instance for every
-    stage (:meth:`Robot.evaluate` with ``out``), so copy what must outlive the stage.
-
-    Attributes: q (nq), v = q̇ (n); M = M0, M_inv, C = C0 (Ṁ - 2C skew), Cv = C0 q̇, g = G0;
-    J (m, n) of eq. (4), J_dot, J_dot_v = J̇ q̇; x = y = x1, x_dot = x2 = J q̇;
-    task_inertia Λ = M_x, task_inertia_inv = Λ⁻¹, force_map J̄ᵀ = Λ J M⁻¹ (J^{+T} when
-    square), task_coriolis μ = C_x x2, task_gravity G_x, lamdot_xdot = Λ̇ ẋ; sigma_min (of J)
-    and damped (the damped inverse was used).
-    """
-
-    __slots__ = ("C", "Cv", "J", "J_dot", "J_dot_v", "M", "M_inv", "damped", "force_map", "g",
-                 "lamdot_xdot", "q", "sigma_min", "task_coriolis", "task_gravity",
-                 "task_inertia", "task_inertia_inv", "v", "vec", "x", "x_dot")
-
-    def __init__(self, n: int, m: int) -> None:
-        self.q = np.zeros(0)
-        self.v = np.zeros(n)
-        self.M = np.zeros((n, n))
-        self.M_inv = np.zeros((n, n))
-        self.C = np.zeros((n, n))
-        self.Cv = np.zeros(n)
-        self.g = np.zeros(n)
-        self.J = np.zeros((m, n))
-        self.J_dot = np.zeros((m, n))
-        self.x = np.zeros(m)
-        self.task_inertia = np.zeros((m, m))
-        self.task_inertia_inv = np.zeros((m, m))
-        self.force_map = np.zeros((m, n))
-        self.vec = np.zeros((5, m))
-        self.J_dot_v, self.x_dot, self.task_coriolis, self.task_gravity, self.lamdot_xdot = (
-            self.vec[0], self.vec[1], self.vec[2], self.vec[3], self.vec[4])
-        self.sigma_min = 0.0
-        self.damped = False
-
-    @property
-    def task_momentum(self) -> np.ndarray:
-        """p = Λ ẋ (the UDE's filtered quantity)."""
-        return self.task_inertia @ self.x_dot
-
-    def task_inertia_rate_times_velocity(self) -> np.ndarray:
-        """Λ̇ ẋ from Ṁ = C + Cᵀ (module docstring)."""
-        return self.lamdot_xdot
-
-    def joint_torque(self, task_force: np.ndarray, posture_torque: np.ndarray | None = None
-                     ) -> np.ndarray:
-        """τ = Jᵀ F + Nᵀ τ0 with Nᵀ = I - Jᵀ J̄ᵀ (Nᵀ τ0 leaves the task acceleration alone)."""
-        posture = np.zeros(0) if posture_torque is None else np.asarray(posture_torque, float)
-        return joint_torque(self.J, self.force_map, np.asarray(task_force, float), posture)
-
-
 class Robot:
     """A fixed-base arm: Pinocchio model and data, end-effector frame, task axes and origin."""
 
@@ -162,7 +44,6 @@ class Robot:
                  damping_threshold: float = 1e-2, damping: float = 1e-3,
                  name: str = "") -> None:
         self.model = model
-        self.data = model.createData()
         self.q_neutral = pin.neutral(model)
         self.visual_model = visual_model
         self.source = source
@@ -173,14 +54,7 @@ class Robot:
                              f"{source or model.name}; frames include {', '.join(frames[-6:])}")
         self.frame_name = end_effector
         self.frame_id = find_frame(model, end_effector)
-        # views into Pinocchio's data, updated in place by its algorithms: reading them once
-        # here saves building a numpy wrapper at every stage
-        n = model.nv
-        self._placement = self.data.oMf[self.frame_id]
-        self._position = self._placement.translation
-        self._M_upper = self.data.M.reshape(n, n)
-        self._C = self.data.C.reshape(n, n)
-        self._g = self.data.g
+        self._bind_data()
         bad = [a for a in axes if a not in AXES]
         if bad or not axes or len(set(axes)) != len(axes):
             raise RobotError("task.axes", f"{list(axes)!r} must be distinct names from x, y, z")
@@ -196,7 +70,27 @@ class Robot:
             raise RobotError("task.origin", f"needs {self.m} numbers, one per task axis")
         self.damping_threshold = float(damping_threshold)
         self.damping = float(damping)
-        self._warned_damping = False
+
+    def __getstate__(self) -> dict:
+        """Pickle the models and settings; Pinocchio's data and its views are rebuilt."""
+        state = {k: v for k, v in self.__dict__.items()
+                 if k not in ("data", "_placement", "_position", "_M_upper", "_C", "_g")}
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_data()
+
+    def _bind_data(self) -> None:
+        """Pinocchio's data and views into it, updated in place by its algorithms: reading
+        them once saves building a numpy wrapper at every stage."""
+        n = self.model.nv
+        self.data = self.model.createData()
+        self._placement = self.data.oMf[self.frame_id]
+        self._position = self._placement.translation
+        self._M_upper = self.data.M.reshape(n, n)
+        self._C = self.data.C.reshape(n, n)
+        self._g = self.data.g
 
     # --------------------------------------------------------------- construction
     @classmethod
@@ -338,8 +232,4 @@ class Robot:
                                         "definite (singular Jacobian)")
         terms.q = q
         terms.v = v
-        if terms.damped and not self._warned_damping:
-            warnings.warn(f"near a singularity (sigma_min(J) = {terms.sigma_min:.2e}): using "
-                          "the damped task-space inverse", RuntimeWarning, stacklevel=2)
-            self._warned_damping = True
         return terms

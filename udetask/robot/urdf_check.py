@@ -57,7 +57,7 @@ def _remember(digest: str) -> None:
 
 def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
     """Raise :class:`RobotError` naming the problem when ``path`` is not a usable URDF."""
-    from udetask.robot import example_robot_data_dir
+    from udetask.robot.catalogue import example_robot_data_dir
 
     if not path.is_file():
         raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a URDF, "

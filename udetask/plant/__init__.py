@@ -1,0 +1,8 @@
+"""The true arm: the paper's scaled terms or perturbed URDF inertias, saturation, τ_d."""
+
+from udetask.plant.base import Plant
+from udetask.plant.inertial import InertialPlant
+from udetask.plant.saturation import saturate
+from udetask.plant.scaled import ScaledPlant
+
+__all__ = ["InertialPlant", "Plant", "ScaledPlant", "saturate"]

@@ -1,0 +1,48 @@
+"""The integrator and stop settings of a run: one definition, used by the config and the loop."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class SimulationSettings(BaseModel):
+    """Fixed-step RK4 settings (the config's ``simulation`` section)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    duration: PositiveFloat = Field(20.0, description="simulated time, s")
+    dt: PositiveFloat = Field(1e-3, description="RK4 step, s")
+    log_interval: PositiveFloat = Field(0.01, description="time between logged samples, s "
+                                        "(a whole multiple of dt)")
+    on_violation: Literal["stop", "continue"] = Field(
+        "stop", description="what a run does when the output leaves its box (controllers "
+        "whose law needs a feasible output always stop)")
+    singular_threshold: PositiveFloat = Field(1e-4, description="smallest singular value of "
+                                              "J below which the run stops, m/rad")
+    max_velocity: PositiveFloat = Field(1e3, description="|q̇| beyond this is divergence, rad/s")
+    max_torque: PositiveFloat = Field(1e7, description="|τ commanded| beyond this is "
+                                      "divergence, N m")
+
+    @model_validator(mode="after")
+    def _grid(self) -> SimulationSettings:
+        ratio = self.log_interval / self.dt
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(f"simulation.log_interval ({self.log_interval:g}) must be a whole "
+                             f"multiple of simulation.dt ({self.dt:g})")
+        if self.dt > self.duration:
+            raise ValueError("simulation.dt is longer than simulation.duration")
+        return self
+
+    @property
+    def steps(self) -> int:
+        """Number of RK4 steps."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def log_stride(self) -> int:
+        """Steps between two log samples."""
+        return max(1, int(round(self.log_interval / self.dt)))

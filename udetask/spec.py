@@ -1,0 +1,195 @@
+"""From a validated :class:`~udetask.config.Config` to a resolved run specification.
+
+:func:`resolve` is the one place where a run is checked: the robot and frame exist; vector
+lengths match the joints and task axes; the controller's gains have one value or one per axis;
+Assumptions 2-3 hold on the whole time grid (F_i1, F_i2 > 0, -F_i1 < y_d < F_i2); the initial
+output is strictly inside the box; J is not singular at the start (Assumption 1).  Each failure
+is one :class:`ConfigError` naming the field.  A :class:`RunSpec` holds typed, checked parts;
+:meth:`RunSpec.simulation` builds the loop from them with no further validation, and a spec
+pickles, so ``compare`` resolves once in the parent and sends specs to its workers.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from udetask.config import Config
+from udetask.controllers.base import Controller, ControlSetup, PostureTask
+from udetask.controllers.registry import get_controller
+from udetask.errors import ConfigError, InfeasibleStartError, RobotError
+from udetask.plant.base import Plant
+from udetask.plant.inertial import InertialPlant
+from udetask.plant.scaled import ScaledPlant
+from udetask.references import Reference, TimeFunctions
+from udetask.results.result import SimResult
+from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
+from udetask.robot.model import Robot
+from udetask.sim.loop import Simulation
+from udetask.sim.settings import SimulationSettings
+from udetask.vectors import as_vector
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs, resolved and checked."""
+
+    robot: Robot
+    plant: Plant
+    controller: Controller
+    reference: Reference
+    q0: np.ndarray
+    v0: np.ndarray
+    settings: SimulationSettings
+    max_error_after: float
+    config: dict[str, Any]      # the fully resolved config, for config.yaml
+
+    @property
+    def controller_name(self) -> str:
+        """The registry name of the controller."""
+        return self.controller.name
+
+    def simulation(self) -> Simulation:
+        """The closed loop of this specification."""
+        return Simulation(self.robot, self.plant, self.controller, self.reference, self.q0,
+                          self.v0, self.settings, self.max_error_after)
+
+    def run(self, progress: Any = None) -> SimResult:
+        """Simulate and return the result."""
+        return self.simulation().run(progress)
+
+
+def load_robot(cfg: Config, *, load_visuals: bool = True) -> Robot:
+    """The robot of ``cfg.robot`` with the task of ``cfg.task``."""
+    rc = cfg.robot
+    locked = dict(rc.locked_joints)
+    frame = rc.end_effector
+    if rc.name is not None:
+        known = KNOWN_ROBOTS.get(rc.name)
+        if known is None:
+            close = difflib.get_close_matches(rc.name, list(KNOWN_ROBOTS), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise RobotError("robot.name", f"unknown robot {rc.name!r}; {hint}known: "
+                             f"{', '.join(KNOWN_ROBOTS)} (or give robot.urdf)")
+        urdf = example_robot_data_dir() / known.urdf
+        locked = {**dict(known.locked_joints), **locked}
+        frame = frame or known.end_effector
+        name = known.name
+    else:
+        urdf = cfg.resolve(rc.urdf or "")
+        name = urdf.stem
+        from udetask.robot.urdf_check import check_urdf
+
+        check_urdf(urdf, [cfg.resolve(d) for d in rc.package_dirs])
+    if frame is None:
+        raise RobotError("robot.end_effector", "is required with robot.urdf; name the frame "
+                         "whose position is the task output")
+    return Robot.from_urdf(urdf, frame, cfg.task.axes, cfg.task.origin,
+                           package_dirs=[cfg.resolve(d) for d in rc.package_dirs],
+                           locked_joints=locked, load_visuals=load_visuals, name=name,
+                           damping_threshold=rc.damping_threshold, damping=rc.damping)
+
+
+def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
+    """U_m of eq. (2): the config's, else the URDF's effort limits."""
+    n = robot.n
+    if cfg.plant.torque_limit is not None:
+        return as_vector(cfg.plant.torque_limit, n, "plant.torque_limit", "one per joint")
+    limit = np.asarray(robot.model.effortLimit, float).copy()
+    if limit.shape != (n,) or np.any(~np.isfinite(limit)) or np.any(limit <= 0):
+        raise ConfigError("plant.torque_limit", f"the URDF gives no usable effort limits "
+                          f"({limit.tolist()}); set plant.torque_limit")
+    return limit
+
+
+def _plant(cfg: Config, robot: Robot, limit: np.ndarray, grid: np.ndarray) -> Plant:
+    n = robot.n
+    disturbance = None
+    if cfg.plant.disturbance is not None:
+        if len(cfg.plant.disturbance) != n:
+            raise ConfigError("plant.disturbance", f"has {len(cfg.plant.disturbance)} entries "
+                              f"but the arm has {n} joints; give one per joint")
+        disturbance = TimeFunctions(cfg.plant.disturbance, "plant.disturbance", orders=1)
+        d = disturbance.evaluate(grid)
+        if not np.all(np.isfinite(d)):
+            k, _, j = np.argwhere(~np.isfinite(d))[0]
+            raise ConfigError(f"plant.disturbance[{j}]", f"is not finite at t={grid[k]:.4g}")
+    unc = cfg.plant.uncertainty
+    if unc.type == "scaled":
+        return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance)
+    scale = unc.mass_scale
+    bodies = robot.model.njoints - 1
+    if isinstance(scale, list) and len(scale) != bodies:
+        raise ConfigError("plant.uncertainty.mass_scale", f"needs 1 or {bodies} values (one "
+                          "per moving body)")
+    if unc.com_shift is not None and len(unc.com_shift) != 3:
+        raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
+    return InertialPlant(robot.model, limit, scale, unc.com_shift, unc.mass_spread, cfg.seed,
+                         disturbance)
+
+
+def _initial_state(cfg: Config, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    n, m = robot.n, robot.m
+    ini = cfg.initial
+    if ini.q is not None:
+        q0 = robot.configuration(as_vector(ini.q, n, "initial.q", "one per joint"))
+    else:
+        target = as_vector(ini.position, m, "initial.position", "one per task axis")
+        seed_angles = np.zeros(n) if ini.seed is None else as_vector(ini.seed, n, "initial.seed",
+                                                                   "one per joint")
+        q0 = robot.inverse_kinematics(target, robot.configuration(seed_angles))
+    v0 = np.zeros(n) if ini.velocity is None else as_vector(ini.velocity, n, "initial.velocity",
+                                                          "one per joint")
+    return q0, v0
+
+
+def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.ndarray
+                ) -> Controller:
+    n, m = robot.n, robot.m
+    posture = None
+    if n > m:
+        pc = cfg.task.posture
+        ref_q = robot.joint_angles(q0) if pc.q is None else as_vector(pc.q, n, "task.posture.q",
+                                                                     "one per joint")
+        posture = PostureTask(pc.stiffness, pc.damping, ref_q, robot.joint_angles)
+    field = "controller" if name == cfg.controller.name else f"compare.params.{name}"
+    setup = ControlSetup(n, m, limit, posture, field)
+    return get_controller(name)(setup, cfg.params_for(name))
+
+
+def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False
+            ) -> RunSpec:
+    """Check everything for one run of ``controller`` (default ``cfg.controller.name``)."""
+    robot = load_robot(cfg, load_visuals=load_visuals)
+    m = robot.m
+    ref_cfg = cfg.reference
+    if len(ref_cfg.desired) != m:
+        raise ConfigError("reference.desired", f"has {len(ref_cfg.desired)} entries but "
+                          f"task.axes has {m}; give one per task axis")
+    reference = Reference(ref_cfg.desired, ref_cfg.lower, ref_cfg.upper)
+    settings = cfg.simulation
+    grid = np.arange(2 * settings.steps + 1) * (0.5 * settings.dt)
+    limit = _torque_limit(cfg, robot)
+    plant = _plant(cfg, robot, limit, grid)
+    q0, v0 = _initial_state(cfg, robot)
+    reference.check_assumptions(grid, robot.axis_names)
+    sigma = robot.min_singular_value(q0)
+    if sigma < max(settings.singular_threshold, 1e-6) * 10:
+        raise InfeasibleStartError("initial", f"the start is at a singular configuration "
+                                   f"(sigma_min(J) = {sigma:.2e}); choose another initial.q "
+                                   "or initial.seed (Assumption 1)")
+    y0 = robot.task_position(q0)
+    r0 = reference.at(0.0)
+    for i in range(m):
+        if not (-r0.lower[i] < y0[i] < r0.upper[i]):
+            raise InfeasibleStartError(
+                f"initial.position[{i}]" if cfg.initial.position is not None else "initial.q",
+                f"the initial output y_{i + 1} ({robot.axis_names[i]}) = {y0[i]:.4g} is outside "
+                f"its constraint box [{-r0.lower[i]:.4g}, {r0.upper[i]:.4g}] at t=0")
+    name = controller or cfg.controller.name
+    ctrl = _controller(cfg, name, robot, limit, q0)
+    return RunSpec(robot, plant, ctrl, reference, q0, v0, settings,
+                   cfg.metrics.max_error_after, cfg.dump_for(name))

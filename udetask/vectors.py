@@ -1,0 +1,22 @@
+"""Config values that stand for vectors: one number for every element, or one per element."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from udetask.errors import ConfigError
+
+
+def as_vector(value: Any, n: int, field: str, what: str) -> np.ndarray:
+    """``value`` as n floats: one number stands for all n; otherwise exactly n are needed.
+
+    Raises :class:`ConfigError` naming ``field`` (``what`` says what one element is).
+    """
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        return np.full(n, float(arr.reshape(-1)[0]))
+    if arr.shape != (n,):
+        raise ConfigError(field, f"needs 1 or {n} values ({what}), got {arr.size}")
+    return arr
