@@ -159,8 +159,14 @@ def test_existing_output_folder_is_not_overwritten(tmp_path):
 
 
 def test_debug_shows_the_traceback(tmp_path):
+    from udetask.errors import ConfigError
+
+    quiet = CliRunner().invoke(main, ["validate", str(tmp_path / "nope.yaml")])
+    assert quiet.exit_code == 2 and isinstance(quiet.exception, SystemExit)
     res = CliRunner().invoke(main, ["validate", str(tmp_path / "nope.yaml"), "--debug"])
-    assert res.exit_code != 0 and res.exception is not None
+    # with --debug the error itself propagates (its traceback is shown), not a SystemExit
+    assert isinstance(res.exception, ConfigError), res.exception
+    assert "nope.yaml" in str(res.exception)
 
 
 def test_valid_configs_validate():

@@ -78,13 +78,9 @@ def test_animated_box_equals_the_constraint_functions(scene):
     times = frames / info["fps"]
     rng = np.random.default_rng(0)
     for k in rng.choice(len(times), 8, replace=False):
-        t = times[k]
-        # independent evaluation of the config's expressions F_i1, F_i2 at t
-        F11, F12 = 0.21 - 0.03 * np.sin(np.pi * t), 0.21 + 0.03 * np.cos(np.pi * t)
-        F21 = 0.21 - 0.03 * np.cos(np.pi * t + np.pi / 2)
-        F22 = 0.21 + 0.03 * np.cos(np.pi * t + np.pi / 2)
-        # the log is at 0.01 s; frames take the next sample: compare at that sample's time
-        ts = np.ceil(t / 0.01 - 1e-9) * 0.01
+        # the log is at 0.01 s; frames take the next sample: compare at that sample's time,
+        # evaluating the config's expressions F_i1, F_i2 independently
+        ts = np.ceil(times[k] / 0.01 - 1e-9) * 0.01
         F11, F12 = 0.21 - 0.03 * np.sin(np.pi * ts), 0.21 + 0.03 * np.cos(np.pi * ts)
         F21 = 0.21 - 0.03 * np.cos(np.pi * ts + np.pi / 2)
         F22 = 0.21 + 0.03 * np.cos(np.pi * ts + np.pi / 2)

@@ -327,7 +327,9 @@ def _validate_params(name: str, values: dict[str, Any], prefix: str, name_field:
     try:
         return cls.Params.model_validate(values)
     except ValidationError as exc:
-        raise format_validation_error(exc, cls.Params, prefix, ControllerError) from None
+        err = format_validation_error(exc, cls.Params, prefix, ControllerError)
+        detail = err.detail.replace("unknown key;", f"not a parameter of {name!r};", 1)
+        raise ControllerError(err.field, detail) from None
 
 
 def set_dotted(data: dict[str, Any], assignment: str) -> None:

@@ -44,7 +44,6 @@ from udetask.controllers.base import (
 )
 from udetask.controllers.registry import register
 from udetask.linalg import mtv, mv
-from udetask.plant.saturation import saturate
 from udetask.references import (
     LOWER,
     LOWER_DDOT,
@@ -58,6 +57,7 @@ from udetask.references import (
     ReferenceSample,
 )
 from udetask.robot.task_space import TaskTerms, joint_torque
+from udetask.saturation import saturate
 
 
 class AdaptiveNNParams(ControllerParams):

@@ -2,7 +2,6 @@
 
 from udetask.plant.base import Plant
 from udetask.plant.inertial import InertialPlant
-from udetask.plant.saturation import saturate
 from udetask.plant.scaled import ScaledPlant
 
-__all__ = ["InertialPlant", "Plant", "ScaledPlant", "saturate"]
+__all__ = ["InertialPlant", "Plant", "ScaledPlant"]

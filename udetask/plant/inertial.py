@@ -9,9 +9,9 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.plant.base import Plant
-from udetask.plant.saturation import saturate
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
+from udetask.saturation import saturate
 
 
 class InertialPlant(Plant):

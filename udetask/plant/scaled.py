@@ -9,9 +9,9 @@ from numba import njit
 
 from udetask.linalg import mv
 from udetask.plant.base import Plant
-from udetask.plant.saturation import saturate
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
+from udetask.saturation import saturate
 
 
 class ScaledPlant(Plant):

@@ -17,9 +17,9 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
+from udetask.linalg import smallest_singular_value
 from udetask.robot.catalogue import example_robot_data_dir
 from udetask.robot.task_space import TaskTerms, task_terms
-from udetask.linalg import smallest_singular_value
 
 AXES = {"x": 0, "y": 1, "z": 2}
 

@@ -25,7 +25,6 @@ from numba import njit
 
 from udetask.linalg import mtv, mv, smallest_singular_value, spd_inverse
 
-
 #: an empty posture array: "no null-space posture term" for the kernels
 NO_POSTURE = np.zeros(0)
 

@@ -1,0 +1,67 @@
+"""The config schema: controller parameters validated where they are written, with their true
+field path; one definition of the simulation settings; the resolved dump reruns the run."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import CONFIGS, load
+
+from udetask.config import config_from_dict, load_config, read_yaml, set_dotted
+from udetask.controllers import IDCSMCParams, UDEParams
+from udetask.errors import ConfigError
+from udetask.sim import SimulationSettings
+
+
+@pytest.mark.parametrize("override, field", [
+    ("compare.params.idcsmc.Kp=-3", "compare.params.idcsmc.Kp"),
+    ("compare.params.idcsmc.Kpp=3", "compare.params.idcsmc.Kpp"),
+    ("compare.params.idcsmcx.Kp=3", "compare.params.idcsmcx"),
+    ("compare.params.adaptive_nn.K1=[1, -1]", "compare.params.adaptive_nn.K1[1]"),
+    ("controller.c1=-1", "controller.c1"),
+    ("controller.c11=1", "controller.c11"),
+    ("controller.name=nope", "controller.name"),
+    ("compare.controllers=[ude, nope]", "compare.controllers[1]"),
+    ("compare.params.ude.c1=3", "compare.params.ude"),
+])
+def test_parameter_errors_name_their_true_field(override, field):
+    with pytest.raises(ConfigError) as info:
+        load("twolink.yaml", override)
+    assert info.value.field == field, str(info.value)
+    assert "constrained" not in str(info.value)
+
+
+def test_parameters_are_typed_once_validated():
+    cfg = load("twolink.yaml", "compare.params.idcsmc.Kp=[100, 50]", "controller.c1=45")
+    ude, idcsmc = cfg.params_for("ude"), cfg.params_for("idcsmc")
+    assert isinstance(ude, UDEParams) and ude.c1 == 45
+    assert isinstance(idcsmc, IDCSMCParams) and idcsmc.Kp == [100, 50] and idcsmc.Kd == 20
+
+
+def test_one_definition_of_the_simulation_settings():
+    cfg = load("twolink.yaml", "simulation.dt=5e-4")
+    assert isinstance(cfg.simulation, SimulationSettings)
+    assert cfg.simulation.steps == 40000 and cfg.simulation.log_stride == 20
+    with pytest.raises(ConfigError, match="whole multiple"):
+        load("twolink.yaml", "simulation.log_interval=0.0015")
+
+
+def test_the_resolved_dump_reruns_the_same_run():
+    cfg = load("twolink.yaml", "controller.c1=45", "compare.params.idcsmc.Kp=70")
+    for name in ("ude", "idcsmc"):
+        again = config_from_dict(cfg.dump_for(name), base_dir=cfg.base_dir)
+        assert again.controller.name == name
+        for other in ("ude", "idcsmc", "adaptive_nn"):
+            assert again.params_for(other) == cfg.params_for(other), (name, other)
+
+
+def test_internal_fields_cannot_be_set_from_a_file():
+    data = read_yaml(CONFIGS / "twolink.yaml")
+    set_dotted(data, "base_dir=/etc")
+    with pytest.raises(ConfigError, match="base_dir: unknown key"):
+        config_from_dict(data)
+
+
+def test_relative_paths_are_relative_to_the_file():
+    cfg = load_config(CONFIGS / "twolink.yaml")
+    assert cfg.resolve(cfg.robot.urdf).resolve() == (CONFIGS.parent / "robots" /
+                                                    "twolink.urdf").resolve()

@@ -1,0 +1,68 @@
+"""Results as data: metrics from the series, files round trips, missing values."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import load
+
+from udetask.errors import ResultsError
+from udetask.results import RunMetrics, load_run, numbers, write_run
+from udetask.spec import resolve
+
+
+@pytest.fixture(scope="module")
+def result():
+    return resolve(load("twolink.yaml", "simulation.duration=2.5")).run()
+
+
+def test_metrics_follow_from_the_series(result):
+    m = result.metrics()
+    e = result.series["y"] - result.series["yd"]
+    np.testing.assert_allclose(m.rms_error, np.sqrt(np.mean(e**2, axis=0)), rtol=1e-15)
+    late = result.time > 2.0
+    np.testing.assert_allclose(m.max_error, np.abs(e[late]).max(axis=0), rtol=1e-15)
+    assert m.samples == len(result.time) == 251
+
+
+def test_a_results_folder_round_trips(tmp_path, result):
+    written = write_run(tmp_path / "r", result, {"note": "x"}, extra={"versions": {"a": "1"}})
+    back = load_run(tmp_path / "r")
+    assert set(back.series) == set(result.series)
+    for k, v in result.series.items():
+        np.testing.assert_allclose(back.series[k], v, rtol=1e-9, atol=1e-12, err_msg=k)
+    again = back.metrics()
+    assert again.status == written.status and again.samples == written.samples
+    np.testing.assert_allclose(again.tau_commanded_max, written.tau_commanded_max, rtol=1e-15)
+    np.testing.assert_allclose(again.rms_error, written.rms_error, rtol=1e-8)
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["versions"] == {"a": "1"}
+
+
+def test_metrics_json_round_trips_missing_values():
+    m = resolve(load("twolink.yaml", "simulation.duration=0.5")).run().metrics()
+    assert all(math.isnan(x) for x in m.max_error)          # the run ends before t = 2 s
+    data = m.to_json()
+    assert data["max_error"] == [None, None]
+    json.dumps(data, allow_nan=False)
+    back = RunMetrics.from_json(data)
+    assert all(math.isnan(x) for x in back.max_error) and back.rms_error == m.rms_error
+    assert numbers(back.max_error) == "-, -"
+
+
+def test_a_truncated_folder_is_a_results_error(tmp_path, result):
+    write_run(tmp_path / "r", result, {})
+    (tmp_path / "r" / "metrics.json").write_text("{\"status\": ")
+    with pytest.raises(ResultsError, match=r"metrics\.json"):
+        load_run(tmp_path / "r")
+    with pytest.raises(ResultsError, match="not a results folder"):
+        load_run(tmp_path / "nothing")
+
+
+def test_plot_draws_one_run(result, tmp_path):
+    figs = result.plot(tmp_path)
+    assert len(figs) == 4
+    assert "t > 2 s" in figs["Fig. 2: tracking error"].axes[1].get_title()
+    assert (tmp_path / "fig3_inputs.png").stat().st_size > 10_000
