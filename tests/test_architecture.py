@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "udetask"
 #: lowest first; a module may import only from its own layer's unit or lower layers
 LAYERS = [
     ["errors"],
-    ["linalg", "saturation", "vectors"],
+    ["expressions", "linalg", "saturation", "vectors", "yamlsafe"],
     ["results"],                       # plain data: imports nothing of the loop
     ["references", "robot"],
     ["controllers", "plant"],

@@ -59,7 +59,7 @@ CASES = [
      "reference.desired[0]"),
     ("unknown-name", {"reference.desired": ["0.2*sin(omega*t)", "0"]}, "'omega'"),
     ("unknown-function", {"reference.lower": ["foo(t)", "0.2"]}, "'foo'"),
-    ("not-finite-on-span", {"reference.upper": ["0.24 + log(t)", "0.21"]}, "not finite"),
+    ("not-finite-on-span", {"reference.upper": ["0.24 + log(t)", "0.21"]}, "infinite there"),
     ("initial-outside-box", {"initial.position": [0.3, 0.205]}, "initial.position[0]"),
     ("desired-outside-box", {"reference.desired": ["0.3*sin(pi*t)", "0.2*cos(pi*t)"]},
      "reference.desired[0]"),
@@ -146,16 +146,50 @@ def test_bad_set_syntax():
                                      "simulation.dt"]), "--set")
 
 
-def test_existing_output_folder_is_not_overwritten(tmp_path):
+RUN = ["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=0.05", "--quiet"]
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_folder_of_the_users_files_is_never_replaced(tmp_path, force):
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    _check(CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out", str(out),
-                                     "--set", "simulation.duration=0.05"]), "--force")
-    assert (out / "keep.txt").read_text() == "mine"
-    ok = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out", str(out),
-                                   "--set", "simulation.duration=0.05", "--force", "--quiet"])
-    assert ok.exit_code == 0 and not (out / "keep.txt").exists()
+    res = CliRunner().invoke(main, [*RUN, "--out", str(out), *(["--force"] if force else [])])
+    _check(res, "--out")
+    assert (out / "keep.txt").read_text() == "mine" and sorted(p.name for p in out.iterdir()) \
+        == ["keep.txt"]
+
+
+@pytest.mark.parametrize("where", [".", "", "..", "~", "/", "a-file", "a-file/sub"])
+def test_hazardous_out_folders_are_refused_before_simulating(tmp_path, monkeypatch, where):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "mine.txt").write_text("mine")
+    (work / "a-file").write_text("not a folder")
+    monkeypatch.chdir(work)
+    res = CliRunner().invoke(main, [*RUN, "--out", where, "--force"])
+    _check(res, "--out" if where not in ("a-file/sub",) else "")
+    assert (work / "mine.txt").read_text() == "mine"
+    assert (work / "a-file").read_text() == "not a folder"
+    assert sorted(p.name for p in work.iterdir()) == ["a-file", "mine.txt"]
+
+
+def test_force_replaces_a_udetask_results_folder(tmp_path):
+    out = tmp_path / "out"
+    first = CliRunner().invoke(main, [*RUN, "--out", str(out)])
+    assert first.exit_code == 0 and (out / ".udetask-results").is_file()
+    _check(CliRunner().invoke(main, [*RUN, "--out", str(out)]), "--force")
+    again = CliRunner().invoke(main, [*RUN, "--out", str(out), "--force"])
+    assert again.exit_code == 0, again.stderr
+    assert (out / "metrics.json").is_file() and not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_a_partial_folder_of_a_killed_run_is_cleared(tmp_path):
+    stale = tmp_path / ".out.partial-999999999-abcd"
+    stale.mkdir()
+    (stale / ".udetask-results").write_text("x")
+    res = CliRunner().invoke(main, [*RUN, "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0 and not stale.exists()
 
 
 def test_debug_shows_the_traceback(tmp_path):

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from udetask.errors import ConfigError, UdetaskError
+from udetask.errors import UdetaskError
 
 if TYPE_CHECKING:
     from udetask.results.metrics import RunMetrics
@@ -201,22 +201,23 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         overrides: tuple[str, ...], debug: bool) -> None:
     """Simulate CONFIG and write metrics.json, timeseries.csv and config.yaml."""
     from udetask.config import load_config
-    from udetask.results.folders import write_run
+    from udetask.results.folders import LAST_WRITTEN, check_out, write_run
     from udetask.spec import resolve
 
     cfg = load_config(config, overrides)
     name = controller_name or cfg.controller.name
-    if out is not None and out.exists() and not force:
-        raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
-                          "or choose another --out")
+    out = check_out(out if out is not None else _default_out(config, name), force)
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
     with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
         result = spec.run(bar)
-    out = out or _default_out(config, name)
     metrics = write_run(out, result, spec.config, force=force,
                         extra={"versions": _versions(), "config_file": str(config),
                                "controller_label": result.label,
                                "controller_color": result.controller_color})
+    if LAST_WRITTEN[0] is not None and LAST_WRITTEN[0] != out:
+        click.echo(f"warning: {str(out)!r} appeared while the run went on; the results are in "
+                   f"{str(LAST_WRITTEN[0])!r}", err=True)
+        out = LAST_WRITTEN[0]
     _echo_warnings(metrics.warnings)
     if as_json:
         click.echo(json.dumps(metrics.to_json(), indent=2))

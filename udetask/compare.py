@@ -23,7 +23,7 @@ import numpy as np
 
 from udetask.config import Config
 from udetask.errors import ConfigError
-from udetask.results.folders import atomic_folder, write_run_files
+from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.plots import comparison_figures
@@ -167,10 +167,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
 
     Raises KeyboardInterrupt (nothing written) when Ctrl-C came before any run finished.
     """
-    out = Path(out)
-    if out.exists() and not force:    # fail before running anything
-        raise ConfigError("--out", f"{str(out)!r} already exists; pass --force to replace it "
-                          "or choose another --out")
+    out = check_out(out, force)       # fail before running anything
     names = names or list(cfg.compare.controllers)
     if len(set(names)) != len(names):
         raise ConfigError("--controllers", "names a controller twice")
@@ -193,6 +190,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
             if name not in results:
                 continue
             (tmp / name).mkdir()
+            (tmp / name / MARKER).write_text("written by udetask\n")
             cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config, extra)
             cmp.results[name] = results[name]
         (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))

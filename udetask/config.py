@@ -28,6 +28,7 @@ from udetask.controllers.base import ControllerParams
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError, ControllerError
 from udetask.sim.settings import SimulationSettings
+from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
 
 Expr = str | float
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -341,7 +342,9 @@ def set_dotted(data: dict[str, Any], assignment: str) -> None:
     if not parts:
         raise ConfigError("--set", f"{assignment!r} has an empty key")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = load_text(raw) if raw.strip() else ""
+    except YAMLInputError as exc:
+        raise ConfigError("--set", f"{assignment!r}: {exc}") from None
     except yaml.YAMLError:
         value = raw
     node = data
@@ -361,15 +364,17 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(str(path), "config file not found; check the path")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_bytes(path.read_bytes())
+    except YAMLInputError as exc:
+        raise ConfigError(str(path), str(exc)) from None
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot be read ({exc.strerror})") from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
         raise ConfigError(str(path), f"YAML syntax error at {where}: {exc.problem}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(str(path), f"YAML error: {exc}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(str(path), "is not a text file") from None
     if not isinstance(data, dict):
         raise ConfigError(str(path), "must be a YAML mapping with robot, task, reference, ... "
                           "sections")

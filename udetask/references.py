@@ -2,8 +2,9 @@
 
 The paper needs y_d(t) and the constraint functions F_i1(t), F_i2(t) with derivatives up to the
 second order (Assumptions 2-3, eq. 20's α̇1).  Each is written in the config as a string such as
-``0.21 - 0.03*sin(pi*t)``, parsed by sympy into an exact expression, differentiated exactly, and
-compiled once into one numpy function.  Because the integrator's step is fixed, every time at
+``0.21 - 0.03*sin(pi*t)``, read by the grammar of :mod:`udetask.expressions` (parsed, never
+evaluated) into an exact sympy expression, differentiated exactly, and compiled once into one
+numpy function.  Because the integrator's step is fixed, every time at
 which a stage is evaluated is known in advance: :meth:`Reference.table` evaluates all of them in
 one vectorised call, and the simulation then only indexes arrays.
 """
@@ -15,55 +16,18 @@ from typing import NamedTuple
 
 import numpy as np
 import sympy as sp
-from sympy.core.function import AppliedUndef
-from sympy.parsing.sympy_parser import (
-    parse_expr,
-    standard_transformations,
-)
 
 from udetask.errors import ConfigError
+from udetask.expressions import T, parse_time_expression
 
-T = sp.Symbol("t", real=True)
-
-_ALLOWED = {
-    name: getattr(sp, name)
-    for name in (
-        "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
-        "exp", "log", "sqrt", "Abs", "Min", "Max", "pi", "E", "sign", "floor", "ceiling",
-    )
-}
-_ALLOWED.update({"abs": sp.Abs, "min": sp.Min, "max": sp.Max, "e": sp.E, "t": T})
-_TRANSFORMS = standard_transformations  # no implicit products: "foo(t)" is an unknown function
-
-
-def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
-    """Parse ``text`` into a sympy expression of ``t`` alone.
-
-    Raises :class:`ConfigError` naming ``field`` when the text does not parse, uses a name other
-    than ``t`` and the functions above, or is not a real scalar.
-    """
-    if isinstance(text, bool):
-        raise ConfigError(field, f"expected an expression of t or a number, got {text!r}")
-    if isinstance(text, (int, float)):
-        if not np.isfinite(text):
-            raise ConfigError(field, f"{text!r} is not finite")
-        return sp.Float(text)
-    try:
-        expr = parse_expr(str(text), local_dict=dict(_ALLOWED), transformations=_TRANSFORMS,
-                          evaluate=True)
-    except Exception as exc:  # sympy raises many types (SyntaxError, TokenError, TypeError...)
-        raise ConfigError(field, f"cannot parse expression {text!r} ({type(exc).__name__}); "
-                          "write it in t, e.g. '0.2*sin(pi*t)'") from None
-    if not isinstance(expr, sp.Expr):
-        raise ConfigError(field, f"{text!r} is not a scalar expression of t")
-    unknown_functions = sorted({str(f.func) for f in expr.atoms(AppliedUndef)})
-    if unknown_functions:
-        raise ConfigError(field, f"unknown function {unknown_functions[0]!r} in {text!r}; "
-                          f"use one of {', '.join(sorted(k for k in _ALLOWED if k[0].islower()))}")
-    unknown = sorted(str(s) for s in expr.free_symbols if s != T)
-    if unknown:
-        raise ConfigError(field, f"unknown name {unknown[0]!r} in {text!r}; only t is defined")
-    return expr
+__all__ = [
+    "Reference",
+    "ReferenceSample",
+    "ReferenceTable",
+    "T",
+    "TimeFunctions",
+    "parse_time_expression",
+]
 
 
 #: Rows of a tabulated reference sample (``ReferenceSample.row``, what compiled kernels take):
@@ -135,14 +99,31 @@ class TimeFunctions:
         """Pickled as its texts (the compiled function is rebuilt from them)."""
         return (TimeFunctions, (self.texts, self.field, self.orders))
 
+    def check_finite(self, times: np.ndarray) -> None:
+        """Refuse, naming ``field[i]``, the time and the value, an expression that is complex,
+        non-finite or undefined (or has such a derivative) anywhere on ``times``."""
+        vals = self.evaluate(times)
+        bad = ~np.isfinite(vals)
+        if bad.any():
+            k, order, i = np.argwhere(bad)[0]
+            what = "its value" if order == 0 else f"its derivative of order {order}"
+            raise ConfigError(f"{self.field}[{i}]", f"{self.texts[i]!r}: {what} is "
+                              f"{vals[k, order, i]} at t={times[k]:.6g} (undefined, complex "
+                              "or infinite there); change the expression")
+
     def evaluate(self, times: np.ndarray) -> np.ndarray:
-        """Values and derivatives at ``times``: shape (len(times), orders, count)."""
+        """Values and derivatives at ``times``: shape (len(times), orders, count); NaN where
+        the expression is undefined or complex."""
         times = np.asarray(times, dtype=float)
         with np.errstate(all="ignore"):
             raw = self._fn(times)
-        cols = [np.broadcast_to(np.asarray(c, dtype=float), times.shape) for c in raw]
-        out = np.stack(cols, axis=-1).reshape(times.shape + (self.orders, self.count))
-        return out
+        cols = []
+        for c in raw:
+            arr = np.asarray(c)
+            if np.iscomplexobj(arr):      # a complex value is undefined for a real trajectory
+                arr = np.where(arr.imag == 0, arr.real, np.nan)
+            cols.append(np.broadcast_to(arr.astype(float), times.shape))
+        return np.stack(cols, axis=-1).reshape(times.shape + (self.orders, self.count))
 
 
 class Reference:
@@ -185,11 +166,9 @@ class Reference:
         """
         from udetask.errors import InfeasibleStartError
 
+        for functions in (self._desired, self._lower, self._upper):
+            functions.check_finite(times)
         tab = self.table(times).values
-        if not np.all(np.isfinite(tab)):
-            k, _, i = np.argwhere(~np.isfinite(tab))[0]
-            raise ConfigError(field, f"an expression of axis {axis_names[i]} (or a derivative) "
-                              f"is not finite at t={times[k]:.4g}")
         yd, lower, upper = tab[:, YD], tab[:, LOWER], tab[:, UPPER]
         checks = (
             (lower > 0, "lower", "constraint function F_i1 must be positive (Assumption 2)"),

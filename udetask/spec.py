@@ -113,10 +113,7 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray, grid: np.ndarray) -> Pl
             raise ConfigError("plant.disturbance", f"has {len(cfg.plant.disturbance)} entries "
                               f"but the arm has {n} joints; give one per joint")
         disturbance = TimeFunctions(cfg.plant.disturbance, "plant.disturbance", orders=1)
-        d = disturbance.evaluate(grid)
-        if not np.all(np.isfinite(d)):
-            k, _, j = np.argwhere(~np.isfinite(d))[0]
-            raise ConfigError(f"plant.disturbance[{j}]", f"is not finite at t={grid[k]:.4g}")
+        disturbance.check_finite(grid)
     unc = cfg.plant.uncertainty
     if unc.type == "scaled":
         return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance)
