@@ -154,3 +154,55 @@ def test_an_undeclared_signal_is_a_contract_error():
     })
     with pytest.raises(ContractError, match="surprise"):
         resolve(cfg).run()
+
+
+def _peak_traced_memory(duration: float) -> tuple[int, object]:
+    import tracemalloc
+
+    spec = resolve(load("twolink.yaml", f"simulation.duration={duration}"))
+    tracemalloc.start()
+    try:
+        res = spec.run()
+        m = res.metrics()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak, (res, m)
+
+
+@pytest.mark.slow
+def test_memory_stays_flat_with_the_duration(monkeypatch):
+    """With the log streamed to disk (forced here by a zero threshold and small blocks) a run
+    eight times longer needs no more memory: the log chunk, the reference block and the
+    metrics block bound it, whatever the duration (a 10 h run at dt = 1e-3 is 3.6 million log
+    rows on disk and the same few MB in memory)."""
+    from udetask.sim import loop, recorder
+
+    from udetask.results import result as result_module
+
+    monkeypatch.setattr(recorder, "SPOOL_BYTES", 0)
+    monkeypatch.setattr(recorder, "CHUNK_ROWS", 128)
+    monkeypatch.setattr(loop, "TABLE_BLOCK_STEPS", 512)
+    monkeypatch.setattr(result_module, "METRICS_BLOCK", 128)
+    short, _ = _peak_traced_memory(1.0)
+    long, (res, m) = _peak_traced_memory(8.0)
+    assert m.samples == 801 and m.status == "ok"
+    assert long < 1.1 * short + 1e5, (short, long)
+    # and far below what holding the whole run would take
+    whole = m.samples * (1 + sum(v.shape[1] for v in res.series.values())) * 8 \
+        + 2 * 8000 * 9 * 2 * 8
+    assert long - short < whole / 20, (short, long, whole)
+
+
+def test_a_spooled_run_gives_the_same_answer(monkeypatch):
+    from udetask.sim import recorder
+
+    base = resolve(load("twolink.yaml", "simulation.duration=1")).run()
+    monkeypatch.setattr(recorder, "SPOOL_BYTES", 0)
+    monkeypatch.setattr(recorder, "CHUNK_ROWS", 7)
+    spooled = resolve(load("twolink.yaml", "simulation.duration=1")).run()
+    for k, v in base.series.items():
+        np.testing.assert_array_equal(np.asarray(spooled.series[k]), v, err_msg=k)
+    got, want = spooled.metrics().to_json(), base.metrics().to_json()
+    got.pop("wall_time_s"), want.pop("wall_time_s")
+    assert got == want

@@ -238,14 +238,12 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
     """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating."""
     from udetask.config import load_config
-    from udetask.spec import resolve
+    from udetask.spec import resolve_many
 
     cfg = load_config(config, overrides)
     names = [cfg.controller.name, *[c for c in cfg.compare.controllers
                                     if c != cfg.controller.name]]
-    for name in names:
-        spec = resolve(cfg, name)
-    robot = spec.robot
+    robot = resolve_many(cfg, names)[0].robot
     click.echo(f"{config}: ok ({robot.name}, {robot.n} joints, {robot.m} task axes "
                f"{robot.axis_names}; controllers {', '.join(names)})")
 

@@ -28,7 +28,7 @@ from udetask.results.format import number, numbers
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.plots import comparison_figures
 from udetask.results.result import SimResult
-from udetask.spec import RunSpec, resolve
+from udetask.spec import RunSpec, resolve_many
 
 #: Table III of the paper (RMS from t = 0; MAX over t > 2 s), for the report's side-by-side.
 PAPER_TABLE_III = {
@@ -173,7 +173,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
         raise ConfigError("--controllers", "names a controller twice")
     settings = cfg.simulation.model_copy(update={"on_violation": cfg.compare.on_violation})
     cfg = cfg.model_copy(update={"simulation": settings})
-    specs = [resolve(cfg, name) for name in names]   # every run checked before any starts
+    specs = resolve_many(cfg, names)   # every run checked before any starts
     jobs = jobs or os.cpu_count() or 1
     # every run starts at once (so Ctrl-C reaches all of them), up to two per core
     results, failed = _run_all(specs, min(2 * jobs, len(specs)))

@@ -93,17 +93,21 @@ class TimeFunctions:
             rows.append(derivs)
         # flattened order: derivative-major, then expression
         flat = [rows[i][k] for k in range(orders) for i in range(self.count)]
-        self._fn = sp.lambdify(T, flat, modules="numpy")
+        # common subexpressions (sin(pi*t) and its kin) are computed once per call
+        self._fn = sp.lambdify(T, flat, modules="numpy", cse=True)
 
     def __reduce__(self) -> tuple:
         """Pickled as its texts (the compiled function is rebuilt from them)."""
         return (TimeFunctions, (self.texts, self.field, self.orders))
 
-    def check_finite(self, times: np.ndarray) -> None:
+    def check_finite(self, times: np.ndarray, vals: np.ndarray | None = None) -> None:
         """Refuse, naming ``field[i]``, the time and the value, an expression that is complex,
-        non-finite or undefined (or has such a derivative) anywhere on ``times``."""
-        vals = self.evaluate(times)
+        non-finite or undefined (or has such a derivative) anywhere on ``times`` (``vals``:
+        :meth:`evaluate`'s answer, when the caller has it)."""
+        vals = self.evaluate(times) if vals is None else vals
         bad = ~np.isfinite(vals)
+        if not bad.any():
+            return
         if bad.any():
             k, order, i = np.argwhere(bad)[0]
             what = "its value" if order == 0 else f"its derivative of order {order}"
@@ -111,19 +115,24 @@ class TimeFunctions:
                               f"{vals[k, order, i]} at t={times[k]:.6g} (undefined, complex "
                               "or infinite there); change the expression")
 
+    def fill(self, times: np.ndarray, out: np.ndarray) -> None:
+        """Write values and derivatives at the 1-D ``times`` into ``out`` of shape
+        (orders, count, len(times)) (time last: contiguous writes)."""
+        with np.errstate(all="ignore"):
+            raw = self._fn(times)
+            for j, c in enumerate(raw):
+                arr = np.asarray(c)
+                if np.iscomplexobj(arr):  # a complex value is undefined for a real trajectory
+                    arr = np.where(arr.imag == 0, arr.real, np.nan)
+                out[j // self.count, j % self.count] = arr
+
     def evaluate(self, times: np.ndarray) -> np.ndarray:
         """Values and derivatives at ``times``: shape (len(times), orders, count); NaN where
         the expression is undefined or complex."""
-        times = np.asarray(times, dtype=float)
-        with np.errstate(all="ignore"):
-            raw = self._fn(times)
-        cols = []
-        for c in raw:
-            arr = np.asarray(c)
-            if np.iscomplexobj(arr):      # a complex value is undefined for a real trajectory
-                arr = np.where(arr.imag == 0, arr.real, np.nan)
-            cols.append(np.broadcast_to(arr.astype(float), times.shape))
-        return np.stack(cols, axis=-1).reshape(times.shape + (self.orders, self.count))
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        buf = np.empty((self.orders, self.count, times.size))
+        self.fill(times, buf)
+        return np.ascontiguousarray(buf.transpose(2, 0, 1))
 
 
 class Reference:
@@ -148,11 +157,12 @@ class Reference:
 
     def table(self, times: np.ndarray) -> ReferenceTable:
         """Every quantity at every time in ``times`` in one vectorised evaluation."""
-        times = np.asarray(times, dtype=float)
-        values = np.concatenate(
-            [self._desired.evaluate(times), self._lower.evaluate(times),
-             self._upper.evaluate(times)], axis=1)
-        return ReferenceTable(times, np.ascontiguousarray(values))
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        buf = np.empty((ROWS, self.m, times.size))
+        self._desired.fill(times, buf[YD: YD_DDOT + 1])
+        self._lower.fill(times, buf[LOWER: LOWER_DDOT + 1])
+        self._upper.fill(times, buf[UPPER: UPPER_DDOT + 1])
+        return ReferenceTable(times, np.ascontiguousarray(buf.transpose(2, 0, 1)))
 
     def at(self, t: float) -> ReferenceSample:
         """The sample at one time (slow path, for tests and start-up checks)."""
@@ -166,9 +176,11 @@ class Reference:
         """
         from udetask.errors import InfeasibleStartError
 
-        for functions in (self._desired, self._lower, self._upper):
-            functions.check_finite(times)
         tab = self.table(times).values
+        for functions, rows in ((self._desired, slice(YD, YD_DDOT + 1)),
+                                (self._lower, slice(LOWER, LOWER_DDOT + 1)),
+                                (self._upper, slice(UPPER, UPPER_DDOT + 1))):
+            functions.check_finite(times, tab[:, rows])
         yd, lower, upper = tab[:, YD], tab[:, LOWER], tab[:, UPPER]
         checks = (
             (lower > 0, "lower", "constraint function F_i1 must be positive (Assumption 2)"),

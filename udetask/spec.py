@@ -105,7 +105,17 @@ def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
     return limit
 
 
-def _plant(cfg: Config, robot: Robot, limit: np.ndarray, grid: np.ndarray) -> Plant:
+GRID_BLOCK = 1 << 20
+
+
+def grid_blocks(settings: SimulationSettings):
+    """The run's half-step grid (every time a stage is evaluated) in bounded blocks."""
+    total = 2 * settings.steps + 1
+    for first in range(0, total, GRID_BLOCK):
+        yield np.arange(first, min(first + GRID_BLOCK, total)) * (0.5 * settings.dt)
+
+
+def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
     n = robot.n
     disturbance = None
     if cfg.plant.disturbance is not None:
@@ -113,7 +123,8 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray, grid: np.ndarray) -> Pl
             raise ConfigError("plant.disturbance", f"has {len(cfg.plant.disturbance)} entries "
                               f"but the arm has {n} joints; give one per joint")
         disturbance = TimeFunctions(cfg.plant.disturbance, "plant.disturbance", orders=1)
-        disturbance.check_finite(grid)
+        for grid in grid_blocks(cfg.simulation):
+            disturbance.check_finite(grid)
     unc = cfg.plant.uncertainty
     if unc.type == "scaled":
         return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance)
@@ -157,9 +168,19 @@ def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.
     return get_controller(name)(setup, cfg.params_for(name))
 
 
-def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False
-            ) -> RunSpec:
-    """Check everything for one run of ``controller`` (default ``cfg.controller.name``)."""
+@dataclass(frozen=True)
+class _Checked:
+    robot: Robot
+    reference: Reference
+    limit: np.ndarray
+    plant: Plant
+    q0: np.ndarray
+    v0: np.ndarray
+
+
+def _check(cfg: Config, load_visuals: bool) -> _Checked:
+    """Everything of a run but its controller, checked (the expensive part: the whole time
+    grid is checked for Assumptions 2-3, in bounded blocks)."""
     robot = load_robot(cfg, load_visuals=load_visuals)
     m = robot.m
     ref_cfg = cfg.reference
@@ -168,11 +189,11 @@ def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = 
                           f"task.axes has {m}; give one per task axis")
     reference = Reference(ref_cfg.desired, ref_cfg.lower, ref_cfg.upper)
     settings = cfg.simulation
-    grid = np.arange(2 * settings.steps + 1) * (0.5 * settings.dt)
     limit = _torque_limit(cfg, robot)
-    plant = _plant(cfg, robot, limit, grid)
+    plant = _plant(cfg, robot, limit)
     q0, v0 = _initial_state(cfg, robot)
-    reference.check_assumptions(grid, robot.axis_names)
+    for grid in grid_blocks(settings):
+        reference.check_assumptions(grid, robot.axis_names)
     sigma = robot.min_singular_value(q0)
     if sigma < max(settings.singular_threshold, 1e-6) * 10:
         raise InfeasibleStartError("initial", f"the start is at a singular configuration "
@@ -186,7 +207,21 @@ def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = 
                 f"initial.position[{i}]" if cfg.initial.position is not None else "initial.q",
                 f"the initial output y_{i + 1} ({robot.axis_names[i]}) = {y0[i]:.4g} is outside "
                 f"its constraint box [{-r0.lower[i]:.4g}, {r0.upper[i]:.4g}] at t=0")
-    name = controller or cfg.controller.name
-    ctrl = _controller(cfg, name, robot, limit, q0)
-    return RunSpec(robot, plant, ctrl, reference, q0, v0, settings,
-                   cfg.metrics.max_error_after, cfg.dump_for(name))
+    return _Checked(robot, reference, limit, plant, q0, v0)
+
+
+def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False
+            ) -> RunSpec:
+    """Check everything for one run of ``controller`` (default ``cfg.controller.name``)."""
+    return resolve_many(cfg, [controller or cfg.controller.name],
+                        load_visuals=load_visuals)[0]
+
+
+def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = False
+                 ) -> list[RunSpec]:
+    """One :class:`RunSpec` per controller, on exactly the same checked robot, plant,
+    reference and start (the checks are made once)."""
+    c = _check(cfg, load_visuals)
+    return [RunSpec(c.robot, c.plant, _controller(cfg, name, c.robot, c.limit, c.q0),
+                    c.reference, c.q0, c.v0, cfg.simulation, cfg.metrics.max_error_after,
+                    cfg.dump_for(name)) for name in controllers]

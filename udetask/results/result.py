@@ -24,6 +24,9 @@ import numpy as np
 
 from udetask.results.metrics import RunMetrics
 
+#: rows per block of the metrics pass
+METRICS_BLOCK = 1 << 16
+
 #: the columns every run has, in order, before the controller's signals
 CORE_COLUMNS = ("q", "dq", "y", "yd", "bound_lower", "bound_upper", "tau_cmd", "tau_applied",
                 "Dx", "sigma_min")
@@ -72,51 +75,76 @@ class SimResult:
 
     # ------------------------------------------------------------------ metrics
     def metrics(self) -> RunMetrics:
-        """Table III's RMS and MAX per axis and the constraint, saturation and UDE checks."""
-        e = self.error
+        """Table III's RMS and MAX per axis and the constraint, saturation and UDE checks.
+
+        Computed in one pass over blocks of :data:`METRICS_BLOCK` rows, so a long run's
+        metrics need no copy of its whole series.
+        """
         s = self.series
-        m = e.shape[1]
-        late = self.time > self.max_error_after
-        margin = np.minimum(s["y"] - s["bound_lower"], s["bound_upper"] - s["y"])
-        empty = e.shape[0] == 0
+        m = s["y"].shape[1]
+        n = s["tau_cmd"].shape[1]
+        rows = int(self.time.shape[0])
+        after = self.max_error_after
+        limit = self.torque_limit
+        sq = np.zeros(m)
+        mx = np.full(m, -np.inf)
+        late_rows = 0
+        violations = 0
+        min_margin = np.inf
+        cmd_peak = np.zeros(n)
+        app_peak = np.zeros(n)
+        saturated = np.zeros(n)
+        ude = "D_hat" in s
+        d_sq = np.zeros(m)
+        dx_sq = np.zeros(m)
+        for start in range(0, rows, METRICS_BLOCK):
+            blk = slice(start, min(start + METRICS_BLOCK, rows))
+            y = s["y"][blk]
+            e = y - s["yd"][blk]
+            sq += np.sum(e**2, axis=0)
+            late = self.time[blk] > after
+            late_rows += int(np.count_nonzero(late))
+            if late.any():
+                mx = np.maximum(mx, np.max(np.abs(e[late]), axis=0))
+                if ude:
+                    d_sq += np.sum((s["D_hat"][blk][late] - s["Dx"][blk][late]) ** 2, axis=0)
+                    dx_sq += np.sum(s["Dx"][blk][late] ** 2, axis=0)
+            margin = np.minimum(y - s["bound_lower"][blk], s["bound_upper"][blk] - y)
+            violations += int(np.sum(np.any(margin < 0, axis=1)))
+            min_margin = min(min_margin, float(np.min(margin)))
+            cmd = np.abs(s["tau_cmd"][blk])
+            cmd_peak = np.maximum(cmd_peak, np.max(cmd, axis=0))
+            app_peak = np.maximum(app_peak, np.max(np.abs(s["tau_applied"][blk]), axis=0))
+            saturated += np.sum(cmd >= limit, axis=0)
         nan_m = (float("nan"),) * m
 
         def vec(a: np.ndarray) -> tuple[float, ...]:
             return tuple(float(x) for x in a)
 
-        def peak(name: str, column: str, reduce: Any) -> tuple[float, ...]:
+        def peak(name: str, from_samples: np.ndarray) -> tuple[float, ...]:
             if name in self.peaks:
                 return vec(self.peaks[name])
-            if empty:
-                return (float("nan"),) * s[column].shape[1]
-            return vec(reduce(s[column]))
+            return vec(from_samples) if rows else (float("nan"),) * n
 
         d_err = d_rms = None
-        if "D_hat" in s:
-            if late.any():
-                d_err = vec(np.sqrt(np.mean((s["D_hat"][late] - s["Dx"][late]) ** 2, axis=0)))
-                d_rms = vec(np.sqrt(np.mean(s["Dx"][late] ** 2, axis=0)))
-            else:
-                d_err = d_rms = nan_m
-        limit = self.torque_limit
+        if ude:
+            d_err = vec(np.sqrt(d_sq / late_rows)) if late_rows else nan_m
+            d_rms = vec(np.sqrt(dx_sq / late_rows)) if late_rows else nan_m
         return RunMetrics(
             status=self.status,
             reason=self.reason,
             controller=self.controller,
             t_end=float(self.t_end),
-            samples=int(e.shape[0]),
-            rms_error=nan_m if empty else vec(np.sqrt(np.mean(e**2, axis=0))),
-            max_error=vec(np.max(np.abs(e[late]), axis=0)) if late.any() else nan_m,
-            max_error_after=self.max_error_after,
-            constraint_violations=int(np.sum(np.any(margin < 0, axis=1))),
-            min_constraint_margin=float("nan") if empty else float(np.min(margin)),
-            tau_commanded_max=peak("tau_commanded_max", "tau_cmd",
-                                   lambda a: np.max(np.abs(a), axis=0)),
-            tau_applied_max=peak("tau_applied_max", "tau_applied",
-                                 lambda a: np.max(np.abs(a), axis=0)),
+            samples=rows,
+            rms_error=vec(np.sqrt(sq / rows)) if rows else nan_m,
+            max_error=vec(mx) if late_rows else nan_m,
+            max_error_after=after,
+            constraint_violations=violations,
+            min_constraint_margin=min_margin if rows else float("nan"),
+            tau_commanded_max=peak("tau_commanded_max", cmd_peak),
+            tau_applied_max=peak("tau_applied_max", app_peak),
             torque_limit=vec(limit),
-            saturated_fraction=peak("saturated_fraction", "tau_cmd",
-                                    lambda a: np.mean(np.abs(a) >= limit, axis=0)),
+            saturated_fraction=peak("saturated_fraction", saturated / max(rows, 1)),
             wall_time_s=float(self.wall_time_s),
             axes=tuple(self.axis_names),
             joints=tuple(self.joint_names),
@@ -127,6 +155,21 @@ class SimResult:
             disturbance_estimate_rms_error=d_err,
             disturbance_rms=d_rms,
         )
+
+    def row_blocks(self, rows: int = 1 << 16):
+        """(header, block) pairs of ``timeseries.csv``'s table, ``rows`` rows at a time (the
+        header comes with the first block only), without a copy of the whole series."""
+        names = ["t"]
+        for k, v in self.series.items():
+            names += [f"{k}_{i + 1}" for i in range(v.shape[1])]
+        total = int(self.time.shape[0])
+        if total == 0:
+            yield names, np.zeros((0, len(names)))
+            return
+        for start in range(0, total, rows):
+            blk = slice(start, min(start + rows, total))
+            yield (names if start == 0 else None), np.hstack(
+                [self.time[blk, None], *[v[blk] for v in self.series.values()]])
 
     # ------------------------------------------------------------------ tables
     def columns(self) -> tuple[list[str], np.ndarray]:

@@ -10,7 +10,10 @@ so a resolved run can be sent to worker processes.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Mapping, Sequence
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,30 @@ from udetask.robot.catalogue import example_robot_data_dir
 from udetask.robot.task_space import TaskTerms, task_terms
 
 AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@contextlib.contextmanager
+def captured_stderr(lines: list[str]) -> Iterator[None]:
+    """Capture what C++ code (Pinocchio's URDF parser) prints on file descriptor 2 into
+    ``lines``, so the user sees udetask's one-line message instead."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):   # no real stderr (captured by a test)
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(ln for ln in tmp.read().decode("utf-8", "replace").splitlines()
+                         if ln.strip())
 
 
 def find_frame(model: pin.Model, name: str) -> int:
@@ -110,17 +137,20 @@ class Robot:
             erd = example_robot_data_dir()
         if erd is not None:
             dirs.append(str(erd.parent.parent))  # .../share, for package://example-robot-data/...
+        said: list[str] = []
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            with captured_stderr(said):
+                model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on bad URDF
-            raise RobotError("robot.urdf", f"Pinocchio cannot read {str(path)!r}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+            first = (str(exc).splitlines() or said or [type(exc).__name__])[0]
+            raise RobotError("robot.urdf", f"Pinocchio cannot read {str(path)!r}: {first}"
                              ) from None
         visual = None
         if load_visuals:
             try:
-                visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
-                                               package_dirs=dirs)
+                with captured_stderr(said):
+                    visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
+                                                   package_dirs=dirs)
             except Exception as exc:
                 raise RobotError("robot.urdf", f"cannot load the visual meshes of {str(path)!r} "
                                  f"({str(exc).splitlines()[0]}); add their folder to "

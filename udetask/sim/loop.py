@@ -8,8 +8,10 @@ Stage configurations are ``integrate(q_k, c h k_v)`` with the increments taken i
 space at q_k: for the revolute and prismatic joints of fixed-base arms (commutative groups)
 this is classical RK4.
 
-Because the step is fixed, the reference and the disturbance are tabulated once on the
-half-step grid.  The log is taken at the first stage of every ``log_interval`` step.
+Because the step is fixed, the reference and the disturbance are tabulated on the half-step
+grid, one block of :data:`TABLE_BLOCK_STEPS` steps at a time; with the recorder's chunked log
+this keeps a run's memory flat however long it is.  The log is taken at the first stage of
+every ``log_interval`` step.
 
 A run stops early, keeping everything computed so far, when the state becomes non-finite or
 explodes (``diverged``), J loses rank (``singular``), the output leaves its constraint box
@@ -42,6 +44,9 @@ from udetask.sim.stops import NON_FINITE, OUTSIDE_BOX, TOO_FAST, TOO_MUCH_TORQUE
 
 Status = Literal["ok", "diverged", "singular", "constraint_violated", "interrupted"]
 
+#: steps whose reference and disturbance are tabulated at once
+TABLE_BLOCK_STEPS = 4096
+
 _INTERRUPT = [False]   # set by request_interrupt: the loop stops at the next step
 
 
@@ -56,17 +61,21 @@ def request_interrupt(signum: int | None = None, frame: object = None) -> None:
 
 @contextlib.contextmanager
 def _interrupt_as_flag() -> Iterator[None]:
-    """During a run on the main thread, make Ctrl-C set the flag instead of raising."""
-    own = (threading.current_thread() is threading.main_thread()
-           and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
-    if own:
-        _INTERRUPT[0] = False
-        previous = signal.signal(signal.SIGINT, request_interrupt)
+    """During a run on the main thread, make Ctrl-C (SIGINT) and SIGTERM set the flag instead
+    of raising or killing: the run stops at its next step and keeps what it computed."""
+    installed = []
+    if threading.current_thread() is threading.main_thread():
+        for sig, default in ((signal.SIGINT, signal.default_int_handler),
+                             (signal.SIGTERM, signal.SIG_DFL)):
+            if signal.getsignal(sig) is default:
+                installed.append((sig, signal.signal(sig, request_interrupt)))
+        if any(sig == signal.SIGINT for sig, _ in installed):
+            _INTERRUPT[0] = False    # (a worker keeps a flag set before its run began)
     try:
         yield
     finally:
-        if own:
-            signal.signal(signal.SIGINT, previous)
+        for sig, previous in installed:
+            signal.signal(sig, previous)
 
 
 class _Stop(Exception):
@@ -94,11 +103,20 @@ class Simulation:
         opt = self.settings
         robot, model, plant, ctrl = self.robot, self.robot.model, self.plant, self.controller
         h = opt.dt
-        grid = np.arange(2 * opt.steps + 1) * (0.5 * h)
-        ref_rows = self.reference.table(grid).values
-        dist = plant.disturbance_table(grid)
+        half = 0.5 * h
         rec = Recorder(opt.steps // opt.log_stride + 2, robot, ctrl, plant, opt,
                        self.max_error_after)
+        # the reference and τ_d are tabulated on the half-step grid one block of steps at a
+        # time, so memory does not grow with the duration
+        block = TABLE_BLOCK_STEPS
+        base = -1
+
+        def tables(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            first = 2 * k
+            last = min(2 * (k + block), 2 * opt.steps)
+            grid = np.arange(first, last + 1) * half
+            return grid, self.reference.table(grid).values, plant.disturbance_table(grid)
+
         integrate = pin.integrate
         evaluate = robot.evaluate
         compute = ctrl.compute
@@ -109,6 +127,8 @@ class Simulation:
         q = self.q0.copy()
         v = self.v0.copy()
         evaluate(q, v, terms)
+        grid, ref_rows, dist = tables(0)
+        base = 0
         z = ctrl.initial_state(terms, ReferenceSample(ref_rows[0]))
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
         i0 = 0
@@ -134,8 +154,11 @@ class Simulation:
         with np.errstate(all="ignore"), _interrupt_as_flag():
             try:
                 for k in range(opt.steps + 1):
+                    if k - base >= block:
+                        grid, ref_rows, dist = tables(k)
+                        base = k
                     log = k % opt.log_stride == 0
-                    i0 = 2 * k
+                    i0 = 2 * (k - base)
                     t = grid[i0]
                     evaluate(q, v, terms)
                     ref = ReferenceSample(ref_rows[i0])

@@ -1,7 +1,19 @@
-"""The loop's recorder: log samples into preallocated columns, then hand over a
-:class:`~udetask.results.SimResult`."""
+"""The loop's recorder: log rows in chunks, then hand over a :class:`~udetask.results.SimResult`.
+
+Memory stays flat with a run's duration: rows are gathered in a buffer of
+:data:`CHUNK_ROWS` rows; a run whose whole log would exceed :data:`SPOOL_BYTES` streams the
+full chunks to an anonymous temporary file (deleted by the system when the result is
+released; ``UDETASK_SPOOL_DIR`` chooses its folder) and its result's series are read-only
+memory maps of that file.  Shorter runs keep their rows in memory.  Joint angles are unwrapped
+row by row, exactly as :func:`numpy.unwrap` would unwrap the whole column.
+"""
 
 from __future__ import annotations
+
+import math
+import os
+import tempfile
+from typing import IO
 
 import numpy as np
 
@@ -14,13 +26,17 @@ from udetask.robot.model import Robot
 from udetask.robot.task_space import TaskTerms
 from udetask.sim.settings import SimulationSettings
 
+CHUNK_ROWS = 4096
+SPOOL_BYTES = 64 << 20
+
 
 class Recorder:
     """Rows of one run (:mod:`udetask.results.result` lists the columns), the exact peaks
     the step checks update in place, and the run's warnings."""
 
     def __init__(self, samples: int, robot: Robot, controller: Controller, plant: Plant,
-                 settings: SimulationSettings, max_error_after: float) -> None:
+                 settings: SimulationSettings, max_error_after: float,
+                 chunk_rows: int | None = None, spool_bytes: int | None = None) -> None:
         n, m = robot.n, robot.m
         widths = {"q": n, "dq": n, "y": m, "yd": m, "bound_lower": m, "bound_upper": m,
                   "tau_cmd": n, "tau_applied": n, "Dx": m, "sigma_min": 1}
@@ -31,9 +47,23 @@ class Recorder:
                                 f"core columns: {', '.join(clash)}")
         widths.update(signals)
         self.signals = signals
-        self.series = {k: np.full((samples, w), np.nan) for k, w in widths.items()}
-        self.time = np.full(samples, np.nan)
-        self.rows = 0
+        self.widths = widths
+        self.slices: dict[str, slice] = {}
+        offset = 1                                   # column 0 is t
+        for name, w in widths.items():
+            self.slices[name] = slice(offset, offset + w)
+            offset += w
+        self.width = offset
+        self.chunk_rows = max(1, int(CHUNK_ROWS if chunk_rows is None else chunk_rows))
+        spool_bytes = SPOOL_BYTES if spool_bytes is None else spool_bytes
+        self.buffer = np.full((self.chunk_rows, self.width), np.nan)
+        self.filled = 0                              # rows in the buffer
+        self.rows = 0                                # rows recorded in all
+        self._chunks: list[np.ndarray] = []
+        self._spool: IO[bytes] | None = None
+        if samples * self.width * 8 > spool_bytes:
+            self._spool = tempfile.TemporaryFile(prefix="udetask-log-",  # noqa: SIM115 (lives with the result)
+                                                 dir=os.environ.get("UDETASK_SPOOL_DIR"))
         self.robot, self.controller, self.plant = robot, controller, plant
         self.settings, self.max_error_after = settings, max_error_after
         self.peak_commanded = np.zeros(n)
@@ -42,6 +72,13 @@ class Recorder:
         self.steps = 0
         self.warnings: list[str] = []
         self._warned: set[str] = set()
+        self._last_angles: np.ndarray | None = None
+        self._wrap = np.zeros(n)
+
+    @property
+    def spooled(self) -> bool:
+        """True when the rows stream to a temporary file."""
+        return self._spool is not None
 
     def warn(self, key: str, text: str) -> None:
         """Record warning ``text`` once per ``key``."""
@@ -49,44 +86,79 @@ class Recorder:
             self._warned.add(key)
             self.warnings.append(text)
 
+    def _unwrap(self, angles: np.ndarray) -> np.ndarray:
+        """Continuous joint angles: :func:`numpy.unwrap` applied one row at a time."""
+        if self._last_angles is not None:
+            d = angles - self._last_angles
+            dd = np.mod(d + math.pi, 2 * math.pi) - math.pi
+            dd[(dd == -math.pi) & (d > 0)] = math.pi
+            correct = dd - d
+            correct[np.abs(d) < math.pi] = 0.0
+            self._wrap = self._wrap + correct
+        self._last_angles = angles
+        return angles + self._wrap if self.rows else angles
+
     def record(self, t: float, terms: TaskTerms, ref: ReferenceSample, out: ControlOutput,
                applied: np.ndarray, accel: np.ndarray, disturbance: np.ndarray) -> None:
         """Store the next row from one stage evaluation."""
-        i = self.rows
-        s = self.series
-        self.time[i] = t
-        s["q"][i] = self.robot.joint_angles(terms.q)
-        s["dq"][i] = terms.v
-        s["y"][i] = terms.x
-        s["yd"][i] = ref.yd
-        s["bound_lower"][i] = -ref.lower
-        s["bound_upper"][i] = ref.upper
-        s["tau_cmd"][i] = out.torque
-        s["tau_applied"][i] = applied
+        row = self.buffer[self.filled]
+        sl = self.slices
+        row[0] = t
+        row[sl["q"]] = self._unwrap(self.robot.joint_angles(terms.q))
+        row[sl["dq"]] = terms.v
+        row[sl["y"]] = terms.x
+        row[sl["yd"]] = ref.yd
+        row[sl["bound_lower"]] = -ref.lower
+        row[sl["bound_upper"]] = ref.upper
+        row[sl["tau_cmd"]] = out.torque
+        row[sl["tau_applied"]] = applied
         lumped = terms.M @ accel + terms.Cv + terms.g - applied          # D of eq. (3)
-        s["Dx"][i] = terms.force_map @ lumped                             # D_x of eq. (5)
-        s["sigma_min"][i] = terms.sigma_min
+        row[sl["Dx"]] = terms.force_map @ lumped                          # D_x of eq. (5)
+        row[sl["sigma_min"]] = terms.sigma_min
         for k, val in (out.signals or {}).items():
             if k not in self.signals:
                 raise ContractError(f"controller {self.controller.name!r} returned the signal "
                                     f"{k!r}, which its signal_blocks do not declare (declared: "
                                     f"{', '.join(self.signals) or 'none'})")
-            s[k][i] = val
+            row[sl[k]] = val
+        self.filled += 1
         self.rows += 1
+        if self.filled == self.chunk_rows:
+            self._flush()
+
+    def _flush(self) -> None:
+        block = self.buffer[: self.filled]
+        if self._spool is not None:
+            self._spool.write(np.ascontiguousarray(block).tobytes())
+        else:
+            self._chunks.append(block.copy())
+        self.buffer.fill(np.nan)
+        self.filled = 0
+
+    def _table(self) -> np.ndarray:
+        if self.filled:
+            self._flush()
+        if self._spool is not None:
+            self._spool.flush()
+            if self.rows == 0:
+                return np.zeros((0, self.width))
+            return np.memmap(self._spool, dtype=np.float64, mode="r",
+                             shape=(self.rows, self.width))
+        if not self._chunks:
+            return np.zeros((0, self.width))
+        return self._chunks[0] if len(self._chunks) == 1 else np.concatenate(self._chunks)
 
     def result(self, status: str, reason: str, t_end: float, wall: float) -> SimResult:
         """The recorded rows as a :class:`SimResult`."""
-        rows = self.rows
-        series = {k: v[:rows] for k, v in self.series.items()}
-        if rows > 1:
-            series["q"] = np.unwrap(series["q"], axis=0)
+        table = self._table()
+        series = {k: table[:, sl] for k, sl in self.slices.items()}
         ctrl, st = self.controller, self.settings
         steps = max(self.steps, 1)
         peaks = {"tau_commanded_max": self.peak_commanded.copy(),
                  "tau_applied_max": self.peak_applied.copy(),
                  "saturated_fraction": self.saturated_steps / steps} if self.steps else {}
         return SimResult(
-            time=self.time[:rows], series=series, axis_names=list(self.robot.axis_names),
+            time=table[:, 0], series=series, axis_names=list(self.robot.axis_names),
             joint_names=list(self.robot.model.names[1:]),
             torque_limit=self.plant.torque_limit.copy(), controller=ctrl.name,
             controller_label=ctrl.label or ctrl.name, controller_color=ctrl.color,
