@@ -113,7 +113,7 @@ def cold_start(config: str, repeats: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "udetask.cli", "run", str(ROOT / config),
+            subprocess.run([sys.executable, "-m", "udetask", "run", str(ROOT / config),
                             "--out", f"{tmp}/r{i}", "--quiet"], check=False,
                            capture_output=True)
             times.append(time.perf_counter() - t0)
@@ -127,7 +127,7 @@ def cold_start(config: str, repeats: int) -> dict:
 def compare_wall(config: str) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "udetask.cli", "compare", str(ROOT / config),
+        subprocess.run([sys.executable, "-m", "udetask", "compare", str(ROOT / config),
                         "--out", f"{tmp}/c", "--quiet"], check=False, capture_output=True)
         return time.perf_counter() - t0
 

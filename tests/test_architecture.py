@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "udetask"
 #: lowest first; a module may import only from its own layer's unit or lower layers
 LAYERS = [
     ["errors"],
-    ["expressions", "linalg", "saturation", "vectors", "yamlsafe"],
+    ["expressions", "interrupts", "linalg", "saturation", "vectors", "yamlsafe"],
     ["results"],                       # plain data: imports nothing of the loop
     ["references", "robot"],
     ["controllers", "plant"],
@@ -20,7 +20,8 @@ LAYERS = [
     ["config"],
     ["spec"],
     ["api", "compare"],
-    ["cli", "__init__", "__main__"],
+    ["cli", "__init__"],
+    ["__main__"],
 ]
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 

@@ -66,7 +66,7 @@ def assert_shows_the_scene(img: np.ndarray) -> None:
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("viz") / "run"
-    subprocess.run([sys.executable, "-m", "udetask.cli", "run", str(CONFIGS / "twolink.yaml"),
+    subprocess.run([sys.executable, "-m", "udetask", "run", str(CONFIGS / "twolink.yaml"),
                     "--set", "simulation.duration=3", "--out", str(out), "--quiet"],
                    check=True, timeout=300)
     return out
@@ -74,7 +74,7 @@ def run_dir(tmp_path_factory):
 
 def test_exported_page_opens_offline_and_shows_the_scene(run_dir, tmp_path):
     page = tmp_path / "scene.html"
-    proc = subprocess.run([sys.executable, "-m", "udetask.cli", "view", str(run_dir), "--html",
+    proc = subprocess.run([sys.executable, "-m", "udetask", "view", str(run_dir), "--html",
                            str(page), "--no-serve"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     html = page.read_text()
@@ -83,7 +83,7 @@ def test_exported_page_opens_offline_and_shows_the_scene(run_dir, tmp_path):
 
 
 def test_served_scene_shows_in_the_browser_and_ctrl_c_stops_it(run_dir, tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "udetask.cli", "view", str(run_dir)],
+    proc = subprocess.Popen([sys.executable, "-m", "udetask", "view", str(run_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     url = None
@@ -109,7 +109,7 @@ def test_served_scene_shows_in_the_browser_and_ctrl_c_stops_it(run_dir, tmp_path
 
 def test_exported_panda_page_shows_the_arm(tmp_path):
     out = tmp_path / "panda"
-    subprocess.run([sys.executable, "-m", "udetask.cli", "run", str(CONFIGS / "panda.yaml"),
+    subprocess.run([sys.executable, "-m", "udetask", "run", str(CONFIGS / "panda.yaml"),
                     "--set", "simulation.duration=2", "--out", str(out), "--quiet", "--html",
                     str(tmp_path / "panda.html")], check=True, timeout=300,
                    capture_output=True)

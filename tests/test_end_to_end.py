@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 
 def _run(tmp_path, *args):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "udetask.cli", "run", *args, "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "udetask", "run", *args, "--out", str(out),
                            "--quiet"], capture_output=True, text=True, timeout=600)
     metrics = (RunMetrics.from_json(json.loads((out / "metrics.json").read_text()))
                if out.exists() else None)

@@ -19,7 +19,7 @@ from udetask.spec import resolve
 
 
 def _start(args):
-    return subprocess.Popen([sys.executable, "-m", "udetask.cli", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "udetask", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 

@@ -176,9 +176,8 @@ def test_memory_stays_flat_with_the_duration(monkeypatch):
     eight times longer needs no more memory: the log chunk, the reference block and the
     metrics block bound it, whatever the duration (a 10 h run at dt = 1e-3 is 3.6 million log
     rows on disk and the same few MB in memory)."""
-    from udetask.sim import loop, recorder
-
     from udetask.results import result as result_module
+    from udetask.sim import loop, recorder
 
     monkeypatch.setattr(recorder, "SPOOL_BYTES", 0)
     monkeypatch.setattr(recorder, "CHUNK_ROWS", 128)

@@ -6,9 +6,16 @@ The closed loop reads robot -> controller and plant -> integrator -> results::
     from udetask import simulate
     result = simulate("configs/twolink.yaml")
     print(result.metrics().rms_error)
+
+The names below are imported on first use, so ``import udetask`` (and the command line's
+``--help``) stays fast and a Ctrl-C during start-up stays a clean exit.
 """
 
+from __future__ import annotations
+
+import importlib
 import os as _os
+from typing import Any
 
 # numba caches compiled kernels next to the sources; where the package folder is read-only
 # (a system install), use the user cache instead of recompiling in every process
@@ -17,29 +24,27 @@ if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_os.path.dirname(__fi
     _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(
         _os.environ.get("XDG_CACHE_HOME", _os.path.expanduser("~/.cache")), "udetask", "numba")
 
-from udetask.api import prepare, simulate
-from udetask.config import Config, load_config
-from udetask.errors import ConfigError, UdetaskError
-from udetask.results import RunMetrics, SimResult, load_run
-from udetask.robot import Robot, TaskTerms
-from udetask.sim import Simulation, SimulationSettings
-from udetask.spec import RunSpec, resolve
-
-__all__ = [
-    "Config",
-    "ConfigError",
-    "Robot",
-    "RunMetrics",
-    "RunSpec",
-    "SimResult",
-    "Simulation",
-    "SimulationSettings",
-    "TaskTerms",
-    "UdetaskError",
-    "load_config",
-    "load_run",
-    "prepare",
-    "resolve",
-    "simulate",
-]
+_PUBLIC = {
+    "Config": "udetask.config", "load_config": "udetask.config",
+    "ConfigError": "udetask.errors", "UdetaskError": "udetask.errors",
+    "Robot": "udetask.robot", "TaskTerms": "udetask.robot",
+    "RunMetrics": "udetask.results", "SimResult": "udetask.results",
+    "load_run": "udetask.results",
+    "Simulation": "udetask.sim", "SimulationSettings": "udetask.sim",
+    "RunSpec": "udetask.spec", "resolve": "udetask.spec", "resolve_many": "udetask.spec",
+    "prepare": "udetask.api", "simulate": "udetask.api",
+}
+__all__ = sorted(_PUBLIC)
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str) -> Any:
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'udetask' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_PUBLIC])

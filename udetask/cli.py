@@ -20,11 +20,13 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from udetask.errors import UdetaskError
+from udetask.interrupts import as_flag, clear, ignore_further, interrupted
 
 if TYPE_CHECKING:
     from udetask.results.metrics import RunMetrics
 
 EXIT_FAILED_RUN = 1
+EXIT_INTERRUPTED = 130
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
@@ -52,9 +54,19 @@ def _guard(fn: Callable[..., Any]) -> Callable[..., Any]:
         except UdetaskError as exc:
             _fail(exc, debug)
         except KeyboardInterrupt:
-            click.echo("error: interrupted before the run started; nothing written", err=True)
-            sys.exit(130)
+            ignore_further()
+            if _WRITTEN:
+                click.echo(f"error: interrupted; the results are complete in "
+                           f"{str(_WRITTEN[-1])!r}", err=True)
+            else:
+                click.echo("error: interrupted before a run finished; nothing written",
+                           err=True)
+            sys.exit(EXIT_INTERRUPTED)
     return wrapper
+
+
+#: results folders this process has written completely (for the interrupt message)
+_WRITTEN: list[Path] = []
 
 
 def _default_out(config: Path, label: str) -> Path:
@@ -174,7 +186,37 @@ def _apply(options: list[Callable[..., Any]]) -> Callable[..., Any]:
     return deco
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """The command group, with click's usage errors on one line and Ctrl-C at any moment
+    (imports included) without a traceback."""
+
+    def main(self, args: Any = None, prog_name: str | None = None,
+             complete_var: str | None = None, standalone_mode: bool = True,
+             **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, False, **extra)
+        except click.UsageError as exc:
+            where = f" (see: udetask {exc.ctx.info_name} --help)" if exc.ctx and \
+                exc.ctx.parent is not None else " (see: udetask --help)"
+            click.echo(f"error: {exc.format_message()}{where}", err=True)
+            code = 2
+        except click.ClickException as exc:
+            click.echo(f"error: {exc.format_message()}", err=True)
+            code = exc.exit_code
+        except (KeyboardInterrupt, click.Abort):
+            ignore_further()
+            click.echo("error: interrupted; nothing was written", err=True)
+            code = EXIT_INTERRUPTED
+        except SystemExit as exc:
+            code = exc.code
+        # the work is done and said: a Ctrl-C from here on (while Python shuts down) is moot
+        ignore_further()
+        sys.exit(code or 0)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="udetask")
 def main() -> None:
     """Task-space tracking control of uncertain manipulators (UDE + NSDF), on Pinocchio."""
@@ -210,10 +252,13 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
     with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
         result = spec.run(bar)
-    metrics = write_run(out, result, spec.config, force=force,
-                        extra={"versions": _versions(), "config_file": str(config),
-                               "controller_label": result.label,
-                               "controller_color": result.controller_color})
+    clear()                             # the run has said whether it was interrupted
+    with as_flag(reset=False):          # a Ctrl-C while writing waits for a whole folder
+        metrics = write_run(out, result, spec.config, force=force,
+                            extra={"versions": _versions(), "config_file": str(config),
+                                   "controller_label": result.label,
+                                   "controller_color": result.controller_color})
+    _WRITTEN.append(LAST_WRITTEN[0] or out)
     if LAST_WRITTEN[0] is not None and LAST_WRITTEN[0] != out:
         click.echo(f"warning: {str(out)!r} appeared while the run went on; the results are in "
                    f"{str(LAST_WRITTEN[0])!r}", err=True)
@@ -227,6 +272,10 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         from udetask.viz import show_result
 
         show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser)
+    if interrupted():
+        click.echo(f"error: interrupted; the finished results are complete in {str(out)!r}",
+                   err=True)
+        sys.exit(EXIT_INTERRUPTED)
     if result.status != "ok":
         sys.exit(EXIT_FAILED_RUN)
 
@@ -255,7 +304,8 @@ def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Results folder (default: results/<config>-compare-<time>).")
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
-@click.option("--jobs", "-j", type=int, default=None, help="Parallel processes (default: cores).")
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=None,
+              help="Parallel processes (default: cores).")
 @click.option("--quiet", "-q", is_flag=True, help="No table.")
 @click.option("--json", "as_json", is_flag=True, help="Print comparison.json on stdout.")
 @_apply(common_options)
@@ -272,12 +322,17 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
     names = [c.strip() for c in controllers.split(",")] if controllers else None
     cmp = run_comparison(cfg, config, names, out, overrides=overrides, force=force, jobs=jobs,
                          versions=_versions())
+    _WRITTEN.append(out)
     for name, m in cmp.metrics.items():
         _echo_warnings([f"{name}: {w}" for w in m.warnings])
     if as_json:
         click.echo(json.dumps(cmp.to_json(), indent=2))
     elif not quiet:
         print_comparison(cmp, out)
+    if interrupted():
+        click.echo(f"error: interrupted; the finished runs are complete in {str(out)!r}",
+                   err=True)
+        sys.exit(EXIT_INTERRUPTED)
     if cmp.failed:
         sys.exit(EXIT_FAILED_RUN)
 

@@ -11,9 +11,12 @@ and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +26,7 @@ import numpy as np
 
 from udetask.config import Config
 from udetask.errors import ConfigError
+from udetask.interrupts import as_flag, clear, request_interrupt
 from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RunMetrics, plain_json
@@ -119,12 +123,29 @@ class Comparison:
         return rows
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int) -> None:
     """Ctrl-C in a worker only sets the simulation's stop flag: a run in progress ends with
-    status ``interrupted`` at its next step, a later one at its first, an idle worker lives."""
-    from udetask.sim.loop import request_interrupt
+    status ``interrupted`` at its next step, a later one at its first, an idle worker lives.
 
+    A worker never outlives the parent: on Linux the kernel kills it when the parent dies
+    (PR_SET_PDEATHSIG); elsewhere a watchdog thread notices the parent is gone and exits.
+    """
     signal.signal(signal.SIGINT, request_interrupt)
+    signal.signal(signal.SIGTERM, request_interrupt)
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:          # the parent died before the line above
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="udetask-parent-watch", daemon=True).start()
 
 
 def _simulate(spec: RunSpec) -> SimResult:
@@ -143,7 +164,8 @@ def _run_all(specs: list[RunSpec], workers: int
         for spec in specs:
             results[spec.controller_name] = spec.run()
         return results, failed
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                             initargs=(os.getpid(),)) as pool:
         futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
         for name, fut in futures.items():
             while True:
@@ -179,12 +201,13 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     results, failed = _run_all(specs, min(2 * jobs, len(specs)))
     if not results:
         raise KeyboardInterrupt
+    clear()                    # the runs have said whether they were interrupted
     cmp = Comparison(str(config_file), [*overrides, f"simulation.on_violation="
                                         f"{cfg.compare.on_violation}"], names,
                      cfg.compare.reference_controller, cfg.metrics.max_error_after,
                      versions=versions or {}, not_started=failed)
     extra = {"versions": versions or {}, "config_file": str(config_file)}
-    with atomic_folder(out, force) as tmp:
+    with as_flag(reset=False), atomic_folder(out, force) as tmp:   # Ctrl-C waits for the folder
         for spec in specs:
             name = spec.controller_name
             if name not in results:

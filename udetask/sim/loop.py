@@ -22,17 +22,15 @@ task-space inverse is recorded as a warning of the run.
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import threading
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
 from udetask.controllers.base import BarrierBroken, Controller
+from udetask.interrupts import as_flag, interrupted, request_interrupt
 from udetask.plant.base import Plant
 from udetask.references import Reference, ReferenceSample
 from udetask.results.result import SimResult
@@ -42,41 +40,12 @@ from udetask.sim.rk4 import axpy, rk4_step, tuple_combine
 from udetask.sim.settings import SimulationSettings
 from udetask.sim.stops import NON_FINITE, OUTSIDE_BOX, TOO_FAST, TOO_MUCH_TORQUE, step_checks
 
+__all__ = ["Simulation", "request_interrupt"]
+
 Status = Literal["ok", "diverged", "singular", "constraint_violated", "interrupted"]
 
 #: steps whose reference and disturbance are tabulated at once
 TABLE_BLOCK_STEPS = 4096
-
-_INTERRUPT = [False]   # set by request_interrupt: the loop stops at the next step
-
-
-def request_interrupt(signum: int | None = None, frame: object = None) -> None:
-    """SIGINT handler for runs: ask the loop to stop at the next step (status interrupted).
-
-    Raising KeyboardInterrupt asynchronously is not safe here: the signal may land while
-    compiled kernels are calling back into Python, which turns it into a SystemError.
-    """
-    _INTERRUPT[0] = True
-
-
-@contextlib.contextmanager
-def _interrupt_as_flag() -> Iterator[None]:
-    """During a run on the main thread, make Ctrl-C (SIGINT) and SIGTERM set the flag instead
-    of raising or killing: the run stops at its next step and keeps what it computed."""
-    installed = []
-    if threading.current_thread() is threading.main_thread():
-        for sig, default in ((signal.SIGINT, signal.default_int_handler),
-                             (signal.SIGTERM, signal.SIG_DFL)):
-            if signal.getsignal(sig) is default:
-                installed.append((sig, signal.signal(sig, request_interrupt)))
-        if any(sig == signal.SIGINT for sig, _ in installed):
-            _INTERRUPT[0] = False    # (a worker keeps a flag set before its run began)
-    try:
-        yield
-    finally:
-        for sig, previous in installed:
-            signal.signal(sig, previous)
-
 
 class _Stop(Exception):
     def __init__(self, status: Status, reason: str) -> None:
@@ -151,7 +120,7 @@ class Simulation:
         reason = ""
         k = 0
         first_violation: str | None = None
-        with np.errstate(all="ignore"), _interrupt_as_flag():
+        with np.errstate(all="ignore"), as_flag():
             try:
                 for k in range(opt.steps + 1):
                     if k - base >= block:
@@ -168,8 +137,13 @@ class Simulation:
                                           ref.lower, ref.upper, opt.max_velocity,
                                           opt.max_torque, limit, rec.peak_commanded,
                                           rec.peak_applied, rec.saturated_steps)
-                    if code in (NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE):
-                        # nothing non-finite or exploding is logged
+                    if code == NON_FINITE:     # nothing non-finite is logged
+                        raise _Stop("diverged", self._divergence(code, i, terms.v, out.torque,
+                                                                 t))
+                    if code in (TOO_FAST, TOO_MUCH_TORQUE):   # finite: the stop row is kept
+                        if not log:
+                            out = compute(t, terms, ref, z, True)
+                        rec.record(t, terms, ref, out, applied, a1, dist[i0])
                         raise _Stop("diverged", self._divergence(code, i, terms.v, out.torque,
                                                                  t))
                     rec.steps += 1
@@ -190,7 +164,7 @@ class Simulation:
                         if strict:
                             stop = _Stop("constraint_violated", msg)
                         first_violation = first_violation or msg
-                    if stop is None and _INTERRUPT[0]:
+                    if stop is None and interrupted():
                         stop = _Stop("interrupted", f"interrupted by the user at t={t:.4g}")
                     if log or stop is not None:   # the state a run stops at is the last row
                         if not log:               # its signals too

@@ -11,7 +11,7 @@ import webbrowser
 from pathlib import Path
 from typing import Any
 
-from udetask.errors import UdetaskError
+from udetask.errors import ResultsError
 from udetask.results import SimResult
 from udetask.robot import Robot
 from udetask.viz.scene import ROOT, build_scene, sample_frames
@@ -56,7 +56,8 @@ def show_result(robot: Robot, result: SimResult, *, html: Path | None = None,
     """Draw ``result``; write ``html`` if given; with ``serve``, keep the server up until
     Ctrl-C (printing its URL)."""
     if result.time.size == 0:
-        raise UdetaskError("the run has no samples to show")
+        raise ResultsError("results", f"the run logged no sample to show (it ended "
+                           f"{result.status} at t={result.t_end:g}: {result.reason or '-'})")
     vis = open_visualizer()
     try:
         info = build_scene(vis, robot, result)

@@ -1,0 +1,191 @@
+"""A battery of damaged and foreign inputs beyond the config schema (tests/test_validation.py
+has the configs): URDFs Pinocchio would accept but that are no fixed-base arm of physical
+bodies, damaged YAML, damaged results folders, bad flags.  Each: exit code 2, one stderr line
+naming the field or file, no traceback, nothing written or deleted."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+import yaml
+from click.testing import CliRunner
+from conftest import CONFIGS, ROOT
+
+from udetask.cli import main
+
+URDF = (ROOT / "robots" / "twolink.urdf").read_text()
+BASE = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())
+
+
+def _check(result, needle, tmp_path, before):
+    assert result.exit_code == 2, (result.exit_code, result.output, result.stderr)
+    err = result.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in result.output + result.stderr
+    assert needle in err, err
+    for internal in ("constrained-float", ".partial-", "base_dir", "_Refused"):
+        assert internal not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before, "something was written"
+
+
+def _run_with_urdf(tmp_path, text):
+    (tmp_path / "arm.urdf").write_text(text)
+    cfg = dict(BASE, robot={"urdf": str(tmp_path / "arm.urdf"), "end_effector": "tip"})
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = CliRunner().invoke(main, ["run", str(tmp_path / "cfg.yaml"), "--out",
+                                    str(tmp_path / "out"), "--quiet"])
+    return res, before
+
+
+URDF_CASES = [
+    ("negative-mass", ('<mass value="2.0"/>', '<mass value="-2.0"/>'), "mass -2"),
+    ("zero-mass-with-inertia", ('<mass value="2.0"/>', '<mass value="0"/>'), "not positive"),
+    ("inertia-not-psd", ('iyy="0.06125" iyz="0" izz="0.06125"', 'iyy="-0.06125" iyz="0" '
+                         'izz="0.06125"'), "not positive (semi)definite"),
+    ("triangle-inequality", ('ixx="0.0001" ixy="0" ixz="0" iyy="0.06125" iyz="0" '
+                             'izz="0.06125"', 'ixx="1.0" ixy="0" ixz="0" iyy="0.06125" iyz="0" '
+                             'izz="0.06125"'), "triangle inequality"),
+    ("nan-origin", ('<origin xyz="0.175 0 0" rpy="0 0 0"/>',
+                    '<origin xyz="nan 0 0" rpy="0 0 0"/>'), "not finite"),
+    ("inf-joint-origin", ('<origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>',
+                          '<origin xyz="inf 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>'),
+     "not finite"),
+    ("floating-joint", ('<joint name="joint1" type="continuous">',
+                        '<joint name="joint1" type="floating">'), "floating"),
+    ("planar-joint", ('<joint name="joint1" type="continuous">',
+                      '<joint name="joint1" type="planar">'), "planar"),
+    ("limit-without-effort", ('<limit effort="15.0" velocity="100.0"/>',
+                              '<limit velocity="100.0"/>'), "no effort"),
+    ("zero-axis", ('<axis xyz="0 -1 0"/>', '<axis xyz="0 0 0"/>'), "zero vector"),
+    ("origin-not-three-numbers", ('<origin xyz="0.175 0 0" rpy="0 0 0"/>',
+                                  '<origin xyz="0.175 0" rpy="0 0 0"/>'), "not 3 numbers"),
+    ("mass-not-a-number", ('<mass value="2.0"/>', '<mass value="heavy"/>'), "mass"),
+]
+
+
+@pytest.mark.parametrize("case,edit,needle", URDF_CASES, ids=[c[0] for c in URDF_CASES])
+def test_unphysical_urdf(tmp_path, case, edit, needle):
+    old, new = edit
+    assert old in URDF, case
+    res, before = _run_with_urdf(tmp_path, URDF.replace(old, new, 1))
+    _check(res, needle, tmp_path, before)
+    assert "robot.urdf" in res.stderr
+
+
+YAML_CASES = [
+    ("duplicate-section", lambda t: t + "\ncontroller: {name: idcsmc}\n", "appears twice"),
+    ("duplicate-nested-key", lambda t: t.replace("  dt: 0.001", "  dt: 0.001\n  dt: 0.002"),
+     "appears twice"),
+    ("alias-bomb", lambda t: "a: &a [1,1,1,1,1,1,1,1,1]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi")),
+     "expands to more than"),
+    ("deep-nesting", lambda t: "a: " + "[" * 60 + "]" * 60 + "\n", "nested deeper"),
+    ("non-utf8", None, "not UTF-8"),
+    ("nul-byte", lambda t: t.replace("robot:", "rob\x00ot:", 1), "NUL"),
+    ("tab-indentation", lambda t: t.replace("  dt: 0.001", "\tdt: 0.001"), "line"),
+    ("a-list-not-a-mapping", lambda t: "- 1\n- 2\n", "must be a YAML mapping"),
+    ("empty-file", lambda t: "", "must be a YAML mapping"),
+]
+
+
+@pytest.mark.parametrize("case,edit,needle", YAML_CASES, ids=[c[0] for c in YAML_CASES])
+def test_damaged_yaml(tmp_path, case, edit, needle):
+    text = (CONFIGS / "twolink.yaml").read_text().replace(
+        "../robots/twolink.urdf", str(ROOT / "robots" / "twolink.urdf"))
+    path = tmp_path / "cfg.yaml"
+    if edit is None:
+        path.write_bytes(text.encode().replace(b"robot:", b"rob\xffot:", 1))
+    else:
+        path.write_text(edit(text))
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for command in ("validate", "run"):
+        res = CliRunner().invoke(main, [command, str(path)] + (
+            ["--out", str(tmp_path / "out")] if command == "run" else []))
+        _check(res, needle, tmp_path, before)
+        assert "cfg.yaml" in res.stderr
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "good"
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--set",
+                                    "simulation.duration=0.1", "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.stderr
+    return out
+
+
+def _damaged(tmp_path, good_run, damage):
+    folder = tmp_path / "damaged"
+    folder.mkdir()
+    for f in good_run.iterdir():
+        (folder / f.name).write_bytes(f.read_bytes())
+    damage(folder)
+    return folder
+
+
+RESULTS_CASES = [
+    ("header-only-csv", lambda f: (f / "timeseries.csv").write_text(
+        (f / "timeseries.csv").read_text().splitlines()[0] + "\n"), "no sample"),
+    ("truncated-csv", lambda f: (f / "timeseries.csv").write_text(
+        (f / "timeseries.csv").read_text()[:-40]), "timeseries.csv"),
+    ("corrupt-metrics", lambda f: (f / "metrics.json").write_text("{\"status\": \"ok\", "),
+     "metrics.json"),
+    ("metrics-not-udetask", lambda f: (f / "metrics.json").write_text(json.dumps({"a": 1})),
+     "metrics.json"),
+    ("no-timeseries", lambda f: (f / "timeseries.csv").unlink(), "not a results folder"),
+    ("no-config", lambda f: (f / "config.yaml").unlink(), "config.yaml"),
+    ("binary-csv", lambda f: (f / "timeseries.csv").write_bytes(b"\xff\xfe\x00garbage"),
+     "timeseries.csv"),
+]
+
+
+@pytest.mark.parametrize("case,damage,needle", RESULTS_CASES, ids=[c[0] for c in RESULTS_CASES])
+def test_view_of_a_damaged_results_folder(tmp_path, good_run, case, damage, needle):
+    folder = _damaged(tmp_path, good_run, damage)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    inside = sorted(p.name for p in folder.iterdir())
+    res = CliRunner().invoke(main, ["view", str(folder), "--no-serve", "--html",
+                                    str(tmp_path / "page.html")])
+    _check(res, needle, tmp_path, before)
+    assert sorted(p.name for p in folder.iterdir()) == inside
+
+
+def test_a_run_that_diverged_at_t0_keeps_its_first_row_and_can_be_viewed(tmp_path):
+    out = tmp_path / "div"
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--set",
+                                    "simulation.max_torque=1", "--out", str(out), "--quiet"])
+    assert res.exit_code == 1 and "Traceback" not in res.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "diverged" and metrics["t_end"] == 0
+    assert metrics["samples"] == 1 and "max_torque" in metrics["reason"]
+    res = CliRunner().invoke(main, ["view", str(out), "--no-serve", "--html",
+                                    str(tmp_path / "page.html")])
+    assert res.exit_code == 0, res.stderr
+    assert (tmp_path / "page.html").stat().st_size > 10_000
+
+
+FLAG_CASES = [
+    (["run"], "Missing argument"),
+    (["run", str(CONFIGS / "twolink.yaml"), "--nope"], "No such option"),
+    (["frobnicate"], "No such command"),
+    (["compare", str(CONFIGS / "twolink.yaml"), "--jobs", "0"], "--jobs"),
+    (["compare", str(CONFIGS / "twolink.yaml"), "--jobs", "abc"], "--jobs"),
+    (["run", str(CONFIGS / "twolink.yaml"), "--set", "=3"], "--set"),
+    (["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.dt"], "--set"),
+    (["run", str(CONFIGS / "twolink.yaml"), "--controller", "nope"], "controller.name"),
+    (["compare", str(CONFIGS / "twolink.yaml"), "--controllers", "ude,ude"], "--controllers"),
+    (["compare", str(CONFIGS / "twolink.yaml"), "--controllers", "ude,nope"], "nope"),
+    (["view", "/nonexistent/folder", "--no-serve"], "not a results folder"),
+]
+
+
+@pytest.mark.parametrize("args,needle", FLAG_CASES, ids=[re.sub(r"\W+", "-", " ".join(
+    a for a in c[0] if not a.startswith("/")))[:40] for c in FLAG_CASES])
+def test_bad_flags(tmp_path, monkeypatch, args, needle):
+    monkeypatch.chdir(tmp_path)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = CliRunner().invoke(main, args)
+    _check(res, needle, tmp_path, before)

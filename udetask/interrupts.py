@@ -1,0 +1,60 @@
+"""Ctrl-C and SIGTERM as a flag: a run stops at its next step, a writer finishes its folder.
+
+Raising KeyboardInterrupt asynchronously is not safe inside the loop: the signal may land while
+compiled kernels are calling back into Python (which turns it into a SystemError), or while a
+results folder is half written.  During a run or a write, the handlers below only set a flag;
+the loop checks it once per step, and a writer checks it when its folder is complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+_FLAG = [False]
+#: set by the ``udetask`` command itself (not when the CLI runs inside another program)
+STANDALONE = [False]
+
+
+def request_interrupt(signum: int | None = None, frame: object = None) -> None:
+    """Signal handler: ask the current run (or writer) to stop when it safely can."""
+    _FLAG[0] = True
+
+
+def clear() -> None:
+    """Forget an interrupt that was already acted on (the run stopped and says so)."""
+    _FLAG[0] = False
+
+
+def ignore_further() -> None:
+    """In the ``udetask`` process, once its work is done or Ctrl-C was handled: further
+    Ctrl-Cs while it prints and exits change nothing (a no-op inside another program)."""
+    if STANDALONE[0] and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def interrupted() -> bool:
+    """True once Ctrl-C or SIGTERM arrived under :func:`as_flag`."""
+    return _FLAG[0]
+
+
+@contextlib.contextmanager
+def as_flag(reset: bool = True) -> Iterator[None]:
+    """On the main thread, make SIGINT and SIGTERM set the flag instead of raising or killing
+    (where they still have their default handlers).  ``reset`` clears a flag left from before
+    (a worker process keeps one set before its run began: it installed the handler itself)."""
+    installed = []
+    if threading.current_thread() is threading.main_thread():
+        for sig, default in ((signal.SIGINT, signal.default_int_handler),
+                             (signal.SIGTERM, signal.SIG_DFL)):
+            if signal.getsignal(sig) is default:
+                installed.append((sig, signal.signal(sig, request_interrupt)))
+        if reset and any(sig == signal.SIGINT for sig, _ in installed):
+            _FLAG[0] = False
+    try:
+        yield
+    finally:
+        for sig, previous in installed:
+            signal.signal(sig, previous)
