@@ -73,3 +73,16 @@ def test_anything_outside_the_grammar_is_one_named_error(text):
     with pytest.raises(ConfigError) as info:
         parse_time_expression(text, "reference.desired[0]")
     assert info.value.field == "reference.desired[0]"
+
+
+def test_the_readme_lists_the_parsers_functions():
+    import re
+
+    from conftest import ROOT
+
+    from udetask.expressions import FUNCTIONS
+
+    readme = (ROOT / "README.md").read_text()
+    line = re.search(r"^function := (.*?)\s+\(", readme, re.M)
+    assert line, "the README's grammar block"
+    assert line.group(1).split() == list(FUNCTIONS)

@@ -66,3 +66,35 @@ def test_plot_draws_one_run(result, tmp_path):
     assert len(figs) == 4
     assert "t > 2 s" in figs["Fig. 2: tracking error"].axes[1].get_title()
     assert (tmp_path / "fig3_inputs.png").stat().st_size > 10_000
+
+
+def test_a_folder_created_meanwhile_by_another_run_is_not_replaced(tmp_path):
+    from udetask.results.folders import LAST_WRITTEN, MARKER, atomic_folder
+
+    out = tmp_path / "out"
+    with atomic_folder(out) as tmp:
+        (tmp / "mine.txt").write_text("second run")
+        out.mkdir()                                   # the first run lands meanwhile
+        (out / MARKER).write_text("x")
+        (out / "theirs.txt").write_text("first run")
+    assert (out / "theirs.txt").read_text() == "first run"
+    beside = LAST_WRITTEN[0]
+    assert beside != out and beside.parent == tmp_path
+    assert (beside / "mine.txt").read_text() == "second run"
+    assert not list(tmp_path.glob(".out.partial-*"))
+
+
+def test_a_full_disk_is_one_line_and_keeps_nothing_half_written(tmp_path, monkeypatch, result):
+    import errno
+
+    from udetask.errors import ConfigError
+    from udetask.results import folders
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(folders, "write_run_files", lambda *a, **k: full())
+    with pytest.raises(ConfigError, match="No space left") as info:
+        folders.write_run(tmp_path / "r", result, {})
+    assert str(tmp_path / "r") in info.value.field
+    assert list(tmp_path.iterdir()) == []
