@@ -8,7 +8,7 @@ robot:
 task:
   axes: [x, y, z]
   origin: [0.40, 0.0, 0.45]       # centre of the circle, world frame
-  posture: {stiffness: 20.0, damping: 5.0}   # τ0 = -K_p (q - q(0)) - K_d q̇ through Nᵀ
+  posture: {stiffness: 400.0, damping: 40.0}   # a0 = K_p (q(0) - q) - K_d q̇, τ0 = M a0 through Nᵀ
 
 reference:
   # y_d = 0.1 [0.5 cos wt, sin wt, 0.866 cos wt], w = pi/2
@@ -17,7 +17,7 @@ reference:
   upper: ["0.08 + 0.01*cos(pi*t/3)", "0.125 - 0.01*cos(pi*t/2)", "0.11 - 0.01*sin(pi*t/4)"]
 
 initial:
-  position: [0.03, 0.02, 0.07]    # 3 cm off y_d(0) = [0.05, 0, 0.0866]
+  position: [0.04, 0.01, 0.0866]  # 1.4 cm off y_d(0) = [0.05, 0, 0.0866]
   seed: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]   # the Panda's "ready" posture
 
 plant:

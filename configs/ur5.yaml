@@ -7,7 +7,7 @@ robot:
 task:
   axes: [x, y, z]
   origin: [0.45, 0.10, 0.40]
-  posture: {stiffness: 20.0, damping: 5.0}
+  posture: {stiffness: 400.0, damping: 40.0}
 
 reference:
   desired: ["0.05*cos(pi*t/2)", "0.1*sin(pi*t/2)", "0.0866*cos(pi*t/2)"]
@@ -15,7 +15,7 @@ reference:
   upper: ["0.08 + 0.01*cos(pi*t/3)", "0.125 - 0.01*cos(pi*t/2)", "0.11 - 0.01*sin(pi*t/4)"]
 
 initial:
-  position: [0.03, 0.02, 0.07]
+  position: [0.04, 0.01, 0.0866]  # 1.4 cm off y_d(0)
   seed: [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]
 
 plant:

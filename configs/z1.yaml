@@ -7,7 +7,7 @@ robot:
 task:
   axes: [x, y, z]
   origin: [0.36, 0.0, 0.38]
-  posture: {stiffness: 10.0, damping: 2.0}
+  posture: {stiffness: 400.0, damping: 40.0}   # a0 = K_p (q(0) - q) - K_d q̇, τ0 = M a0
 
 reference:
   desired: ["0.03*cos(pi*t/2)", "0.06*sin(pi*t/2)", "0.052*cos(pi*t/2)"]
@@ -15,7 +15,7 @@ reference:
   upper: ["0.05 + 0.006*cos(pi*t/3)", "0.078 - 0.006*cos(pi*t/2)", "0.068 - 0.006*sin(pi*t/4)"]
 
 initial:
-  position: [0.02, 0.015, 0.04]
+  position: [0.025, 0.005, 0.052]   # 0.7 cm off y_d(0) = [0.03, 0, 0.052]
   seed: [0.0, 1.5, -1.0, -0.5, 0.0, 0.0]
 
 plant:

@@ -44,13 +44,17 @@ def test_literal_ude_input_shows_the_wind_up_defect(tmp_path):
     assert m.t_end < 1.0 and (out / "timeseries.csv").exists()
 
 
-@pytest.mark.parametrize("arm", ["panda", "ur5", "z1"])
+@pytest.mark.parametrize("arm", ["panda", "ur3", "ur5", "ur10", "z1", "so100", "so101"])
 def test_other_arms(tmp_path, arm):
     proc, m, _ = _run(tmp_path, str(CONFIGS / f"{arm}.yaml"))
     assert proc.returncode == 0, proc.stderr
     assert m.status == "ok" and m.constraint_violations == 0
     assert all(a <= lim + 1e-9 for a, lim in zip(m.tau_applied_max, m.torque_limit))
     assert max(m.max_error) < 1e-3
+    assert m.joint_limit_samples("position") == 0
+    if arm != "so100":     # its wrist roll exceeds the URDF's 1 rad/s (README, Other arms)
+        assert m.joint_limit_samples("velocity") == 0, m.joint_limit_violations
+    assert m.accuracy["max_local_error"] < m.accuracy["tolerance"]
 
 
 def test_smaller_step_moves_table_iii_metrics_by_under_one_percent(tmp_path):

@@ -93,9 +93,10 @@ def test_metrics_have_the_documented_keys(status_key):
 
 
 def test_a_diverging_run_stops_with_the_reason_and_a_finite_prefix():
-    # c2 = 3000 is too stiff for RK4 at dt = 1e-3: the commanded torque explodes
-    res = resolve(load("twolink.yaml", "simulation.duration=2",
-                              "controller.c2=3000")).run()
+    # c2 = 3000 is too stiff for RK4 at dt = 1e-3 (the step check refuses it; switched off
+    # here to show the run's own monitors): the commanded torque explodes
+    res = resolve(load("twolink.yaml", "simulation.duration=2", "controller.c2=3000",
+                       "simulation.check_step=false")).run()
     assert res.status == "diverged", res.reason
     assert "max_torque" in res.reason and 0 < res.t_end < 1
     assert len(res.time) >= 3 and np.all(np.isfinite(res.series["tau_cmd"]))

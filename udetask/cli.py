@@ -292,7 +292,9 @@ def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
     cfg = load_config(config, overrides)
     names = [cfg.controller.name, *[c for c in cfg.compare.controllers
                                     if c != cfg.controller.name]]
-    robot = resolve_many(cfg, names)[0].robot
+    specs = resolve_many(cfg, names)
+    robot = specs[0].robot
+    _echo_warnings(specs[0].warnings)
     click.echo(f"{config}: ok ({robot.name}, {robot.n} joints, {robot.m} task axes "
                f"{robot.axis_names}; controllers {', '.join(names)})")
 

@@ -39,6 +39,14 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+class BaseConfig(_Strict):
+    """Where the arm's base stands in the world: position (m) and roll-pitch-yaw (rad).
+    Gravity stays -z of the world, so a planar URDF drawn in x-y can work in a vertical plane."""
+
+    position: list[FiniteFloat] = Field(default=[0.0, 0.0, 0.0], min_length=3, max_length=3)
+    rpy: list[FiniteFloat] = Field(default=[0.0, 0.0, 0.0], min_length=3, max_length=3)
+
+
 class RobotConfig(_Strict):
     """Which arm: a URDF path or an example-robot-data name, and its end-effector frame."""
 
@@ -47,6 +55,7 @@ class RobotConfig(_Strict):
     end_effector: str | None = None
     package_dirs: list[str] = []
     locked_joints: dict[str, FiniteFloat] = {}
+    base: BaseConfig | None = None
     damping_threshold: PositiveFloat = 1e-2
     damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1e-3
 
@@ -59,11 +68,21 @@ class RobotConfig(_Strict):
 
 
 class PostureConfig(_Strict):
-    """Null-space posture task for arms with more joints than task axes."""
+    """Null-space posture task for arms with more joints than task axes, at the acceleration
+    level: a0 = stiffness (q_ref - q) - damping q̇ (1/s², 1/s), τ0 = M a0 through Nᵀ."""
 
-    stiffness: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 20.0
-    damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 5.0
+    stiffness: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 400.0
+    damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 40.0
     q: list[FiniteFloat] | None = None  # default: the initial joint angles
+    limit_avoidance: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 100.0
+    limit_band: Annotated[float, Field(gt=0, lt=0.5, allow_inf_nan=False)] = 0.1
+
+
+class OrientationGains(_Strict):
+    """Gains of ``task.orientation: hold`` (1/s², 1/s)."""
+
+    stiffness: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 2500.0
+    damping: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 100.0
 
 
 class TaskConfig(_Strict):
@@ -72,6 +91,8 @@ class TaskConfig(_Strict):
     axes: list[Literal["x", "y", "z"]] = Field(min_length=1, max_length=3)
     origin: list[FiniteFloat] | None = None
     posture: PostureConfig = PostureConfig()
+    orientation: Literal["free", "hold"] = "free"
+    orientation_gains: OrientationGains = OrientationGains()
 
 
 class ReferenceConfig(_Strict):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from udetask.config import Config
-from udetask.controllers.base import Controller, ControlSetup, PostureTask
+from udetask.controllers.base import Controller, ControlSetup, OrientationHold, PostureTask
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError, InfeasibleStartError, RobotError
 from udetask.plant.base import Plant
@@ -30,6 +30,7 @@ from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
 from udetask.robot.model import Robot
 from udetask.sim.loop import Simulation
 from udetask.sim.settings import SimulationSettings
+from udetask.sim.stability import fastest_mode
 from udetask.vectors import as_vector
 
 
@@ -46,6 +47,7 @@ class RunSpec:
     settings: SimulationSettings
     max_error_after: float
     config: dict[str, Any]      # the fully resolved config, for config.yaml
+    warnings: tuple[str, ...] = ()   # found while checking; they become the run's warnings
 
     @property
     def controller_name(self) -> str:
@@ -55,7 +57,7 @@ class RunSpec:
     def simulation(self) -> Simulation:
         """The closed loop of this specification."""
         return Simulation(self.robot, self.plant, self.controller, self.reference, self.q0,
-                          self.v0, self.settings, self.max_error_after)
+                          self.v0, self.settings, self.max_error_after, self.warnings)
 
     def run(self, progress: Any = None) -> SimResult:
         """Simulate and return the result."""
@@ -87,10 +89,12 @@ def load_robot(cfg: Config, *, load_visuals: bool = True) -> Robot:
     if frame is None:
         raise RobotError("robot.end_effector", "is required with robot.urdf; name the frame "
                          "whose position is the task output")
+    base = (rc.base.position, rc.base.rpy) if rc.base is not None else None
     return Robot.from_urdf(urdf, frame, cfg.task.axes, cfg.task.origin,
                            package_dirs=[cfg.resolve(d) for d in rc.package_dirs],
                            locked_joints=locked, load_visuals=load_visuals, name=name,
-                           damping_threshold=rc.damping_threshold, damping=rc.damping)
+                           damping_threshold=rc.damping_threshold, damping=rc.damping,
+                           base=base)
 
 
 def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
@@ -162,7 +166,16 @@ def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.
         pc = cfg.task.posture
         ref_q = robot.joint_angles(q0) if pc.q is None else as_vector(pc.q, n, "task.posture.q",
                                                                      "one per joint")
-        posture = PostureTask(pc.stiffness, pc.damping, ref_q, robot.joint_angles)
+        hold = None
+        if cfg.task.orientation == "hold":
+            og = cfg.task.orientation_gains
+            hold = OrientationHold(robot.frame_rotation(q0), og.stiffness, og.damping)
+        posture = PostureTask(pc.stiffness, pc.damping, ref_q, robot.joint_angles,
+                              robot.position_lower, robot.position_upper, pc.limit_band,
+                              pc.limit_avoidance, hold)
+    elif cfg.task.orientation == "hold":
+        raise ConfigError("task.orientation", f"'hold' needs joints beyond the {m} task axes "
+                          f"(the arm has {n}); use 'free'")
     field = "controller" if name == cfg.controller.name else f"compare.params.{name}"
     setup = ControlSetup(n, m, limit, posture, field)
     return get_controller(name)(setup, cfg.params_for(name))
@@ -176,6 +189,24 @@ class _Checked:
     plant: Plant
     q0: np.ndarray
     v0: np.ndarray
+    warnings: tuple[str, ...]
+
+
+#: a desired output closer to a bound than this share of the box width is warned about
+NEAR_BOUND = 0.01
+
+
+def _near_bound(reference: Reference, grid: np.ndarray, closest: list) -> None:
+    """Track the time, axis and distance where y_d comes closest to a bound, relative to
+    the box width (the NSDF's gain grows without bound at the bound)."""
+    tab = reference.table(grid).values
+    yd, lower, upper = tab[:, 0], tab[:, 3], tab[:, 6]
+    width = lower + upper
+    for side, dist in (("lower", yd + lower), ("upper", upper - yd)):
+        share = dist / width
+        k, i = np.unravel_index(np.argmin(share), share.shape)
+        if share[k, i] < closest[0]:
+            closest[:] = [float(share[k, i]), float(grid[k]), int(i), side, float(dist[k, i])]
 
 
 def _check(cfg: Config, load_visuals: bool) -> _Checked:
@@ -192,8 +223,17 @@ def _check(cfg: Config, load_visuals: bool) -> _Checked:
     limit = _torque_limit(cfg, robot)
     plant = _plant(cfg, robot, limit)
     q0, v0 = _initial_state(cfg, robot)
+    closest: list = [np.inf]
     for grid in grid_blocks(settings):
         reference.check_assumptions(grid, robot.axis_names)
+        _near_bound(reference, grid, closest)
+    warnings = []
+    if closest[0] < NEAR_BOUND:
+        share, t, i, side, dist = closest
+        warnings.append(f"reference.desired[{i}]: y_d comes within {dist * 1000:.3g} mm of its "
+                        f"{side} bound on axis {robot.axis_names[i]} at t={t:.4g} "
+                        f"({100 * share:.2g} % of the box; the NSDF's gain grows without "
+                        "bound there: widen the box or move the path)")
     sigma = robot.min_singular_value(q0)
     if sigma < max(settings.singular_threshold, 1e-6) * 10:
         raise InfeasibleStartError("initial", f"the start is at a singular configuration "
@@ -207,7 +247,15 @@ def _check(cfg: Config, load_visuals: bool) -> _Checked:
                 f"initial.position[{i}]" if cfg.initial.position is not None else "initial.q",
                 f"the initial output y_{i + 1} ({robot.axis_names[i]}) = {y0[i]:.4g} is outside "
                 f"its constraint box [{-r0.lower[i]:.4g}, {r0.upper[i]:.4g}] at t=0")
-    return _Checked(robot, reference, limit, plant, q0, v0)
+    angles = robot.joint_angles(q0)
+    outside = np.flatnonzero((angles < robot.position_lower) | (angles > robot.position_upper))
+    if outside.size:
+        j = int(outside[0])
+        raise InfeasibleStartError(
+            "initial.q" if cfg.initial.q is not None else "initial.seed",
+            f"the start puts joint {robot.model.names[j + 1]!r} at {angles[j]:.4g} rad, outside "
+            f"its URDF limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]")
+    return _Checked(robot, reference, limit, plant, q0, v0, tuple(warnings))
 
 
 def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False
@@ -222,6 +270,29 @@ def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = Fa
     """One :class:`RunSpec` per controller, on exactly the same checked robot, plant,
     reference and start (the checks are made once)."""
     c = _check(cfg, load_visuals)
-    return [RunSpec(c.robot, c.plant, _controller(cfg, name, c.robot, c.limit, c.q0),
-                    c.reference, c.q0, c.v0, cfg.simulation, cfg.metrics.max_error_after,
-                    cfg.dump_for(name)) for name in controllers]
+    specs = []
+    for name in controllers:
+        ctrl = _controller(cfg, name, c.robot, c.limit, c.q0)
+        _check_step(cfg, name, c, ctrl)
+        specs.append(RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
+                             cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings))
+    return specs
+
+
+def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller) -> None:
+    """Refuse a ``simulation.dt`` beyond RK4's stability limit for the fastest closed-loop
+    mode at the start (:mod:`udetask.sim.stability`)."""
+    dt = cfg.simulation.dt
+    if not cfg.simulation.check_step:
+        return
+    mode = fastest_mode(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0)
+    if mode is None or dt <= mode.max_stable_dt:
+        return
+    lam = mode.eigenvalue
+    hint = ("task.posture (its damping and stiffness)" if "velocity" in mode.dominant_state
+            and c.robot.n > c.robot.m else f"the gains of {name}")
+    raise ConfigError("simulation.dt", f"{dt:g} s is beyond RK4's stability limit with "
+                      f"{name}: the fastest closed-loop mode at the start (λ = {lam.real:.4g}"
+                      f"{lam.imag:+.4g}j 1/s, mostly the {mode.dominant_state}) needs dt <= "
+                      f"{mode.max_stable_dt:.3g} s; use a smaller simulation.dt or soften "
+                      f"{hint}")

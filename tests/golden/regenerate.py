@@ -65,6 +65,17 @@ def run_case(name: str) -> dict:
     return {k: data[k] for k in KEYS if k in data}
 
 
+def same(a: object, b: object, rtol: float = 1e-12) -> bool:
+    """Equal metrics: the same keys and strings, numbers to ``rtol``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k], rtol) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(same(x, y, rtol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return abs(a - b) <= rtol * max(abs(a), abs(b)) + 1e-15
+    return a == b
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="compare, do not write")
@@ -75,7 +86,8 @@ def main() -> int:
               for name, (c, o, k, s) in CASES.items()}}
     if args.check:
         old = json.loads(FILE.read_text())
-        changed = [n for n in CASES if old.get(n, {}).get("metrics") != got[n]["metrics"]]
+        changed = [n for n in CASES if not same(old.get(n, {}).get("metrics"),
+                                                got[n]["metrics"])]
         print("unchanged" if not changed else f"changed: {', '.join(changed)}")
         return 1 if changed else 0
     FILE.write_text(json.dumps(got, indent=1) + "\n")

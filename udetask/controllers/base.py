@@ -42,17 +42,77 @@ class ControllerParams(BaseModel):
 
 
 @dataclass(frozen=True)
+class OrientationHold:
+    """Hold the end-effector orientation ``target`` (a rotation matrix, world frame)."""
+
+    target: np.ndarray
+    stiffness: float = 2500.0
+    damping: float = 100.0
+
+
+@dataclass(frozen=True)
 class PostureTask:
-    """Null-space posture torque τ0 = -K_p (q - q_ref) - K_d q̇, applied through Nᵀ."""
+    """The null-space secondary task, at the acceleration level (robosuite's operational-space
+    controller does the same):
+
+        a0 = K_p (q_ref - q) - K_d q̇ + a_limits,   τ0 = M(q) a0 + C q̇ + G,   applied as Nᵀ τ0,
+
+    so the posture's closed-loop modes, s² + K_d s + K_p, do not depend on link inertia (a
+    torque-level K_d on a light wrist is stiff enough to break explicit RK4 at dt = 1e-3).
+    ``a_limits`` pushes joints back when they come within ``limit_band`` (a fraction of their
+    range) of a URDF position limit.  With ``orientation`` the initial end-effector
+    orientation is held first: the joints move by N a0 (N = I - J̄ J, what survives Nᵀ), so
+    a0 = (J_ω N)⁺ (K_o e_R - D_o ω) + (I - (J_ω N)⁺ J_ω N) a_posture, the posture acting in
+    what is left.
+    """
 
     stiffness: float
     damping: float
     reference: np.ndarray  # (n,) joint angles
     angles: Callable[[np.ndarray], np.ndarray]  # q -> joint angles (n,)
+    lower: np.ndarray | None = None           # (n,) position limits, ±inf where none
+    upper: np.ndarray | None = None
+    limit_band: float = 0.1
+    limit_gain: float = 0.0
+    orientation: OrientationHold | None = None
+
+    def __post_init__(self) -> None:
+        edges = None
+        if self.limit_gain > 0 and self.lower is not None and self.upper is not None \
+                and np.isfinite(self.lower).any():
+            span = np.where(np.isfinite(self.upper - self.lower), self.upper - self.lower, 0.0)
+            edges = (self.lower + self.limit_band * span, self.upper - self.limit_band * span)
+        object.__setattr__(self, "_edges", edges)
+
+    def acceleration(self, terms: TaskTerms) -> np.ndarray:
+        """a0 at the state of ``terms``."""
+        angles = self.angles(terms.q)
+        a = self.stiffness * (self.reference - angles) - self.damping * terms.v
+        edges = self._edges  # type: ignore[attr-defined]
+        if edges is not None:    # push back from the band next to each position limit
+            low, high = edges
+            a = a + self.limit_gain * (np.maximum(low - angles, 0.0)
+                                       - np.maximum(angles - high, 0.0))
+        if self.orientation is not None:
+            import pinocchio as pin
+
+            hold = self.orientation
+            # what the controller applies is Nᵀ M a0, so the joints accelerate by N a0
+            # (N = I - J̄ J): the orientation task is solved through J_ω N
+            N = np.eye(terms.v.size) - terms.force_map.T @ terms.J
+            JwN = terms.frame_jacobian[3:6] @ N
+            error = pin.log3(hold.target @ terms.rotation.T)        # world frame
+            omega = terms.frame_jacobian[3:6] @ terms.v
+            gram = JwN @ JwN.T + 1e-6 * np.eye(3)
+            pinv = JwN.T @ np.linalg.inv(gram)
+            a = pinv @ (hold.stiffness * error - hold.damping * omega) + a - pinv @ (JwN @ a)
+        return a
 
     def torque(self, terms: TaskTerms) -> np.ndarray:
-        """τ0 at the state of ``terms``."""
-        return -self.stiffness * (self.angles(terms.q) - self.reference) - self.damping * terms.v
+        """τ0 = M a0 + C q̇ + G at the state of ``terms`` (the nominal model's).  The controller
+        applies it through Nᵀ, so Nᵀ(C q̇ + G) completes the task law's J̄ᵀ-part of the
+        compensation: without it gravity would act on the null-space motion uncompensated."""
+        return terms.M @ self.acceleration(terms) + terms.Cv + terms.g
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,8 @@ class SimResult:
     ``tau_commanded_max``, ``tau_applied_max`` (per joint) and ``saturated_fraction`` (share of
     steps with |τ_i| >= U_m,i).  ``settings`` holds dt, log_interval, duration and
     max_error_after.  ``warnings`` are one-line strings (a damped inverse, ...).
+    ``joint_limits`` holds the URDF's ``lower``, ``upper`` (position) and ``velocity`` limits
+    per joint (±inf where none); ``limit_steps`` what the loop counted at every step.
     """
 
     time: np.ndarray
@@ -57,6 +59,9 @@ class SimResult:
     settings: dict[str, float] = field(default_factory=dict)
     peaks: dict[str, np.ndarray] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    joint_limits: dict[str, np.ndarray] = field(default_factory=dict)
+    limit_steps: dict[str, float] = field(default_factory=dict)
+    accuracy: dict[str, float] = field(default_factory=dict)
 
     @property
     def max_error_after(self) -> float:
@@ -126,6 +131,7 @@ class SimResult:
                 return vec(self.peaks[name])
             return vec(from_samples) if rows else (float("nan"),) * n
 
+        limits = self._joint_limit_violations()
         d_err = d_rms = None
         if ude:
             d_err = vec(np.sqrt(d_sq / late_rows)) if late_rows else nan_m
@@ -154,7 +160,38 @@ class SimResult:
             warnings=tuple(self.warnings),
             disturbance_estimate_rms_error=d_err,
             disturbance_rms=d_rms,
+            joint_limit_violations=limits,
+            accuracy=dict(self.accuracy),
         )
+
+    def _joint_limit_violations(self) -> dict[str, dict[str, object]]:
+        """Log samples beyond the URDF's position and velocity limits, with the worst joint
+        and excess over every integration step (when the loop counted them)."""
+        out: dict[str, dict[str, object]] = {}
+        lim = self.joint_limits
+        if not lim:
+            return out
+        rows = int(self.time.shape[0])
+        checks = {"position": ("q", lambda a: np.maximum(lim["lower"] - a, a - lim["upper"])),
+                  "velocity": ("dq", lambda a: np.abs(a) - lim["velocity"])}
+        for kind, (column, excess_of) in checks.items():
+            samples, worst, joint = 0, 0.0, -1
+            for start in range(0, rows, METRICS_BLOCK):
+                excess = excess_of(self.series[column][start: start + METRICS_BLOCK])
+                bad = np.any(excess > 0, axis=1)
+                samples += int(np.count_nonzero(bad))
+                if bad.any():
+                    k = np.unravel_index(np.argmax(excess), excess.shape)
+                    if excess[k] > worst:
+                        worst, joint = float(excess[k]), int(k[1])
+            steps = self.limit_steps.get(f"{kind}_steps")
+            if steps is not None and self.limit_steps.get(f"{kind}_worst_excess", 0) > worst:
+                worst = float(self.limit_steps[f"{kind}_worst_excess"])
+                joint = int(self.limit_steps[f"{kind}_worst_joint"])
+            out[kind] = {"samples": samples, "steps": None if steps is None else int(steps),
+                         "worst_joint": self.joint_names[joint] if joint >= 0 else None,
+                         "worst_excess": worst}
+        return out
 
     def row_blocks(self, rows: int = 1 << 16):
         """(header, block) pairs of ``timeseries.csv``'s table, ``rows`` rows at a time (the

@@ -55,10 +55,10 @@ KNOWN_ROBOTS: dict[str, KnownRobot] = {
                    "Universal Robots UR10"),
         KnownRobot("z1", "z1_description/urdf/z1.urdf", "gripperStator",
                    (("jointGripper", 0.0),), "Unitree Z1, 6-DoF with gripper"),
-        # its jaw joint and the body it moves share the name "gripper", which Pinocchio's
-        # model reduction rejects: the jaw stays a joint, held by the null-space posture
-        KnownRobot("so100", "so_arm_description/urdf/so100.urdf", "jaw", (),
-                   "SO-ARM100, 5-DoF + jaw"),
+        # its jaw joint and the body it moves share the name "gripper": the body frame is
+        # renamed gripper_body so that Pinocchio can lock the jaw
+        KnownRobot("so100", "so_arm_description/urdf/so100.urdf", "jaw", (("gripper", 0.0),),
+                   "SO-ARM100, 5-DoF with jaw"),
         KnownRobot("so101", "so_arm_description/urdf/so101.urdf", "gripper_frame_link",
                    (("gripper", 0.0),), "SO-101, 5-DoF with gripper"),
     )

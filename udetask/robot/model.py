@@ -51,6 +51,46 @@ def captured_stderr(lines: list[str]) -> Iterator[None]:
                          if ln.strip())
 
 
+def _joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tangent coordinate: the URDF's position limits (±inf for continuous joints, which
+    have none) and velocity limits (inf where the URDF gives none or 0)."""
+    n = model.nv
+    lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+    velocity = np.full(n, np.inf)
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nv != 1:
+            continue
+        if joint.nq == 1:
+            lo, up = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
+            if np.isfinite(lo) and np.isfinite(up) and lo < up and max(abs(lo), abs(up)) < 1e30:
+                lower[joint.idx_v], upper[joint.idx_v] = lo, up
+        vmax = model.velocityLimit[joint.idx_v]
+        if np.isfinite(vmax) and 0 < vmax < 1e30:
+            velocity[joint.idx_v] = vmax
+    return lower, upper, velocity
+
+
+def place_base(model: pin.Model, visual: pin.GeometryModel | None, position: Sequence[float],
+               rpy: Sequence[float]) -> None:
+    """Move everything attached to the world (the first joints, fixed frames and visuals of the
+    base) by the placement B = (rpy, position): the arm stands where the config says, and
+    gravity stays -z of the world."""
+    B = pin.SE3(pin.rpy.rpyToMatrix(*[float(a) for a in rpy]),
+                np.asarray(position, float).reshape(3))
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = B * model.jointPlacements[j]
+    for i, frame in enumerate(model.frames):
+        if frame.parentJoint == 0 and frame.name != "universe":
+            frame.placement = B * frame.placement
+            model.frames[i] = frame
+    if visual is not None:
+        for obj in visual.geometryObjects:
+            if obj.parentJoint == 0:
+                obj.placement = B * obj.placement
+
+
 def find_frame(model: pin.Model, name: str) -> int:
     """Id of the frame ``name``; where a body and a joint share the name, the body's."""
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
@@ -97,6 +137,7 @@ class Robot:
             raise RobotError("task.origin", f"needs {self.m} numbers, one per task axis")
         self.damping_threshold = float(damping_threshold)
         self.damping = float(damping)
+        self.position_lower, self.position_upper, self.velocity_limit = _joint_limits(model)
 
     def __getstate__(self) -> dict:
         """Pickle the models and settings; Pinocchio's data and its views are rebuilt."""
@@ -125,8 +166,12 @@ class Robot:
                   origin: Sequence[float] | None = None, *,
                   package_dirs: Sequence[str | Path] = (),
                   locked_joints: Mapping[str, float] | None = None,
-                  load_visuals: bool = True, name: str = "", **kwargs: float) -> Robot:
-        """Load ``urdf`` into Pinocchio, lock ``locked_joints`` at their values, pick the frame."""
+                  load_visuals: bool = True, name: str = "",
+                  base: tuple[Sequence[float], Sequence[float]] | None = None,
+                  **kwargs: float) -> Robot:
+        """Load ``urdf`` into Pinocchio, lock ``locked_joints`` at their values, place the
+        base at ``base`` = (position, roll-pitch-yaw) in the world (gravity stays -z), pick
+        the frame."""
         path = Path(urdf)
         if not path.is_file():
             raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a "
@@ -170,6 +215,12 @@ class Robot:
                                      "only 1-DoF joints can be locked at a value")
                 q_ref[joint.idx_q] = float(value)
                 ids.append(jid)
+            # Pinocchio's reduction refuses a joint whose child body has the same name (the
+            # SO-100's jaw "gripper"): the body frame is renamed <name>_body first
+            for i, frame in enumerate(model.frames):
+                if frame.type == pin.FrameType.BODY and frame.name in locked_joints:
+                    frame.name = f"{frame.name}_body"
+                    model.frames[i] = frame
             try:
                 if visual is not None:
                     model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
@@ -178,6 +229,8 @@ class Robot:
             except ValueError as exc:
                 raise RobotError("robot.locked_joints", f"Pinocchio cannot lock these joints "
                                  f"of {path.name}: {str(exc).splitlines()[0]}") from None
+        if base is not None:
+            place_base(model, visual, base[0], base[1])
         return cls(model, end_effector, axes, origin, visual_model=visual, source=str(path),
                    name=name or path.stem, **kwargs)
 
@@ -186,6 +239,11 @@ class Robot:
         """y(q) = p_frame(q)[axes] - origin (forward kinematics only)."""
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.frame_id].translation[self.axes] - self.origin
+
+    def frame_rotation(self, q: np.ndarray) -> np.ndarray:
+        """The end-effector frame's orientation in the world at q."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.frame_id].rotation.copy()
 
     def task_jacobian(self, q: np.ndarray) -> np.ndarray:
         """J(q): rows ``axes`` of the frame's LOCAL_WORLD_ALIGNED linear Jacobian."""
@@ -213,6 +271,9 @@ class Robot:
         minimum-norm step keeps the solution close to the seed.
         """
         q = seed.copy()
+        limited = np.isfinite(self.position_lower)
+        margin = 0.02 * np.where(limited, self.position_upper - self.position_lower, 0.0)
+        low, high = self.position_lower + margin, self.position_upper - margin
         for _ in range(iterations):
             err = target - self.task_position(q)
             if np.linalg.norm(err) < tol:
@@ -223,6 +284,11 @@ class Robot:
             if norm > 0.2:
                 step *= 0.2 / norm
             q = pin.integrate(self.model, q, step)
+            if limited.any():       # stay inside the URDF's position limits (projected Newton)
+                angles = self.joint_angles(q)
+                clipped = np.where(limited, np.clip(angles, low, high), angles)
+                if np.any(clipped != angles):
+                    q = self.configuration(clipped)
         raise RobotError("initial.position", f"inverse kinematics did not reach {target.tolist()}"
                          " from the seed; check it is reachable, or give initial.q")
 
@@ -260,6 +326,8 @@ class Robot:
         if not ok:
             raise np.linalg.LinAlgError("the task-space inertia J M⁻¹ Jᵀ is not positive "
                                         "definite (singular Jacobian)")
+        terms.frame_jacobian = J6
+        terms.rotation = self._placement.rotation
         terms.q = q
         terms.v = v
         return terms

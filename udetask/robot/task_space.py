@@ -39,12 +39,14 @@ class TaskTerms:
     J (m, n) of eq. (4), J_dot, J_dot_v = J̇ q̇; x = y = x1, x_dot = x2 = J q̇;
     task_inertia Λ = M_x, task_inertia_inv = Λ⁻¹, force_map J̄ᵀ = Λ J M⁻¹ (J^{+T} when
     square), task_coriolis μ = C_x x2, task_gravity G_x, lamdot_xdot = Λ̇ ẋ; sigma_min (of J)
-    and damped (the damped inverse was used).
+    and damped (the damped inverse was used); frame_jacobian (6 x n: linear rows, then the
+    angular rows, world-aligned) and rotation of the end-effector frame.
     """
 
-    __slots__ = ("C", "Cv", "J", "J_dot", "J_dot_v", "M", "M_inv", "damped", "force_map", "g",
-                 "lamdot_xdot", "q", "sigma_min", "task_coriolis", "task_gravity",
-                 "task_inertia", "task_inertia_inv", "v", "vec", "x", "x_dot")
+    __slots__ = ("C", "Cv", "J", "J_dot", "J_dot_v", "M", "M_inv", "damped", "force_map",
+                 "frame_jacobian", "g", "lamdot_xdot", "q", "rotation", "sigma_min",
+                 "task_coriolis", "task_gravity", "task_inertia", "task_inertia_inv", "v", "vec",
+                 "x", "x_dot")
 
     def __init__(self, n: int, m: int) -> None:
         self.q = np.zeros(0)
@@ -65,6 +67,8 @@ class TaskTerms:
             self.vec[0], self.vec[1], self.vec[2], self.vec[3], self.vec[4])
         self.sigma_min = 0.0
         self.damped = False
+        self.frame_jacobian = np.zeros((6, n))   # the end-effector frame's, world-aligned
+        self.rotation = np.eye(3)                # its orientation in the world
 
     @property
     def task_momentum(self) -> np.ndarray:

@@ -38,11 +38,19 @@ from udetask.robot.model import Robot
 from udetask.sim.recorder import Recorder
 from udetask.sim.rk4 import axpy, rk4_step, tuple_combine
 from udetask.sim.settings import SimulationSettings
-from udetask.sim.stops import NON_FINITE, OUTSIDE_BOX, TOO_FAST, TOO_MUCH_TORQUE, step_checks
+from udetask.sim.stops import (
+    NON_FINITE,
+    OUTSIDE_BOX,
+    TOO_FAST,
+    TOO_MUCH_TORQUE,
+    joint_limit_excess,
+    step_checks,
+)
 
 __all__ = ["Simulation", "request_interrupt"]
 
-Status = Literal["ok", "diverged", "singular", "constraint_violated", "interrupted"]
+Status = Literal["ok", "diverged", "singular", "constraint_violated", "joint_limit",
+                 "inaccurate", "interrupted"]
 
 #: steps whose reference and disturbance are tabulated at once
 TABLE_BLOCK_STEPS = 4096
@@ -59,12 +67,13 @@ class Simulation:
 
     def __init__(self, robot: Robot, plant: Plant, controller: Controller, reference: Reference,
                  q0: np.ndarray, v0: np.ndarray, settings: SimulationSettings,
-                 max_error_after: float = 2.0) -> None:
+                 max_error_after: float = 2.0, warnings: tuple[str, ...] = ()) -> None:
         self.robot, self.plant, self.controller = robot, plant, controller
         self.reference = reference
         self.q0, self.v0 = np.asarray(q0, float), np.asarray(v0, float)
         self.settings = settings
         self.max_error_after = max_error_after
+        self.warnings = tuple(warnings)
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
         """Integrate from t = 0 to ``duration``; never raises for a failed run."""
@@ -75,6 +84,8 @@ class Simulation:
         half = 0.5 * h
         rec = Recorder(opt.steps // opt.log_stride + 2, robot, ctrl, plant, opt,
                        self.max_error_after)
+        for i, text in enumerate(self.warnings):
+            rec.warn(f"spec-{i}", text)
         # the reference and τ_d are tabulated on the half-step grid one block of steps at a
         # time, so memory does not grow with the duration
         block = TABLE_BLOCK_STEPS
@@ -100,6 +111,13 @@ class Simulation:
         base = 0
         z = ctrl.initial_state(terms, ReferenceSample(ref_rows[0]))
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
+        lower, upper, vlim = robot.position_lower, robot.position_upper, robot.velocity_limit
+        limited = bool(np.isfinite(lower).any() or np.isfinite(vlim).any())
+        joint_angles = robot.joint_angles
+        no_angles = np.zeros(robot.n)
+        angles_of = joint_angles if np.isfinite(lower).any() else (lambda q: no_angles)
+        names = robot.model.names
+        every = opt.accuracy_check_every
         i0 = 0
 
         def stage(c: int, x: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -137,7 +155,9 @@ class Simulation:
                                           ref.lower, ref.upper, opt.max_velocity,
                                           opt.max_torque, limit, rec.peak_commanded,
                                           rec.peak_applied, rec.saturated_steps)
-                    if code == NON_FINITE:     # nothing non-finite is logged
+                    if code == NON_FINITE:     # nothing non-finite is logged, but the start
+                        if rec.rows == 0 and np.all(np.isfinite(terms.x)):
+                            rec.record(t, terms, ref, out, applied, a1, dist[i0])
                         raise _Stop("diverged", self._divergence(code, i, terms.v, out.torque,
                                                                  t))
                     if code in (TOO_FAST, TOO_MUCH_TORQUE):   # finite: the stop row is kept
@@ -153,7 +173,26 @@ class Simulation:
                                  f"{robot.damping_threshold:g}): the damped task-space "
                                  "inverse was used")
                     stop = None
-                    if terms.sigma_min < opt.singular_threshold:
+                    if limited:
+                        pj, vj = joint_limit_excess(angles_of(terms.q), terms.v, lower,
+                                                    upper, vlim, rec.limit_worst)
+                        if pj >= 0 or vj >= 0:
+                            rec.limit_steps += (pj >= 0, vj >= 0)
+                            j, what = (pj, "position") if pj >= 0 else (vj, "velocity")
+                            angle = joint_angles(terms.q)[j]
+                            msg = (f"joint {names[j + 1]!r} left its URDF {what} limit at "
+                                   f"t={t:.4g} (" + (f"q = {angle:.4g} rad, limits "
+                                   f"[{lower[j]:.4g}, {upper[j]:.4g}]" if pj >= 0 else
+                                   f"|q̇| = {abs(terms.v[j]):.4g} rad/s, limit {vlim[j]:.4g}")
+                                   + ")")
+                            if opt.on_joint_limit == "stop":
+                                stop = _Stop("joint_limit", msg)
+                            elif opt.on_joint_limit == "warn":
+                                rec.warn(f"limit-{what}", msg + "; see "
+                                         "joint_limit_violations in metrics.json")
+                    if stop is not None:
+                        pass
+                    elif terms.sigma_min < opt.singular_threshold:
                         stop = _Stop("singular", f"Jacobian singular (smallest singular value "
                                      f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
                                      f"t={t:.4g}")
@@ -174,8 +213,27 @@ class Simulation:
                         raise stop
                     if k == opt.steps:
                         break
-                    q, v, z = rk4_step(stage, (q, v, z), h, advance, tuple_combine,
-                                       k1=(v, a1, out.state_derivative))
+                    k1 = (v, a1, out.state_derivative)
+                    halves = None
+                    if k % every == 0:          # the local-error estimate (Richardson)
+                        halves = self._two_half_steps(q, v, z, t, k1, advance)
+                    q_new, v_new, z_new = rk4_step(stage, (q, v, z), h, advance,
+                                                   tuple_combine, k1=k1)
+                    if halves is not None:
+                        dq = pin.difference(model, halves[0], q_new)
+                        err = max(float(np.max(np.abs(dq))),
+                                  h * float(np.max(np.abs(halves[1] - v_new))))
+                        if not np.isfinite(err) or err > rec.max_local_error:
+                            rec.max_local_error = err if np.isfinite(err) else np.inf
+                            rec.max_local_error_time = t
+                        if not err <= opt.accuracy_tolerance:
+                            j = int(np.argmax(np.abs(dq))) if np.isfinite(dq).all() else 0
+                            raise _Stop("inaccurate", f"the RK4 step from t={t:.4g} has a local "
+                                        f"error of {err:.3g} rad (joint {names[j + 1]!r}), "
+                                        f"beyond simulation.accuracy_tolerance="
+                                        f"{opt.accuracy_tolerance:g}; use a smaller "
+                                        "simulation.dt")
+                    q, v, z = q_new, v_new, z_new
                     if progress is not None and k % 500 == 0:
                         progress(t)
             except _Stop as stop:
@@ -190,6 +248,31 @@ class Simulation:
             status, reason = "constraint_violated", f"first violation: {first_violation}"
         t_end = float(min(k, opt.steps) * h)
         return rec.result(status, reason, t_end, _time.perf_counter() - wall0)
+
+    def _two_half_steps(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, t: float,
+                        k1: tuple[np.ndarray, np.ndarray, np.ndarray], advance
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The state after two RK4 steps of h/2 from (q, v, z) at t (the reference and τ_d at
+        the quarter-step times are evaluated for this alone)."""
+        h = self.settings.dt
+        times = t + np.arange(5) * (0.25 * h)
+        rows = self.reference.table(times).values
+        dist = self.plant.disturbance_table(times)
+        terms = self.robot.workspace()
+        base = [0]
+
+        def stage(c: int, x: tuple[np.ndarray, np.ndarray, np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            i = base[0] + c
+            self.robot.evaluate(x[0], x[1], terms)
+            out = self.controller.compute(times[i], terms, ReferenceSample(rows[i]), x[2],
+                                          False)
+            a, _ = self.plant.respond(terms, out.torque, dist[i])
+            return x[1], a, out.state_derivative
+
+        mid = rk4_step(stage, (q, v, z), 0.5 * h, advance, tuple_combine, k1=k1)
+        base[0] = 2
+        return rk4_step(stage, mid, 0.5 * h, advance, tuple_combine)
 
     def _divergence(self, code: int, i: int, v: np.ndarray, tau: np.ndarray, t: float) -> str:
         """The reason for a divergence code of :func:`step_checks`."""

@@ -70,6 +70,10 @@ class Recorder:
         self.peak_applied = np.zeros(n)
         self.saturated_steps = np.zeros(n, dtype=np.int64)
         self.steps = 0
+        self.max_local_error = 0.0            # largest local-error estimate of a step, rad
+        self.max_local_error_time = 0.0
+        self.limit_worst = np.zeros(4)       # position excess, joint, velocity excess, joint
+        self.limit_steps = np.zeros(2, dtype=np.int64)   # steps beyond position, velocity
         self.warnings: list[str] = []
         self._warned: set[str] = set()
         self._last_angles: np.ndarray | None = None
@@ -165,4 +169,18 @@ class Recorder:
             status=status, reason=reason, t_end=t_end, wall_time_s=wall,
             settings={"dt": st.dt, "log_interval": st.log_interval, "duration": st.duration,
                       "max_error_after": self.max_error_after},
-            peaks=peaks, warnings=list(self.warnings))
+            peaks=peaks, warnings=list(self.warnings),
+            joint_limits={"lower": self.robot.position_lower.copy(),
+                          "upper": self.robot.position_upper.copy(),
+                          "velocity": self.robot.velocity_limit.copy()},
+            limit_steps={"position_steps": int(self.limit_steps[0]),
+                         "velocity_steps": int(self.limit_steps[1]),
+                         "position_worst_excess": float(self.limit_worst[0]),
+                         "position_worst_joint": int(self.limit_worst[1]),
+                         "velocity_worst_excess": float(self.limit_worst[2]),
+                         "velocity_worst_joint": int(self.limit_worst[3]),
+                         "steps": int(self.steps)},
+            accuracy={"max_local_error": float(self.max_local_error),
+                      "at_time": float(self.max_local_error_time),
+                      "tolerance": float(st.accuracy_tolerance),
+                      "every_steps": int(st.accuracy_check_every)})

@@ -21,6 +21,18 @@ class SimulationSettings(BaseModel):
     on_violation: Literal["stop", "continue"] = Field(
         "stop", description="what a run does when the output leaves its box (controllers "
         "whose law needs a feasible output always stop)")
+    on_joint_limit: Literal["stop", "warn", "ignore"] = Field(
+        "warn", description="what a run does when a joint leaves its URDF position or "
+        "velocity limit: stop (status joint_limit), warn (a warning of the run) or ignore; "
+        "every excess is counted in the metrics either way")
+    accuracy_tolerance: PositiveFloat = Field(
+        1e-5, description="largest local error of one RK4 step (rad, on q and on dt·q̇), "
+        "estimated every accuracy_check_every steps by comparing the step with two half steps; "
+        "beyond it the run ends 'inaccurate'")
+    accuracy_check_every: Annotated[int, Field(ge=1)] = Field(
+        100, description="steps between two local-error estimates")
+    check_step: bool = Field(True, description="refuse a dt beyond RK4's stability limit for "
+                             "the fastest closed-loop mode at the start")
     singular_threshold: PositiveFloat = Field(1e-4, description="smallest singular value of "
                                               "J below which the run stops, m/rad")
     max_velocity: PositiveFloat = Field(1e3, description="|q̇| beyond this is divergence, rad/s")

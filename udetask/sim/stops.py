@@ -44,3 +44,27 @@ def step_checks(q, v, tau, applied, x, lower, upper, max_velocity, max_torque, l
         if x[i] < -lower[i] or x[i] > upper[i]:
             return OUTSIDE_BOX, i
     return FINE, 0
+
+
+@njit(cache=True)
+def joint_limit_excess(angles, v, lower, upper, velocity_limit, worst):
+    """How far the joints are beyond their URDF limits at one step.
+
+    Returns (position joint, velocity joint): the index of the joint furthest beyond its
+    position (velocity) limit, -1 when none is.  ``worst`` = [largest position excess, its
+    joint, largest velocity excess, its joint] over the run, updated in place.
+    """
+    pos_joint, vel_joint = -1, -1
+    pos_worst, vel_worst = 0.0, 0.0
+    for i in range(v.shape[0]):
+        excess = max(lower[i] - angles[i], angles[i] - upper[i])
+        if excess > pos_worst:
+            pos_worst, pos_joint = excess, i
+        speed = abs(v[i]) - velocity_limit[i]
+        if speed > vel_worst:
+            vel_worst, vel_joint = speed, i
+    if pos_worst > worst[0]:
+        worst[0], worst[1] = pos_worst, pos_joint
+    if vel_worst > worst[2]:
+        worst[2], worst[3] = vel_worst, vel_joint
+    return pos_joint, vel_joint

@@ -1,0 +1,106 @@
+"""Is the step size stable for this closed loop?  Checked before a run.
+
+The closed loop x' = f(t, x), x = (q, q̇, z), is linearised at the start by central finite
+differences (q perturbed on its manifold through ``pin.integrate``); the eigenvalues λ of that
+Jacobian are its modes.  Classical RK4 is stable for a mode when |R(h λ)| <= 1 with
+R(w) = 1 + w + w²/2 + w³/6 + w⁴/24; on the negative real axis that means h |λ| <= 2.785.
+For every decaying mode the largest stable step along its ray is found by bisection; the run's
+``simulation.dt`` must not exceed the smallest of them.  (Growing modes are the plant's or the
+controller's own instability, not the integrator's: they are left to the run's monitors.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from udetask.controllers.base import Controller
+from udetask.plant.base import Plant
+from udetask.references import Reference, ReferenceSample
+from udetask.robot.model import Robot
+
+
+@dataclass(frozen=True)
+class FastestMode:
+    """The closed-loop mode that limits the step, and the largest stable step."""
+
+    eigenvalue: complex
+    max_stable_dt: float
+    dominant_state: str            # which state the mode mostly moves
+
+
+def rk4_amplification(w: complex | np.ndarray) -> complex | np.ndarray:
+    """|R(w)| of classical RK4."""
+    return np.abs(1 + w + w**2 / 2 + w**3 / 6 + w**4 / 24)
+
+
+def max_stable_step(lam: complex) -> float:
+    """The largest h with |R(h λ)| <= 1 along the ray of a decaying mode λ (Re λ < 0)."""
+    lo, hi = 0.0, 3.0 / abs(lam)
+    if rk4_amplification(hi * lam) <= 1.0:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if rk4_amplification(mid * lam) <= 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
+                         reference: Reference, q0: np.ndarray, v0: np.ndarray,
+                         t: float = 0.0) -> tuple[np.ndarray, list[str]]:
+    """∂f/∂x at (q0, v0, z0), x = (joint angles, q̇, z), by central differences; also the names
+    of the state coordinates."""
+    n = robot.n
+    terms = robot.workspace()
+    ref = ReferenceSample(reference.table(np.array([t])).values[0])
+    tau_d = plant.disturbance_table(np.array([t]))[0]
+    robot.evaluate(q0, v0, terms)
+    z0 = controller.initial_state(terms, ref)
+    size = 2 * n + z0.size
+
+    def f(x: np.ndarray) -> np.ndarray:
+        q = pin.integrate(robot.model, q0, x[:n])
+        v = x[n: 2 * n]
+        robot.evaluate(q, v, terms)
+        out = controller.compute(t, terms, ref, x[2 * n:], False)
+        a, _ = plant.respond(terms, out.torque, tau_d)
+        # d(angles)/dt = q̇ for the fixed-base joints (commutative groups)
+        return np.concatenate([v, a, out.state_derivative])
+
+    x0 = np.concatenate([np.zeros(n), v0, z0])
+    scale = np.maximum(1.0, np.abs(x0))
+    J = np.empty((size, size))
+    for k in range(size):
+        h = 1e-6 * scale[k]
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += h
+        xm[k] -= h
+        J[:, k] = (f(xp) - f(xm)) / (2 * h)
+    joints = list(robot.model.names[1:])
+    names = [f"angle of {j}" for j in joints] + [f"velocity of {j}" for j in joints]
+    layout = controller.state_layout
+    for block in layout.names:
+        names += [f"controller state {block}[{i}]" for i in range(layout.widths[block])]
+    return J, names
+
+
+def fastest_mode(robot: Robot, plant: Plant, controller: Controller, reference: Reference,
+                 q0: np.ndarray, v0: np.ndarray) -> FastestMode | None:
+    """The decaying mode with the smallest stable RK4 step at the start (None if none)."""
+    J, names = closed_loop_jacobian(robot, plant, controller, reference, q0, v0)
+    if not np.all(np.isfinite(J)):
+        return None
+    values, vectors = np.linalg.eig(J)
+    best: FastestMode | None = None
+    for lam, vec in zip(values, vectors.T):
+        if lam.real >= -1e-9 * max(1.0, abs(lam)):
+            continue
+        h = max_stable_step(complex(lam))
+        if best is None or h < best.max_stable_dt:
+            best = FastestMode(complex(lam), h, names[int(np.argmax(np.abs(vec)))])
+    return best
