@@ -51,8 +51,8 @@ def main() -> None:
             diff = max(abs(a - b) / b for a, b in zip(d["max_error"], f["max_error"]))
             e = ", ".join
             print(f"| `configs/{c}.yaml` | {len(d['joints'])} | {d['status']} | "
-                  f"{e('%.1e' % x for x in d['max_error'])} | "
-                  f"{e('%.1e' % x for x in f['max_error'])} | {100 * diff:.1f} % | "
+                  f"{e(f'{x:.1e}' for x in d['max_error'])} | "
+                  f"{e(f'{x:.1e}' for x in f['max_error'])} | {100 * diff:.1f} % | "
                   f"{d['constraint_violations']} | {1000 * d['min_constraint_margin']:.1f} mm | "
                   f"{j['position']['samples']}, {j['velocity']['samples']} | "
                   f"{d['accuracy']['max_local_error']:.0e} |", flush=True)

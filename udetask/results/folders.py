@@ -25,7 +25,6 @@ from udetask.errors import ConfigError, ResultsError
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import CORE_COLUMNS, SimResult
 
-
 #: written into every results folder: ``--force`` replaces only folders that carry it
 MARKER = ".udetask-results"
 
