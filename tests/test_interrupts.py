@@ -31,7 +31,9 @@ def _complete_or_absent(out):
     assert not partial, partial
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.4, 1.5, 4.0])
+# 0.15 s: the command's own imports (click, Pinocchio, numba: about a second); before that
+# only the interpreter itself starts, where a Ctrl-C is Python's to report
+@pytest.mark.parametrize("delay", [0.15, 0.4, 1.0, 1.5, 4.0])
 def test_sigint_at_any_moment_of_run(tmp_path, delay):
     out = tmp_path / "run"
     proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",

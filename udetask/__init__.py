@@ -11,11 +11,7 @@ The names below are imported on first use, so ``import udetask`` (and the comman
 ``--help``) stays fast and a Ctrl-C during start-up stays a clean exit.
 """
 
-from __future__ import annotations
-
-import importlib
-import os as _os
-from typing import Any
+import os as _os  # (already loaded by Python's start-up: this module imports nothing new)
 
 # numba caches compiled kernels next to the sources; where the package folder is read-only
 # (a system install), use the user cache instead of recompiling in every process
@@ -38,13 +34,15 @@ __all__ = sorted(_PUBLIC)
 __version__ = "0.1.0"
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str):
     if name in _PUBLIC:
+        import importlib
+
         value = getattr(importlib.import_module(_PUBLIC[name]), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'udetask' has no attribute {name!r}")
 
 
-def __dir__() -> list[str]:
+def __dir__():
     return sorted([*globals(), *_PUBLIC])

@@ -16,11 +16,25 @@ from collections.abc import Iterator
 _FLAG = [False]
 #: set by the ``udetask`` command itself (not when the CLI runs inside another program)
 STANDALONE = [False]
+#: any Ctrl-C or SIGTERM seen in this process (the command then exits without Python's
+#: finalisation, during which a further Ctrl-C would kill it with the default action)
+RECEIVED = [False]
+
+
+def standalone_handler(signum: int | None = None, frame: object = None) -> None:
+    """SIGINT handler of the ``udetask`` command outside runs and writes: the first Ctrl-C
+    raises KeyboardInterrupt (handled into one line and exit 130), later ones are ignored,
+    so a second Ctrl-C while the first is being handled cannot kill the process mid-message."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    RECEIVED[0] = True
+    _FLAG[0] = True      # should a library swallow the KeyboardInterrupt, the run still stops
+    raise KeyboardInterrupt
 
 
 def request_interrupt(signum: int | None = None, frame: object = None) -> None:
     """Signal handler: ask the current run (or writer) to stop when it safely can."""
     _FLAG[0] = True
+    RECEIVED[0] = True
 
 
 def clear() -> None:
@@ -47,9 +61,9 @@ def as_flag(reset: bool = True) -> Iterator[None]:
     (a worker process keeps one set before its run began: it installed the handler itself)."""
     installed = []
     if threading.current_thread() is threading.main_thread():
-        for sig, default in ((signal.SIGINT, signal.default_int_handler),
-                             (signal.SIGTERM, signal.SIG_DFL)):
-            if signal.getsignal(sig) is default:
+        for sig, defaults in ((signal.SIGINT, (signal.default_int_handler, standalone_handler)),
+                              (signal.SIGTERM, (signal.SIG_DFL,))):
+            if signal.getsignal(sig) in defaults:
                 installed.append((sig, signal.signal(sig, request_interrupt)))
         if reset and any(sig == signal.SIGINT for sig, _ in installed):
             _FLAG[0] = False
