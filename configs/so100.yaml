@@ -3,9 +3,12 @@
 # configs/ur5.yaml, sized to the arm's reach), the paper's uncertainty, a disturbance sized to
 # the joints, and the null-space posture at the acceleration level.
 # The URDF's 10 N m efforts are far above the arm's servos (about 3 N m stall): 3 N m here.
-# Its URDF velocity limits are 1 rad/s: the wrist roll exceeds them briefly (see the README).
+# Its URDF velocity limits are 1 rad/s.
 robot:
   name: so100
+  # the gripper body, on the wrist-roll axis: the roll then lies in the null space, held by the
+  # posture (with the moving jaw's frame the roll is part of the task and spins past 1 rad/s)
+  end_effector: gripper_body
 
 task:
   axes: [x, y, z]

@@ -52,8 +52,7 @@ def test_other_arms(tmp_path, arm):
     assert all(a <= lim + 1e-9 for a, lim in zip(m.tau_applied_max, m.torque_limit))
     assert max(m.max_error) < 1e-3
     assert m.joint_limit_samples("position") == 0
-    if arm != "so100":     # its wrist roll exceeds the URDF's 1 rad/s (README, Other arms)
-        assert m.joint_limit_samples("velocity") == 0, m.joint_limit_violations
+    assert m.joint_limit_samples("velocity") == 0, m.joint_limit_violations
     assert m.accuracy["max_local_error"] < m.accuracy["tolerance"]
 
 
