@@ -217,3 +217,14 @@ def test_a_failed_run_prints_its_summary_and_exits_1(tmp_path):
     assert res.exit_code == 1, res.output + res.stderr
     assert res.exception is None or isinstance(res.exception, SystemExit)
     assert "constraint_violated" in res.output and "Traceback" not in res.output + res.stderr
+
+
+def test_a_symbolic_link_is_never_replaced(tmp_path):
+    real = tmp_path / "real"
+    first = CliRunner().invoke(main, [*RUN, "--out", str(real)])
+    assert first.exit_code == 0
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    res = CliRunner().invoke(main, [*RUN, "--out", str(link), "--force"])
+    _check(res, "symbolic link")
+    assert (real / "metrics.json").is_file() and link.is_symlink()

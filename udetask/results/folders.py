@@ -44,7 +44,10 @@ def check_out(folder: str | Path, force: bool = False) -> Path:
     if full == Path(full.anchor) or full == Path.home().resolve() or full in (cwd, *cwd.parents):
         raise ConfigError("--out", f"{str(folder)!r} is the working folder, one of its parents, "
                           "the home folder or the root; name a new folder for the results")
-    if full.exists() or full.is_symlink():
+    if folder.is_symlink():
+        raise ConfigError("--out", f"{str(folder)!r} is a symbolic link; udetask writes only "
+                          "into a real folder: name one")
+    if full.exists():
         if not full.is_dir():
             raise ConfigError("--out", f"{str(folder)!r} is a file, not a folder; choose another "
                               "--out")
