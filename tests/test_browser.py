@@ -33,7 +33,9 @@ def screenshot(url: str, out: Path, served: bool = False) -> np.ndarray:
                         "(apt-get install chromium; .ci/run does it)")
         pytest.skip("chromium is not installed (apt-get install chromium, or set "
                     "UDETASK_REQUIRE_BROWSER=1 to make this a failure)")
-    wait = "--virtual-time-budget=5000" if served else "--timeout=15000"
+    # virtual time runs ahead whenever the page is idle: a generous budget costs little and
+    # survives a loaded machine, where the scene arrives over the websocket later
+    wait = "--virtual-time-budget=15000" if served else "--timeout=15000"
     subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={out.parent / 'profile'}", wait,
                     f"--screenshot={out}", url], capture_output=True, timeout=120, check=False)
     assert out.exists() and out.stat().st_size > 0, "no screenshot"
