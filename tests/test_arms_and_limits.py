@@ -171,13 +171,13 @@ def test_a_run_made_unstable_on_purpose_ends_inaccurate_never_ok():
     # the step check off, a posture so stiff that dt = 1e-3 is far beyond RK4's limit
     res = resolve(load("panda.yaml", "simulation.duration=1", "simulation.check_step=false",
                        "task.posture={stiffness: 400, damping: 6000}")).run()
-    assert res.status in ("inaccurate", "diverged"), (res.status, res.reason)
-    assert res.status != "ok"
+    assert res.status == "inaccurate", (res.status, res.reason)
+    assert "simulation.dt" in res.reason
     # a milder excess that does not blow up is caught by the local-error estimate
     res = resolve(load("twolink.yaml", "simulation.duration=1", "simulation.check_step=false",
                        "simulation.dt=0.0095", "simulation.log_interval=0.0095",
                        "simulation.accuracy_check_every=1")).run()
-    assert res.status != "ok", res.metrics().accuracy
+    assert res.status == "inaccurate", (res.status, res.reason)
 
 
 def test_the_accuracy_estimate_is_recorded():
