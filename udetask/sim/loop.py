@@ -111,11 +111,10 @@ class Simulation:
         base = 0
         z = ctrl.initial_state(terms, ReferenceSample(ref_rows[0]))
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
-        lower, upper, vlim = robot.position_lower, robot.position_upper, robot.velocity_limit
-        limited = bool(np.isfinite(lower).any() or np.isfinite(vlim).any())
-        joint_angles = robot.joint_angles
-        no_angles = np.zeros(robot.n)
-        angles_of = joint_angles if np.isfinite(lower).any() else (lambda q: no_angles)
+        position_limited = bool(np.isfinite(robot.position_lower).any())
+        limited = position_limited or bool(np.isfinite(robot.velocity_limit).any())
+        no_angles = np.zeros(robot.n)     # (no position limit: the angles are not needed)
+        angles_of = robot.joint_angles if position_limited else (lambda q: no_angles)
         names = robot.model.names
         every = opt.accuracy_check_every
         i0 = 0
@@ -174,35 +173,20 @@ class Simulation:
                                  "inverse was used")
                     stop = None
                     if limited:
-                        pj, vj = joint_limit_excess(angles_of(terms.q), terms.v, lower,
-                                                    upper, vlim, rec.limit_worst)
-                        if pj >= 0 or vj >= 0:
-                            rec.limit_steps += (pj >= 0, vj >= 0)
-                            j, what = (pj, "position") if pj >= 0 else (vj, "velocity")
-                            angle = joint_angles(terms.q)[j]
-                            msg = (f"joint {names[j + 1]!r} left its URDF {what} limit at "
-                                   f"t={t:.4g} (" + (f"q = {angle:.4g} rad, limits "
-                                   f"[{lower[j]:.4g}, {upper[j]:.4g}]" if pj >= 0 else
-                                   f"|q̇| = {abs(terms.v[j]):.4g} rad/s, limit {vlim[j]:.4g}")
-                                   + ")")
-                            if opt.on_joint_limit == "stop":
-                                stop = _Stop("joint_limit", msg)
-                            elif opt.on_joint_limit == "warn":
-                                rec.warn(f"limit-{what}", msg + "; see "
-                                         "joint_limit_violations in metrics.json")
-                    if stop is not None:
-                        pass
-                    elif terms.sigma_min < opt.singular_threshold:
-                        stop = _Stop("singular", f"Jacobian singular (smallest singular value "
-                                     f"{terms.sigma_min:.2e} < {opt.singular_threshold:g}) at "
-                                     f"t={t:.4g}")
-                    elif code == OUTSIDE_BOX:
-                        y = terms.x
-                        msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} left "
-                               f"[{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at t={t:.4g}")
-                        if strict:
-                            stop = _Stop("constraint_violated", msg)
-                        first_violation = first_violation or msg
+                        stop = self._joint_limits(angles_of(terms.q), terms.v, t, rec)
+                    if stop is None:
+                        if terms.sigma_min < opt.singular_threshold:
+                            stop = _Stop("singular", f"Jacobian singular (smallest singular "
+                                         f"value {terms.sigma_min:.2e} < "
+                                         f"{opt.singular_threshold:g}) at t={t:.4g}")
+                        elif code == OUTSIDE_BOX:
+                            y = terms.x
+                            msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} "
+                                   f"left [{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at "
+                                   f"t={t:.4g}")
+                            if strict:
+                                stop = _Stop("constraint_violated", msg)
+                            first_violation = first_violation or msg
                     if stop is None and interrupted():
                         stop = _Stop("interrupted", f"interrupted by the user at t={t:.4g}")
                     if log or stop is not None:   # the state a run stops at is the last row
@@ -248,6 +232,26 @@ class Simulation:
             status, reason = "constraint_violated", f"first violation: {first_violation}"
         t_end = float(min(k, opt.steps) * h)
         return rec.result(status, reason, t_end, _time.perf_counter() - wall0)
+
+    def _joint_limits(self, angles: np.ndarray, v: np.ndarray, t: float, rec: Recorder
+                      ) -> _Stop | None:
+        """Count, warn about or stop at a step beyond the URDF's joint limits."""
+        robot, opt = self.robot, self.settings
+        lower, upper, vlim = robot.position_lower, robot.position_upper, robot.velocity_limit
+        pj, vj = joint_limit_excess(angles, v, lower, upper, vlim, rec.limit_worst)
+        if pj < 0 and vj < 0:
+            return None
+        rec.limit_steps += (pj >= 0, vj >= 0)
+        j, what = (pj, "position") if pj >= 0 else (vj, "velocity")
+        detail = (f"q = {angles[j]:.4g} rad, limits [{lower[j]:.4g}, {upper[j]:.4g}]"
+                  if pj >= 0 else f"|q̇| = {abs(v[j]):.4g} rad/s, limit {vlim[j]:.4g}")
+        msg = (f"joint {robot.model.names[j + 1]!r} left its URDF {what} limit at t={t:.4g} "
+               f"({detail})")
+        if opt.on_joint_limit == "stop":
+            return _Stop("joint_limit", msg)
+        if opt.on_joint_limit == "warn":
+            rec.warn(f"limit-{what}", msg + "; see joint_limit_violations in metrics.json")
+        return None
 
     def _two_half_steps(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, t: float,
                         k1: tuple[np.ndarray, np.ndarray, np.ndarray], advance
