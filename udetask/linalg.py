@@ -9,7 +9,8 @@ machine, then loaded).  ``NUMBA_DISABLE_JIT=1`` runs the identical source as pla
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from udetask.jit import njit
 
 
 @njit(cache=True)

@@ -7,7 +7,8 @@ deficit U(τ) - τ (eqs. 21, 36 and the adaptive NN's θ system).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from udetask.jit import njit
 
 
 @njit(cache=True)

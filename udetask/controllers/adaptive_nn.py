@@ -31,7 +31,6 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import (
@@ -43,6 +42,7 @@ from udetask.controllers.base import (
     Gain,
 )
 from udetask.controllers.registry import register
+from udetask.jit import njit
 from udetask.linalg import mtv, mv
 from udetask.references import (
     LOWER,
@@ -145,9 +145,26 @@ class AdaptiveNNController(Controller[AdaptiveNNParams]):
             self.setup.torque_limit, self.posture_for_kernel(terms))
         if broken >= 0:
             z1 = terms.x - ref.yd - state[self.state_layout.slice("theta1")]
-            raise BarrierBroken(f"adaptive_nn: BLF error z1_{broken + 1} = {z1[broken]:.4g} "
-                                f"reached its bound at t={t:.4g}")
+            raise BarrierBroken(self.barrier_reason(broken, z1[broken], t))
         return ControlOutput(tau, zdot, self.signal_layout.split(sig) if want_signals else None)
+
+    @staticmethod
+    def barrier_reason(axis: int, z1: float, t: float) -> str:
+        """Why the run stops when |z1| reaches its BLF bound (both loops say this)."""
+        return f"adaptive_nn: BLF error z1_{axis + 1} = {z1:.4g} reached its bound at t={t:.4g}"
+
+    compiled_law = "adaptive_nn"
+
+    def compiled_parameters(self) -> dict[str, np.ndarray]:
+        """The law's constants for the compiled loop (src/engine/controllers/adaptive_nn.hpp)."""
+        p = self.params
+        return {"K1": self.K1, "K2": self.K2, "P1": self.P1, "P2": self.P2, "L_inv": self.L_inv,
+                "Mx_bar": self.Mx_bar, "Mx_bar_inv": self.Mx_bar_inv,
+                "input_scale": self.input_scale, "centers": self.centers.ravel(),
+                "nodes": self.nodes, "inv_width2": self.inv_width2,
+                "inv_norm4": self.inv_norm4, "Gamma1": p.Gamma1, "Gamma2": p.Gamma2,
+                "delta1": p.delta1, "delta2": p.delta2, "lambda_tau": p.lambda_tau,
+                "lambda1": p.lambda1, "lambda2": p.lambda2, "beta": p.beta}
 
 
 @njit(cache=True)

@@ -84,6 +84,20 @@ class PostureTask:
             edges = (self.lower + self.limit_band * span, self.upper - self.limit_band * span)
         object.__setattr__(self, "_edges", edges)
 
+    def compiled_parameters(self) -> dict[str, Any]:
+        """This task's constants for the compiled loop (src/engine/posture.hpp)."""
+        edges = self._edges  # type: ignore[attr-defined]
+        out: dict[str, Any] = {"stiffness": self.stiffness, "damping": self.damping,
+                               "reference": self.reference, "limit_gain": self.limit_gain,
+                               "has_edges": float(edges is not None), "hold": 0.0}
+        if edges is not None:
+            out["low"], out["high"] = edges
+        if self.orientation is not None:
+            out.update(hold=1.0, target=np.asarray(self.orientation.target).ravel(),
+                       hold_stiffness=self.orientation.stiffness,
+                       hold_damping=self.orientation.damping)
+        return out
+
     def acceleration(self, terms: TaskTerms) -> np.ndarray:
         """a0 at the state of ``terms``."""
         angles = self.angles(terms.q)
@@ -208,6 +222,11 @@ class Controller(ABC, Generic[P]):
     #: True when the control law is undefined outside the constraint box (a barrier or NSDF):
     #: the run must stop at a violation whatever ``simulation.on_violation`` says.
     needs_feasible_output: ClassVar[bool] = False
+
+    #: the name of this class's law in the compiled engine (src/engine/controllers), set only
+    #: by a class whose compute() the engine reproduces; a subclass that does not set it
+    #: again runs in the Python loop, since it may change the law
+    compiled_law: ClassVar[str | None] = None
 
     def __init__(self, setup: ControlSetup, params: P | None = None) -> None:
         self.setup = setup

@@ -19,11 +19,11 @@ has no saturation or constraint handling by design: the paper reports that it vi
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import Block, Controller, ControllerParams, ControlOutput, Gain
 from udetask.controllers.registry import register
+from udetask.jit import njit
 from udetask.linalg import mtv, mv
 from udetask.references import YD, YD_DDOT, YD_DOT, ReferenceSample
 from udetask.robot.task_space import TaskTerms, joint_torque
@@ -66,6 +66,13 @@ class IDCSMCController(Controller[IDCSMCParams]):
             self.inv_eps, self.posture_for_kernel(terms))
         signals = {"d_hat": state.copy(), "sliding_surface": s} if want_signals else None
         return ControlOutput(tau, d_hat_dot, signals)
+
+    compiled_law = "idcsmc"
+
+    def compiled_parameters(self) -> dict[str, np.ndarray]:
+        """The law's constants for the compiled loop (src/engine/controllers/idcsmc.hpp)."""
+        return {"Kp": self.Kp, "Kd": self.Kd, "Ks": self.Ks, "k1": self.params.k1,
+                "inv_eps": self.inv_eps}
 
 
 @njit(cache=True)

@@ -25,7 +25,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from udetask.jit import njit
 
 
 class NSDFTerms(NamedTuple):

@@ -37,12 +37,12 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from numba import njit
 from pydantic import Field
 
 from udetask.controllers.base import Block, Controller, ControllerParams, ControlOutput, Gain
 from udetask.controllers.nsdf import nsdf_scalar
 from udetask.controllers.registry import register
+from udetask.jit import njit
 from udetask.linalg import mv
 from udetask.references import (
     LOWER,
@@ -130,6 +130,13 @@ class UDEController(Controller[UDEParams]):
             self.c1, self.c2, self.params.K, self.inv_T, self.robust, self.sign, self.literal,
             self.setup.torque_limit, self.posture_for_kernel(terms))
         return ControlOutput(tau, zdot, self.signal_layout.split(sig) if want_signals else None)
+
+    compiled_law = "ude"
+
+    def compiled_parameters(self) -> dict[str, np.ndarray]:
+        """The law's constants for the compiled loop (src/engine/controllers/ude.hpp)."""
+        return {"c1": self.c1, "c2": self.c2, "inv_T": self.inv_T, "K": self.params.K,
+                "robust": self.robust, "sign": self.sign, "literal": float(self.literal)}
 
 
 @njit(cache=True)

@@ -50,6 +50,12 @@ class InertialPlant(Plant):
         self.__dict__.update(state)
         self.data = self.model.createData()
 
+    compiled_plant = "inertial"
+
+    def compiled_parameters(self) -> dict[str, float]:
+        """Nothing but the model (:attr:`model`), which the engine reads from its text."""
+        return {}
+
     def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
         """q̈ = ABA(q, q̇, U(τ) + τ_d) on the true model."""

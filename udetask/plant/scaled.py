@@ -5,8 +5,8 @@ controller already computed for the stage."""
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from udetask.jit import njit
 from udetask.linalg import mv
 from udetask.plant.base import Plant
 from udetask.references import TimeFunctions
@@ -21,6 +21,12 @@ class ScaledPlant(Plant):
                  gravity: float = 0.9, disturbance: TimeFunctions | None = None) -> None:
         super().__init__(torque_limit, disturbance)
         self.inertia, self.coriolis, self.gravity = inertia, coriolis, gravity
+
+    compiled_plant = "scaled"
+
+    def compiled_parameters(self) -> dict[str, float]:
+        """The scales for the compiled loop (src/engine/plants.hpp)."""
+        return {"inertia": self.inertia, "coriolis": self.coriolis, "gravity": self.gravity}
 
     def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:

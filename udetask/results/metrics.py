@@ -45,6 +45,7 @@ class RunMetrics:
     disturbance_rms: Vector | None = None
     joint_limit_violations: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
+    engine: str = "python"        # which loop computed the run: "compiled" or "python"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def joint_limit_samples(self, kind: str = "position") -> int:
@@ -84,7 +85,7 @@ class RunMetrics:
             kwargs[k] = v
         missing = names - set(kwargs) - {"warnings", "disturbance_estimate_rms_error",
                                          "disturbance_rms", "joint_limit_violations",
-                                         "accuracy"}
+                                         "accuracy", "engine"}
         if missing:
             raise KeyError(", ".join(sorted(missing)))
         return cls(**kwargs, extra={k: v for k, v in data.items() if k not in names})

@@ -62,6 +62,7 @@ class SimResult:
     joint_limits: dict[str, np.ndarray] = field(default_factory=dict)
     limit_steps: dict[str, float] = field(default_factory=dict)
     accuracy: dict[str, float] = field(default_factory=dict)
+    engine: str = "python"          # the loop that computed it: "compiled" or "python"
 
     @property
     def max_error_after(self) -> float:
@@ -162,6 +163,7 @@ class SimResult:
             disturbance_rms=d_rms,
             joint_limit_violations=limits,
             accuracy=dict(self.accuracy),
+            engine=self.engine,
         )
 
     def _joint_limit_violations(self) -> dict[str, dict[str, object]]:

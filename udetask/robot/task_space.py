@@ -21,8 +21,8 @@ Near a singularity (σ_min(J) below a threshold) Λ⁻¹ is damped: the run reco
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from udetask.jit import njit
 from udetask.linalg import mtv, mv, smallest_singular_value, spd_inverse
 
 #: an empty posture array: "no null-space posture term" for the kernels

@@ -39,11 +39,20 @@ from udetask.sim.recorder import Recorder
 from udetask.sim.rk4 import axpy, rk4_step, tuple_combine
 from udetask.sim.settings import SimulationSettings
 from udetask.sim.stops import (
+    JOINT_LIMIT_HINT,
     NON_FINITE,
     OUTSIDE_BOX,
     TOO_FAST,
     TOO_MUCH_TORQUE,
+    damped_warning,
+    divergence_reason,
+    inaccurate_reason,
+    interrupted_reason,
     joint_limit_excess,
+    joint_limit_message,
+    outside_box_message,
+    singular_matrix_reason,
+    singular_reason,
     step_checks,
 )
 
@@ -75,8 +84,22 @@ class Simulation:
         self.max_error_after = max_error_after
         self.warnings = tuple(warnings)
 
+    def engine(self) -> str:
+        """The loop that will run: "compiled" or "python" (:mod:`udetask.sim.compiled`)."""
+        from udetask.sim.compiled import choose_engine
+
+        return choose_engine(self.settings.engine, self.robot, self.plant, self.controller)
+
     def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
         """Integrate from t = 0 to ``duration``; never raises for a failed run."""
+        if self.engine() == "compiled":
+            from udetask.sim.compiled import run_compiled
+
+            return run_compiled(self, progress)
+        return self.run_python(progress)
+
+    def run_python(self, progress: Callable[[float], None] | None = None) -> SimResult:
+        """The Python loop (every controller, plugins included)."""
         wall0 = _time.perf_counter()
         opt = self.settings
         robot, model, plant, ctrl = self.robot, self.robot.model, self.plant, self.controller
@@ -167,28 +190,23 @@ class Simulation:
                                                                  t))
                     rec.steps += 1
                     if terms.damped:
-                        rec.warn("damped", f"near a singularity at t={t:.4g} (sigma_min(J) = "
-                                 f"{terms.sigma_min:.2e} < robot.damping_threshold = "
-                                 f"{robot.damping_threshold:g}): the damped task-space "
-                                 "inverse was used")
+                        rec.warn("damped", damped_warning(t, terms.sigma_min,
+                                                          robot.damping_threshold))
                     stop = None
                     if limited:
                         stop = self._joint_limits(angles_of(terms.q), terms.v, t, rec)
                     if stop is None:
                         if terms.sigma_min < opt.singular_threshold:
-                            stop = _Stop("singular", f"Jacobian singular (smallest singular "
-                                         f"value {terms.sigma_min:.2e} < "
-                                         f"{opt.singular_threshold:g}) at t={t:.4g}")
+                            stop = _Stop("singular", singular_reason(
+                                terms.sigma_min, opt.singular_threshold, t))
                         elif code == OUTSIDE_BOX:
-                            y = terms.x
-                            msg = (f"output y_{i + 1} ({robot.axis_names[i]}) = {y[i]:.5g} "
-                                   f"left [{-ref.lower[i]:.5g}, {ref.upper[i]:.5g}] at "
-                                   f"t={t:.4g}")
+                            msg = outside_box_message(i, robot.axis_names[i], terms.x[i],
+                                                      -ref.lower[i], ref.upper[i], t)
                             if strict:
                                 stop = _Stop("constraint_violated", msg)
                             first_violation = first_violation or msg
                     if stop is None and interrupted():
-                        stop = _Stop("interrupted", f"interrupted by the user at t={t:.4g}")
+                        stop = _Stop("interrupted", interrupted_reason(t))
                     if log or stop is not None:   # the state a run stops at is the last row
                         if not log:               # its signals too
                             out = compute(t, terms, ref, z, True)
@@ -212,11 +230,8 @@ class Simulation:
                             rec.max_local_error_time = t
                         if not err <= opt.accuracy_tolerance:
                             j = int(np.argmax(np.abs(dq))) if np.isfinite(dq).all() else 0
-                            raise _Stop("inaccurate", f"the RK4 step from t={t:.4g} has a local "
-                                        f"error of {err:.3g} rad (joint {names[j + 1]!r}), "
-                                        f"beyond simulation.accuracy_tolerance="
-                                        f"{opt.accuracy_tolerance:g}; use a smaller "
-                                        "simulation.dt")
+                            raise _Stop("inaccurate", inaccurate_reason(
+                                t, err, names[j + 1], opt.accuracy_tolerance))
                     q, v, z = q_new, v_new, z_new
                     if progress is not None and k % 500 == 0:
                         progress(t)
@@ -225,9 +240,9 @@ class Simulation:
             except BarrierBroken as exc:
                 status, reason = "constraint_violated", str(exc)
             except np.linalg.LinAlgError as exc:
-                status, reason = "singular", f"singular matrix at t={k * h:.4g} ({exc})"
+                status, reason = "singular", singular_matrix_reason(k * h, str(exc))
             except KeyboardInterrupt:
-                status, reason = "interrupted", f"interrupted by the user at t={k * h:.4g}"
+                status, reason = "interrupted", interrupted_reason(k * h)
         if status == "ok" and first_violation:
             status, reason = "constraint_violated", f"first violation: {first_violation}"
         t_end = float(min(k, opt.steps) * h)
@@ -242,15 +257,15 @@ class Simulation:
         if pj < 0 and vj < 0:
             return None
         rec.limit_steps += (pj >= 0, vj >= 0)
-        j, what = (pj, "position") if pj >= 0 else (vj, "velocity")
-        detail = (f"q = {angles[j]:.4g} rad, limits [{lower[j]:.4g}, {upper[j]:.4g}]"
-                  if pj >= 0 else f"|q̇| = {abs(v[j]):.4g} rad/s, limit {vlim[j]:.4g}")
-        msg = (f"joint {robot.model.names[j + 1]!r} left its URDF {what} limit at t={t:.4g} "
-               f"({detail})")
+        position = pj >= 0
+        j = pj if position else vj
+        msg = joint_limit_message(robot.model.names[j + 1], position,
+                                  angles[j] if position else v[j], lower[j], upper[j], vlim[j],
+                                  t)
         if opt.on_joint_limit == "stop":
             return _Stop("joint_limit", msg)
         if opt.on_joint_limit == "warn":
-            rec.warn(f"limit-{what}", msg + "; see joint_limit_violations in metrics.json")
+            rec.warn("limit-position" if position else "limit-velocity", msg + JOINT_LIMIT_HINT)
         return None
 
     def _two_half_steps(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, t: float,
@@ -281,10 +296,5 @@ class Simulation:
     def _divergence(self, code: int, i: int, v: np.ndarray, tau: np.ndarray, t: float) -> str:
         """The reason for a divergence code of :func:`step_checks`."""
         opt = self.settings
-        if code == NON_FINITE:
-            return f"non-finite state or torque at t={t:.4g}"
-        if code == TOO_FAST:
-            return (f"joint {i + 1} speed {abs(v[i]):.3g} rad/s exceeds "
-                    f"simulation.max_velocity={opt.max_velocity:g} at t={t:.4g}")
-        return (f"commanded torque {abs(tau[i]):.3g} N m on joint {i + 1} exceeds "
-                f"simulation.max_torque={opt.max_torque:g} at t={t:.4g}")
+        value = v[i] if code == TOO_FAST else tau[i] if code == TOO_MUCH_TORQUE else 0.0
+        return divergence_reason(code, i, value, t, opt.max_velocity, opt.max_torque)

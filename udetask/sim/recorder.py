@@ -130,6 +130,39 @@ class Recorder:
         if self.filled == self.chunk_rows:
             self._flush()
 
+    def record_rows(self, rows: np.ndarray) -> None:
+        """Store rows made by the compiled loop (raw joint angles, unwrapped here exactly as
+        :meth:`record` unwraps them one row at a time)."""
+        if rows.shape[0] == 0:
+            return
+        qs = self.slices["q"]
+        raw = rows[:, qs]
+        previous = self._last_angles
+        stack = raw if previous is None else np.vstack([previous, raw])
+        d = np.diff(stack, axis=0)
+        dd = np.mod(d + math.pi, 2 * math.pi) - math.pi
+        dd[(dd == -math.pi) & (d > 0)] = math.pi
+        correct = dd - d
+        correct[np.abs(d) < math.pi] = 0.0
+        # the running sum of corrections, added in the same order as row by row
+        acc = np.add.accumulate(np.vstack([self._wrap[None, :], correct]), axis=0)
+        wraps = acc if previous is None else acc[1:]
+        self._wrap = acc[-1].copy()
+        self._last_angles = raw[-1].copy()
+        unwrapped = raw + wraps
+        if self.rows == 0:
+            unwrapped[0] = raw[0]
+        rows[:, qs] = unwrapped
+        done = 0
+        while done < rows.shape[0]:
+            take = min(self.chunk_rows - self.filled, rows.shape[0] - done)
+            self.buffer[self.filled: self.filled + take] = rows[done: done + take]
+            self.filled += take
+            self.rows += take
+            done += take
+            if self.filled == self.chunk_rows:
+                self._flush()
+
     def _flush(self) -> None:
         block = self.buffer[: self.filled]
         if self._spool is not None:

@@ -15,7 +15,8 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
-from numba import njit
+
+from udetask.jit import njit
 
 X = TypeVar("X")
 K = TypeVar("K")

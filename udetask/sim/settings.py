@@ -31,6 +31,11 @@ class SimulationSettings(BaseModel):
         "beyond it the run ends 'inaccurate'")
     accuracy_check_every: Annotated[int, Field(ge=1)] = Field(
         100, description="steps between two local-error estimates")
+    engine: Literal["auto", "compiled", "python"] = Field(
+        "auto", description="the loop that integrates the run: the compiled engine (built-in "
+        "controllers and plants), the Python loop (every controller, plugins included), or "
+        "auto: compiled where it can serve, else Python; the environment variable "
+        "UDETASK_ENGINE=python forces the Python loop")
     check_step: bool = Field(True, description="refuse a dt beyond RK4's stability limit for "
                              "the fastest closed-loop mode at the start")
     singular_threshold: PositiveFloat = Field(1e-4, description="smallest singular value of "

@@ -8,7 +8,8 @@ Codes of :func:`step_checks`: 0 fine, 1 non-finite state or torque, 2 a joint fa
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from udetask.jit import njit
 
 FINE, NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE, OUTSIDE_BOX = range(5)
 
@@ -68,3 +69,66 @@ def joint_limit_excess(angles, v, lower, upper, velocity_limit, worst):
     if vel_worst > worst[2]:
         worst[2], worst[3] = vel_worst, vel_joint
     return pos_joint, vel_joint
+
+
+# ---------------------------------------------------------------- the words of a stop
+# One text per reason, shared by the Python loop and the compiled one, so both say the same.
+
+def divergence_reason(code: int, i: int, value: float, t: float, max_velocity: float,
+                      max_torque: float) -> str:
+    """The reason of a divergence code of :func:`step_checks` (``value``: the joint's speed
+    or commanded torque)."""
+    if code == NON_FINITE:
+        return f"non-finite state or torque at t={t:.4g}"
+    if code == TOO_FAST:
+        return (f"joint {i + 1} speed {abs(value):.3g} rad/s exceeds "
+                f"simulation.max_velocity={max_velocity:g} at t={t:.4g}")
+    return (f"commanded torque {abs(value):.3g} N m on joint {i + 1} exceeds "
+            f"simulation.max_torque={max_torque:g} at t={t:.4g}")
+
+
+def joint_limit_message(joint: str, position: bool, value: float, lower: float, upper: float,
+                        velocity_limit: float, t: float) -> str:
+    """A joint beyond its URDF position (``value`` its angle) or velocity limit."""
+    what = "position" if position else "velocity"
+    detail = (f"q = {value:.4g} rad, limits [{lower:.4g}, {upper:.4g}]" if position
+              else f"|q̇| = {abs(value):.4g} rad/s, limit {velocity_limit:.4g}")
+    return f"joint {joint!r} left its URDF {what} limit at t={t:.4g} ({detail})"
+
+
+JOINT_LIMIT_HINT = "; see joint_limit_violations in metrics.json"
+
+
+def singular_reason(sigma: float, threshold: float, t: float) -> str:
+    """J lost rank."""
+    return (f"Jacobian singular (smallest singular value {sigma:.2e} < {threshold:g}) at "
+            f"t={t:.4g}")
+
+
+def outside_box_message(axis: int, name: str, y: float, low: float, high: float,
+                        t: float) -> str:
+    """The output left its constraint box (``low`` = -F_i1, ``high`` = F_i2)."""
+    return f"output y_{axis + 1} ({name}) = {y:.5g} left [{low:.5g}, {high:.5g}] at t={t:.4g}"
+
+
+def damped_warning(t: float, sigma: float, threshold: float) -> str:
+    """The damped task-space inverse was needed."""
+    return (f"near a singularity at t={t:.4g} (sigma_min(J) = {sigma:.2e} < "
+            f"robot.damping_threshold = {threshold:g}): the damped task-space inverse was used")
+
+
+def inaccurate_reason(t: float, error: float, joint: str, tolerance: float) -> str:
+    """The accuracy monitor's estimate exceeded the tolerance."""
+    return (f"the RK4 step from t={t:.4g} has a local error of {error:.3g} rad (joint "
+            f"{joint!r}), beyond simulation.accuracy_tolerance={tolerance:g}; use a smaller "
+            "simulation.dt")
+
+
+def singular_matrix_reason(t: float, detail: str) -> str:
+    """M or the task-space inertia is not positive definite."""
+    return f"singular matrix at t={t:.4g} ({detail})"
+
+
+def interrupted_reason(t: float) -> str:
+    """Ctrl-C or SIGTERM."""
+    return f"interrupted by the user at t={t:.4g}"

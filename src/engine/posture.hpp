@@ -1,0 +1,64 @@
+// The null-space posture task at the acceleration level (udetask.controllers.base.PostureTask):
+//   a0 = K_p (q_ref - q) - K_d q̇ + a_limits,   τ0 = M a0 + C q̇ + G,   applied as Nᵀ τ0;
+// with an orientation hold, a0 = (J_ω N)⁺ (K_o e_R - D_o ω) + (I - (J_ω N)⁺ J_ω N) a_posture.
+#pragma once
+
+#include <pinocchio/spatial/explog.hpp>
+
+#include "terms.hpp"
+
+namespace udetask {
+
+struct Posture {
+  bool active = false;
+  double stiffness = 0.0, damping = 0.0, limit_gain = 0.0;
+  VectorXd reference;
+  bool has_edges = false;
+  VectorXd low, high;  // the limit bands' inner edges
+  bool hold = false;
+  Eigen::Matrix3d target = Eigen::Matrix3d::Identity();
+  double hold_stiffness = 0.0, hold_damping = 0.0;
+  // scratch
+  VectorXd angles, a, tau0;
+  MatrixXd N, JwN, pinv;
+
+  void resize(int n) {
+    angles.setZero(n);
+    a.setZero(n);
+    tau0.setZero(n);
+    N.setZero(n, n);
+    JwN.setZero(3, n);
+    pinv.setZero(n, 3);
+  }
+
+  // τ0 at the state of ``t`` (the nominal model's terms).
+  const VectorXd& torque(const Arm& arm, const Terms& t) {
+    arm.angles(t.q, angles);
+    a = stiffness * (reference - angles) - damping * t.v;
+    if (has_edges) {
+      for (int i = 0; i < t.n; ++i)
+        a[i] += limit_gain * (std::max(low[i] - angles[i], 0.0) -
+                              std::max(angles[i] - high[i], 0.0));
+    }
+    if (hold) {
+      N.setIdentity();
+      N.noalias() -= t.force_map.transpose() * t.J;
+      JwN.noalias() = t.J6.bottomRows<3>() * N;
+      const Eigen::Matrix3d E = target * t.R.transpose();
+      const Eigen::Vector3d error = pinocchio::log3(E);
+      const Eigen::Vector3d omega = t.J6.bottomRows<3>() * t.v;
+      Eigen::Matrix3d gram = JwN * JwN.transpose();
+      gram.diagonal().array() += 1e-6;
+      pinv.noalias() = JwN.transpose() * gram.inverse();
+      const Eigen::Vector3d w = hold_stiffness * error - hold_damping * omega;
+      const Eigen::Vector3d Ja = JwN * a;
+      a += pinv * w;
+      a.noalias() -= pinv * Ja;
+    }
+    tau0.noalias() = t.M * a;
+    tau0 += t.Cv + t.g;
+    return tau0;
+  }
+};
+
+}  // namespace udetask

@@ -1,0 +1,246 @@
+// Nominal dynamics and task-space terms at one state, from Pinocchio's C++ API.
+// The same quantities, in the same order, as udetask/robot/task_space.py (task_terms) and
+// Robot.evaluate: M, C, G, the frame's Jacobian and its time variation, then the
+// operational-space terms  Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, μ = J̄ᵀ C q̇ - Λ J̇ q̇, g_x = J̄ᵀ G
+// and Λ̇ ẋ (eq. 5 of the paper when J is square).
+#pragma once
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/compute-all-terms.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+
+namespace udetask {
+
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using Matrix6Xd = Eigen::Matrix<double, 6, Eigen::Dynamic>;
+
+// The task-space inertia or M is not positive definite: the loop ends "singular".
+struct SingularMatrix : std::runtime_error {
+  SingularMatrix()
+      : std::runtime_error("the task-space inertia J M⁻¹ Jᵀ is not positive definite "
+                           "(singular Jacobian)") {}
+};
+
+// out = A⁻¹ by Cholesky for a small SPD A; false when A is not numerically positive definite
+// (NaN included), exactly as udetask.linalg.spd_inverse.
+inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& L, MatrixXd& Li) {
+  const int n = static_cast<int>(A.rows());
+  L.setZero(n, n);
+  for (int j = 0; j < n; ++j) {
+    double d = A(j, j);
+    for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
+    if (!(d > 0.0)) return false;
+    L(j, j) = std::sqrt(d);
+    for (int i = j + 1; i < n; ++i) {
+      double s = A(i, j);
+      for (int k = 0; k < j; ++k) s -= L(i, k) * L(j, k);
+      L(i, j) = s / L(j, j);
+    }
+  }
+  Li.setZero(n, n);
+  for (int j = 0; j < n; ++j) {
+    Li(j, j) = 1.0 / L(j, j);
+    for (int i = j + 1; i < n; ++i) {
+      double s = 0.0;
+      for (int k = j; k < i; ++k) s -= L(i, k) * Li(k, j);
+      Li(i, j) = s / L(i, i);
+    }
+  }
+  for (int i = 0; i < n; ++i)
+    for (int j = i; j < n; ++j) {
+      double s = 0.0;
+      for (int k = j; k < n; ++k) s += Li(k, i) * Li(k, j);
+      out(i, j) = s;
+      out(j, i) = s;
+    }
+  return true;
+}
+
+// σ_min(J), m <= 3, from the eigenvalues of J Jᵀ in closed form (udetask.linalg).
+inline double smallest_singular_value(const MatrixXd& J) {
+  const int m = static_cast<int>(J.rows());
+  Eigen::MatrixXd A = J * J.transpose();
+  double lam;
+  if (m == 1) {
+    lam = A(0, 0);
+  } else if (m == 2) {
+    const double half_tr = 0.5 * (A(0, 0) + A(1, 1));
+    const double d = 0.5 * (A(0, 0) - A(1, 1));
+    lam = half_tr - std::sqrt(d * d + A(0, 1) * A(0, 1));
+  } else {
+    const double p1 = A(0, 1) * A(0, 1) + A(0, 2) * A(0, 2) + A(1, 2) * A(1, 2);
+    const double q = (A(0, 0) + A(1, 1) + A(2, 2)) / 3.0;
+    if (p1 < 1e-300) {
+      lam = std::min(A(0, 0), std::min(A(1, 1), A(2, 2)));
+    } else {
+      const double p2 = (A(0, 0) - q) * (A(0, 0) - q) + (A(1, 1) - q) * (A(1, 1) - q) +
+                        (A(2, 2) - q) * (A(2, 2) - q) + 2.0 * p1;
+      const double p = std::sqrt(p2 / 6.0);
+      Eigen::Matrix3d B = (A - q * Eigen::Matrix3d::Identity()) / p;
+      double r = 0.5 * B.determinant();
+      r = std::min(1.0, std::max(-1.0, r));
+      const double phi = std::acos(r) / 3.0;
+      lam = q + 2.0 * p * std::cos(phi + 2.0 * M_PI / 3.0);
+    }
+  }
+  return std::sqrt(std::max(lam, 0.0));
+}
+
+struct Terms {
+  int n = 0, m = 0;
+  VectorXd q, v;
+  MatrixXd M, M_inv, C, J, J_dot, JMinv, Lam, Lam_inv, force_map;
+  Matrix6Xd J6, dJ6;
+  VectorXd Cv, g, x, J_dot_v, x_dot, mu, g_x, lamdot_xdot;
+  Eigen::Matrix3d R;
+  double sigma = 0.0;
+  bool damped = false;
+  // scratch
+  MatrixXd L, Li;
+  VectorXd p, u, tn, tn2, tm;
+
+  void resize(int n_, int m_) {
+    n = n_;
+    m = m_;
+    v.setZero(n);
+    M.setZero(n, n); M_inv.setZero(n, n); C.setZero(n, n);
+    J.setZero(m, n); J_dot.setZero(m, n); JMinv.setZero(m, n);
+    Lam.setZero(m, m); Lam_inv.setZero(m, m); force_map.setZero(m, n);
+    J6.setZero(6, n); dJ6.setZero(6, n);
+    Cv.setZero(n); g.setZero(n); x.setZero(m); J_dot_v.setZero(m); x_dot.setZero(m);
+    mu.setZero(m); g_x.setZero(m); lamdot_xdot.setZero(m);
+    p.setZero(m); u.setZero(n); tn.setZero(n); tn2.setZero(n); tm.setZero(m);
+  }
+};
+
+// The controller's nominal model: Pinocchio model and data, end-effector frame, task rows.
+struct Arm {
+  pinocchio::Model model;
+  pinocchio::Data data;
+  pinocchio::FrameIndex frame = 0;
+  std::vector<int> axes;
+  VectorXd origin, q_neutral;
+  double damping_threshold = 1e-2, damping = 1e-3;
+
+  Arm() = default;
+  Arm(const std::string& text, int frame_id, std::vector<int> axes_, VectorXd origin_,
+      double threshold, double damping_)
+      : axes(std::move(axes_)), origin(std::move(origin_)), damping_threshold(threshold),
+        damping(damping_) {
+    model.loadFromString(text);
+    data = pinocchio::Data(model);
+    frame = static_cast<pinocchio::FrameIndex>(frame_id);
+    q_neutral = pinocchio::neutral(model);
+  }
+
+  int n() const { return model.nv; }
+  int m() const { return static_cast<int>(axes.size()); }
+
+  // Robot.evaluate + task_terms; throws SingularMatrix where the Python path raises
+  // LinAlgError.
+  void evaluate(const VectorXd& q, const VectorXd& v, Terms& t) {
+    using namespace pinocchio;
+    const int n = t.n, m = t.m;
+    computeAllTerms(model, data, q, v);
+    computeCoriolisMatrix(model, data, q, v);
+    updateFramePlacements(model, data);
+    t.J6.setZero();
+    getFrameJacobian(model, data, frame, LOCAL_WORLD_ALIGNED, t.J6);
+    t.dJ6.setZero();
+    getFrameJacobianTimeVariation(model, data, frame, LOCAL_WORLD_ALIGNED, t.dJ6);
+    const auto& placement = data.oMf[frame];
+    t.R = placement.rotation();
+    t.q = q;
+    t.v = v;
+    for (int i = 0; i < n; ++i) {
+      t.g[i] = data.g[i];
+      for (int j = 0; j < n; ++j) t.C(i, j) = data.C(i, j);
+      for (int j = i; j < n; ++j) {
+        t.M(i, j) = data.M(i, j);
+        t.M(j, i) = data.M(i, j);
+      }
+    }
+    for (int r = 0; r < m; ++r) {
+      t.x[r] = placement.translation()[axes[r]] - origin[r];
+      for (int j = 0; j < n; ++j) {
+        t.J(r, j) = t.J6(axes[r], j);
+        t.J_dot(r, j) = t.dJ6(axes[r], j);
+      }
+    }
+    t.sigma = 0.0;
+    t.damped = false;
+    if (!spd_inverse(t.M, t.M_inv, t.L, t.Li)) throw SingularMatrix();
+    for (int r = 0; r < m; ++r)
+      for (int j = 0; j < n; ++j) {
+        double s = 0.0;
+        for (int k = 0; k < n; ++k) s += t.J(r, k) * t.M_inv(k, j);
+        t.JMinv(r, j) = s;
+      }
+    for (int r = 0; r < m; ++r)
+      for (int c = r; c < m; ++c) {
+        double s = 0.0;
+        for (int k = 0; k < n; ++k) s += t.JMinv(r, k) * t.J(c, k);
+        t.Lam_inv(r, c) = s;
+        t.Lam_inv(c, r) = s;
+      }
+    t.sigma = smallest_singular_value(t.J);
+    t.damped = t.sigma < damping_threshold;
+    if (t.damped) {  // variable damping: zero at the threshold, full at σ = 0
+      double tr = 0.0;
+      for (int i = 0; i < m; ++i) tr += t.Lam_inv(i, i);
+      const double ratio = t.sigma / damping_threshold;
+      const double rho2 = (1.0 - ratio * ratio) * damping * tr;
+      for (int i = 0; i < m; ++i) t.Lam_inv(i, i) += rho2;
+    }
+    if (!spd_inverse(t.Lam_inv, t.Lam, t.L, t.Li)) throw SingularMatrix();
+    t.force_map.noalias() = t.Lam * t.JMinv;
+    t.Cv.noalias() = t.C * v;
+    t.J_dot_v.noalias() = t.J_dot * v;
+    t.x_dot.noalias() = t.J * v;
+    t.mu.noalias() = t.force_map * t.Cv;
+    t.mu.noalias() -= t.Lam * t.J_dot_v;
+    t.g_x.noalias() = t.force_map * t.g;
+    // Λ̇ẋ = -Λ (J̇ u + J M⁻¹ (J̇ᵀ p - (C + Cᵀ) u)),  p = Λẋ,  u = M⁻¹ Jᵀ p
+    t.p.noalias() = t.Lam * t.x_dot;
+    t.tn.noalias() = t.J.transpose() * t.p;
+    t.u.noalias() = t.M_inv * t.tn;
+    t.tn2.noalias() = t.J_dot.transpose() * t.p;
+    t.tn2.noalias() -= t.C * t.u;
+    t.tn2.noalias() -= t.C.transpose() * t.u;
+    t.tm.noalias() = t.J_dot * t.u;
+    t.tm.noalias() += t.JMinv * t.tn2;
+    t.lamdot_xdot.noalias() = -(t.Lam * t.tm);
+  }
+
+  // q as n joint angles: the tangent vector from the neutral configuration.
+  void angles(const VectorXd& q, VectorXd& out) const {
+    pinocchio::difference(model, q_neutral, q, out);
+  }
+};
+
+// τ = Jᵀ F + Nᵀ τ0, Nᵀ = I - Jᵀ J̄ᵀ (no posture when ``posture`` is null).
+inline void joint_torque(const Terms& t, const VectorXd& force, const VectorXd* posture,
+                         VectorXd& tau, VectorXd& scratch_m) {
+  tau.noalias() = t.J.transpose() * force;
+  if (posture != nullptr) {
+    tau += *posture;
+    scratch_m.noalias() = t.force_map * (*posture);
+    tau.noalias() -= t.J.transpose() * scratch_m;
+  }
+}
+
+// U(τ) of eq. (2).
+inline void saturate(const VectorXd& tau, const VectorXd& limit, VectorXd& out) {
+  out = tau.cwiseMax(-limit).cwiseMin(limit);
+}
+
+}  // namespace udetask
