@@ -273,19 +273,28 @@ def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = Fa
     specs = []
     for name in controllers:
         ctrl = _controller(cfg, name, c.robot, c.limit, c.q0)
-        _check_step(cfg, name, c, ctrl)
-        specs.append(RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
-                             cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings))
+        spec = RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
+                       cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings)
+        engine = spec.simulation().engine()   # refuses simulation.engine=compiled it can't do
+        _check_step(cfg, name, c, ctrl, spec if engine == "compiled" else None)
+        specs.append(spec)
     return specs
 
 
-def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller) -> None:
+def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller,
+                compiled: RunSpec | None = None) -> None:
     """Refuse a ``simulation.dt`` beyond RK4's stability limit for the fastest closed-loop
-    mode at the start (:mod:`udetask.sim.stability`)."""
+    mode at the start (:mod:`udetask.sim.stability`); with ``compiled``, the closed loop's
+    derivative is the compiled engine's (the run's own)."""
     dt = cfg.simulation.dt
     if not cfg.simulation.check_step:
         return
-    mode = fastest_mode(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0)
+    derivative = None
+    if compiled is not None:
+        from udetask.sim.compiled import derivative_function
+
+        derivative = derivative_function(compiled.simulation())
+    mode = fastest_mode(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, derivative)
     if mode is None or dt <= mode.max_stable_dt:
         return
     lam = mode.eigenvalue

@@ -4,7 +4,8 @@
 linked against the ``pin`` wheel's Pinocchio) holds the task-space terms, the built-in control
 laws (UDE, adaptive NN, IDCSMC, with the null-space posture and orientation hold), both plants,
 saturation, the step checks, the joint-limit counts, the accuracy monitor and the log rows.
-Python still tabulates the reference and τ_d (one block of steps at a time, plus the quarter
+Python still tabulates the reference and τ_d (one block of
+:data:`~udetask.sim.loop.TABLE_BLOCK_STEPS` steps at a time, plus the quarter
 steps of the accuracy checks), calls the engine once per block, and composes the result with
 the same recorder and the same words (:mod:`udetask.sim.stops`) as the Python loop.
 
@@ -20,6 +21,7 @@ notice on stderr when the extension is missing.  ``UDETASK_ENGINE=python`` force
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import time as _time
@@ -52,9 +54,6 @@ from udetask.sim.stops import (
 ENGINE_VARIABLE = "UDETASK_ENGINE"
 ENGINES = ("auto", "compiled", "python")
 
-#: steps per call into the engine (and per tabulated block of the reference)
-BLOCK_STEPS = 4096
-
 # the engine's stop codes (src/engine/closed_loop.hpp)
 (CONTINUE, FINISHED, E_NON_FINITE, E_TOO_FAST, E_TOO_MUCH_TORQUE, E_SINGULAR, E_OUTSIDE_BOX,
  E_JOINT_LIMIT, E_INACCURATE, E_BARRIER, E_LINALG, E_INTERRUPTED) = range(12)
@@ -73,7 +72,7 @@ def engine_module() -> tuple[Any, str]:
     """(udetask._engine, "") or (None, why it cannot be used)."""
     if not _LOADED:
         try:
-            from udetask import _engine  # type: ignore[attr-defined]
+            _engine = importlib.import_module("udetask._engine")
         except ImportError as exc:
             _LOADED.append((None, f"udetask._engine is not built ({exc})"))
         else:
@@ -168,11 +167,35 @@ def build_loop(sim: Any) -> Any:
         np.asarray(robot.velocity_limit, float))
 
 
+def derivative_function(sim: Any) -> tuple[np.ndarray, Callable[..., Any]]:
+    """(z0, f) with f(q, q̇, z, reference row, τ_d) = (q̈, ż) of the compiled closed loop (for
+    the step-size check of :mod:`udetask.sim.stability`)."""
+    loop = build_loop(sim)
+    try:
+        z0 = np.asarray(loop.initial_state(sim.q0, sim.v0), float)
+    except ValueError as exc:
+        raise np.linalg.LinAlgError(str(exc)) from None
+
+    def f(q: np.ndarray, v: np.ndarray, z: np.ndarray, row: np.ndarray, tau_d: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            a, zdot = loop.derivative(q, v, np.ascontiguousarray(z), np.ascontiguousarray(row),
+                                      np.ascontiguousarray(tau_d))
+        except ValueError:       # singular or a barrier crossed: no derivative there
+            return np.full(sim.robot.n, np.nan), np.full(z.size, np.nan)
+        return np.asarray(a), np.asarray(zdot)
+
+    return z0, f
+
+
 def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> SimResult:
     """:meth:`Simulation.run` in the engine: the same result, never raises for a failed run."""
     wall0 = _time.perf_counter()
     robot, plant, ctrl, opt = sim.robot, sim.plant, sim.controller, sim.settings
     h, half, steps, every = opt.dt, 0.5 * opt.dt, opt.steps, opt.accuracy_check_every
+    from udetask.sim import loop as python_loop
+
+    block = python_loop.TABLE_BLOCK_STEPS      # steps per call (and per tabulated block)
     loop = build_loop(sim)
     rec = Recorder(steps // opt.log_stride + 2, robot, ctrl, plant, opt, sim.max_error_after)
     if loop.width != rec.width:
@@ -190,8 +213,8 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
         try:
             while True:
                 stop_at = k if interrupted() else -1
-                last = k if stop_at >= 0 else min(k + BLOCK_STEPS - 1, steps)
-                grid = np.arange(2 * k, 2 * min(k + BLOCK_STEPS, steps) + 1) * half
+                last = k if stop_at >= 0 else min(k + block - 1, steps)
+                grid = np.arange(2 * k, 2 * min(k + block, steps) + 1) * half
                 ref_half = sim.reference.table(grid).values
                 dist_half = plant.disturbance_table(grid)
                 checks = [j for j in range(k - k % every + (every if k % every else 0),

@@ -11,6 +11,7 @@ controller's own instability, not the integrator's: they are left to the run's m
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,27 +51,43 @@ def max_stable_step(lam: complex) -> float:
     return lo
 
 
+#: the closed loop's (z0, (q, q̇, z, reference row, τ_d) -> (q̈, ż)) from another engine
+Derivative = tuple[np.ndarray, Callable[..., tuple[np.ndarray, np.ndarray]]]
+
+
 def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
                          reference: Reference, q0: np.ndarray, v0: np.ndarray,
-                         t: float = 0.0) -> tuple[np.ndarray, list[str]]:
+                         t: float = 0.0, derivative: Derivative | None = None
+                         ) -> tuple[np.ndarray, list[str]]:
     """∂f/∂x at (q0, v0, z0), x = (joint angles, q̇, z), by central differences; also the names
-    of the state coordinates."""
+    of the state coordinates.  ``derivative`` (the compiled engine's) replaces the Python
+    loop's controller and plant calls."""
     n = robot.n
-    terms = robot.workspace()
-    ref = ReferenceSample(reference.table(np.array([t])).values[0])
+    row = reference.table(np.array([t])).values[0]
     tau_d = plant.disturbance_table(np.array([t]))[0]
-    robot.evaluate(q0, v0, terms)
-    z0 = controller.initial_state(terms, ref)
+    if derivative is None:
+        terms = robot.workspace()
+        ref = ReferenceSample(row)
+        robot.evaluate(q0, v0, terms)
+        z0 = controller.initial_state(terms, ref)
+
+        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            robot.evaluate(q, v, terms)
+            out = controller.compute(t, terms, ref, z, False)
+            return plant.respond(terms, out.torque, tau_d)[0], out.state_derivative
+    else:
+        z0, compiled = derivative
+
+        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return compiled(q, v, z, row, tau_d)
     size = 2 * n + z0.size
 
     def f(x: np.ndarray) -> np.ndarray:
         q = pin.integrate(robot.model, q0, x[:n])
         v = x[n: 2 * n]
-        robot.evaluate(q, v, terms)
-        out = controller.compute(t, terms, ref, x[2 * n:], False)
-        a, _ = plant.respond(terms, out.torque, tau_d)
+        a, zdot = rates(q, v, x[2 * n:])
         # d(angles)/dt = q̇ for the fixed-base joints (commutative groups)
-        return np.concatenate([v, a, out.state_derivative])
+        return np.concatenate([v, a, zdot])
 
     x0 = np.concatenate([np.zeros(n), v0, z0])
     scale = np.maximum(1.0, np.abs(x0))
@@ -90,9 +107,11 @@ def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
 
 
 def fastest_mode(robot: Robot, plant: Plant, controller: Controller, reference: Reference,
-                 q0: np.ndarray, v0: np.ndarray) -> FastestMode | None:
+                 q0: np.ndarray, v0: np.ndarray, derivative: Derivative | None = None
+                 ) -> FastestMode | None:
     """The decaying mode with the smallest stable RK4 step at the start (None if none)."""
-    J, names = closed_loop_jacobian(robot, plant, controller, reference, q0, v0)
+    J, names = closed_loop_jacobian(robot, plant, controller, reference, q0, v0,
+                                    derivative=derivative)
     if not np.all(np.isfinite(J)):
         return None
     values, vectors = np.linalg.eig(J)

@@ -1,0 +1,234 @@
+"""The compiled loop (udetask._engine) against the Python loop: the same runs to 1e-9.
+
+Both loops exist (the Python one runs plugins and is the readable reference; the compiled one
+is the fast path of the built-in laws), so every built-in law, every config, both plants, the
+posture variants and every way a run can stop are run through both and compared: the series,
+the metrics, the status, the reason and the warnings.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from udetask.config import load_config
+from udetask.errors import ConfigError
+from udetask.sim import compiled
+from udetask.spec import resolve
+
+from conftest import CONFIGS
+
+pytestmark = pytest.mark.skipif(compiled.engine_module()[0] is None,
+                                reason="udetask._engine is not built")
+
+CONTROLLERS = ("ude", "adaptive_nn", "idcsmc")
+TOL = 1e-9
+
+
+def both(config: str, *overrides: str, controller: str | None = None):
+    """The same resolved run through the compiled loop and the Python loop."""
+    spec = resolve(load_config(CONFIGS / config, list(overrides)), controller)
+    sim = spec.simulation()
+    assert sim.engine() == "compiled"
+    return sim.run(), sim.run_python()
+
+
+def assert_same(fast, slow, tol: float = TOL) -> None:
+    assert fast.engine == "compiled" and slow.engine == "python"
+    assert (fast.status, fast.reason) == (slow.status, slow.reason)
+    assert fast.warnings == slow.warnings
+    assert fast.t_end == slow.t_end
+    assert set(fast.series) == set(slow.series)
+    for name, series in slow.series.items():
+        assert fast.series[name].shape == series.shape, name
+        np.testing.assert_allclose(fast.series[name], series, rtol=tol, atol=tol, err_msg=name)
+    a, b = fast.metrics().to_json(), slow.metrics().to_json()
+    for key in b:
+        if key in ("wall_time_s", "engine"):
+            continue
+        _close(a[key], b[key], tol, key)
+
+
+def _close(a, b, tol, key):
+    if isinstance(b, dict):
+        assert a.keys() == b.keys(), key
+        for k in b:
+            _close(a[k], b[k], tol, f"{key}.{k}")
+    elif isinstance(b, list):
+        assert len(a) == len(b), key
+        for x, y in zip(a, b):
+            _close(x, y, tol, key)
+    elif isinstance(b, float):
+        assert a == pytest.approx(b, rel=tol, abs=tol), key
+    else:
+        assert a == b, key
+
+
+CASES = [(c.name, k) for c in sorted(CONFIGS.glob("*.yaml")) for k in CONTROLLERS]
+
+
+@pytest.mark.parametrize("config, controller", CASES)
+def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, controller):
+    overrides = ["simulation.duration=0.6"]
+    try:
+        resolve(load_config(CONFIGS / config, overrides), controller)
+    except ConfigError as exc:   # refused at this dt: compare the unstable run itself
+        assert exc.field == "simulation.dt"
+        overrides.append("simulation.check_step=false")
+    fast, slow = both(config, *overrides, controller=controller)
+    assert_same(fast, slow)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["controller.ude_input=commanded"],
+    ["controller.mu2_sign=paper"],
+    ["plant.uncertainty={type: inertial, mass_scale: 0.9, mass_spread: 0.2}"],
+    ["plant.uncertainty={type: inertial, mass_scale: 1.1, com_shift: [0.01, 0.0, 0.0]}"],
+    ["simulation.log_interval=0.001"],
+    ["simulation.log_interval=0.003"],
+    ["simulation.accuracy_check_every=7"],
+], ids=["ude-literal", "mu2-paper", "inertial-spread", "inertial-com", "log-every-step",
+        "log-every-3", "check-every-7"])
+def test_the_variants_of_the_paper_case_are_the_same_in_both_loops(overrides):
+    assert_same(*both("twolink.yaml", "simulation.duration=1.5", *overrides))
+
+
+def test_a_run_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch):
+    # blocks of 300 steps: tables, quarter steps, log rows and the accuracy checks all cross
+    # block boundaries that are not multiples of the log or check stride
+    from udetask.sim import loop
+
+    monkeypatch.setattr(loop, "TABLE_BLOCK_STEPS", 301)
+    assert_same(*both("twolink.yaml", "simulation.duration=2", "simulation.log_interval=0.007",
+                      "simulation.accuracy_check_every=13"))
+
+
+@pytest.mark.parametrize("config, overrides", [
+    ("ur5.yaml", ["task.orientation=free"]),
+    ("panda.yaml", ["task.posture={stiffness: 100, damping: 20, limit_avoidance: 0}"]),
+    ("z1.yaml", ["task.posture={stiffness: 400, damping: 40, limit_band: 0.4}"]),
+], ids=["ur5-free", "panda-no-limits", "z1-wide-band"])
+def test_the_posture_variants_are_the_same_in_both_loops(config, overrides):
+    assert_same(*both(config, "simulation.duration=0.6", *overrides))
+
+
+@pytest.mark.parametrize("config, overrides, controller, status", [
+    ("twolink.yaml", ["simulation.max_velocity=0.05"], None, "diverged"),
+    ("twolink.yaml", ["simulation.max_torque=5"], None, "diverged"),
+    ("twolink.yaml", ["simulation.singular_threshold=0.01",
+                      "reference.desired=['0.01 + 0.6*t', '0.19']",   # to the stretched arm
+                      "reference.upper=['1.0', '1.0']", "reference.lower=['1.0', '1.0']"],
+     None, "singular"),
+    ("twolink.yaml", [], "adaptive_nn", "constraint_violated"),
+    ("twolink.yaml", ["simulation.on_violation=continue"], "adaptive_nn", "constraint_violated"),
+    ("z1.yaml", ["initial.position=[0.0, 0.0, 0.052]", "simulation.on_joint_limit=stop"], None,
+     "joint_limit"),
+    ("z1.yaml", ["initial.position=[0.0, 0.0, 0.052]"], None, "ok"),
+    ("panda.yaml", ["simulation.check_step=false", "task.posture={stiffness: 400, "
+                    "damping: 6000}"], None, "inaccurate"),
+    ("twolink.yaml", ["simulation.check_step=false", "simulation.dt=0.0095",
+                      "simulation.log_interval=0.0095", "simulation.accuracy_check_every=1"],
+     None, "inaccurate"),
+    ("twolink.yaml", ["robot.damping_threshold=0.5"], None, "ok"),
+], ids=["too-fast", "too-much-torque", "singular", "box-left", "box-left-continue",
+        "joint-limit-stop", "joint-limit-warn", "unstable", "inaccurate", "damped"])
+def test_every_way_a_run_stops_or_warns_is_the_same_in_both_loops(config, overrides,
+                                                                   controller, status):
+    fast, slow = both(config, "simulation.duration=1.5", *overrides, controller=controller)
+    assert fast.status == status, fast.reason
+    if "continue" in " ".join(overrides):
+        assert fast.reason.startswith("first violation")
+    if "damping_threshold" in " ".join(overrides):
+        assert any("damped" in w for w in fast.warnings)
+    assert_same(fast, slow)
+
+
+def test_the_adaptive_nn_barrier_is_refused_by_both_laws():
+    from udetask.controllers.base import BarrierBroken
+    from udetask.references import ReferenceSample
+
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]),
+                   "adaptive_nn")
+    z0, derivative = compiled.derivative_function(spec.simulation())
+    row = spec.reference.table(np.array([0.0])).values[0]
+    a, _ = derivative(spec.q0, spec.v0, z0, row, np.zeros(2))
+    assert np.all(np.isfinite(a))
+    z = z0.copy()
+    z[spec.controller.state_layout.slice("theta1")] = 1.0   # |z1| far beyond its bound k
+    a, _ = derivative(spec.q0, spec.v0, z, row, np.zeros(2))
+    assert np.isnan(a).all()
+    terms = spec.robot.evaluate(spec.q0, spec.v0)
+    with pytest.raises(BarrierBroken, match="BLF error z1_1"):
+        spec.controller.compute(0.0, terms, ReferenceSample(row), z)
+
+
+def test_an_interrupt_keeps_the_prefix_the_compiled_loop_computed():
+    from udetask.interrupts import clear, request_interrupt
+
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=10"]))
+    full = spec.simulation().run()
+    try:
+        cut = spec.simulation().run(progress=lambda t: request_interrupt())
+    finally:
+        clear()
+    assert cut.status == "interrupted" and cut.engine == "compiled"
+    rows = cut.time.shape[0]
+    assert 0 < rows < full.time.shape[0]
+    assert cut.time[-1] == pytest.approx(cut.t_end)
+    for name, series in cut.series.items():   # every row before the stop row is the same
+        np.testing.assert_array_equal(series[:-1], full.series[name][:rows - 1], err_msg=name)
+    assert full.time[rows - 2] < cut.time[-1] <= full.time[rows - 1]
+
+
+def test_a_subclass_or_plugin_runs_in_the_python_loop():
+    from udetask.controllers.ude import UDEController
+
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
+
+    class Tweaked(UDEController):
+        pass
+
+    spec.controller.__class__ = Tweaked
+    assert spec.simulation().engine() == "python"
+    assert spec.run().engine == "python"
+
+
+def test_python_is_forced_by_the_setting_and_by_the_environment(monkeypatch):
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2",
+                                                          "simulation.engine=python"]))
+    assert spec.run().engine == "python"
+    monkeypatch.setenv(compiled.ENGINE_VARIABLE, "python")
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
+    assert spec.run().metrics().engine == "python"
+    monkeypatch.setenv(compiled.ENGINE_VARIABLE, "fast")
+    with pytest.raises(ConfigError, match="UDETASK_ENGINE"):
+        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
+
+
+def test_without_the_extension_runs_fall_back_to_python_with_one_notice(monkeypatch, capsys):
+    monkeypatch.setattr(compiled, "_LOADED", [])
+    monkeypatch.setattr(compiled, "_NOTICED", [False])
+    monkeypatch.setitem(sys.modules, "udetask._engine", None)    # import fails
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
+    first, second = spec.run(), spec.run()
+    assert first.engine == second.engine == "python" and first.status == "ok"
+    err = capsys.readouterr().err
+    assert err.count("compiled engine is not available") == 1, err
+    assert len(err.strip().splitlines()) == 1
+    with pytest.raises(ConfigError, match="simulation.engine"):
+        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]))
+
+
+def test_a_plugin_runs_in_python_and_compiled_is_refused_for_it():
+    sys.path.insert(0, str(CONFIGS.parent / "examples"))
+    try:
+        import custom_controller  # noqa: F401  (registers task_pi)
+    finally:
+        sys.path.pop(0)
+    auto = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]), "task_pi")
+    assert auto.run().engine == "python"
+    with pytest.raises(ConfigError, match="no compiled law") as info:
+        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]), "task_pi")
+    assert info.value.field == "simulation.engine"
