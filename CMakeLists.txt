@@ -35,7 +35,7 @@ find_package(pinocchio CONFIG REQUIRED)
 
 nanobind_add_module(_engine NB_STATIC src/engine/module.cpp)
 target_link_libraries(_engine PRIVATE pinocchio::pinocchio_default)
-target_compile_options(_engine PRIVATE -O2)
+target_compile_options(_engine PRIVATE -O3)
 # at run time the libraries come from the `pin` wheel installed beside udetask
 set_target_properties(_engine PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib"
                                          BUILD_WITH_INSTALL_RPATH ON)

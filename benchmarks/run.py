@@ -1,13 +1,19 @@
-"""Speed of the closed loop: python benchmarks/run.py [--repeats N] [--out FILE].
+"""Speed of the closed loop: python benchmarks/run.py [--repeats N] [--configs a,b] [--out F].
 
-For the two-link paper case and the Panda case, each controller: wall time of the whole run,
-microseconds per RK4 step and per stage, real-time factor, and the cost split of a stage
-(Pinocchio calls, the task-space kernel, the controller, the plant, and the rest: integrator,
-reference lookup, checks and logging), medians over repeats, in one process after a warm-up
-run.  Also the cold start of `udetask run` (interpreter, imports, build, kernels loaded from
-numba's cache) and `udetask compare` against its slowest single controller.  Each run's
-Table III metrics are printed with its timings, so a speed-up that changes answers shows.
-Figures go to stdout and to a JSON file.
+For every config in configs/ and every built-in controller, at the config's own duration:
+
+* the compiled loop (udetask._engine): wall time of the run, µs per RK4 step, real-time
+  factor (median over repeats, after a warm-up), and where a stage's time goes (Pinocchio's
+  calls alone, the rest of the task-space terms, the law, the plant, the integrator, checks,
+  logging and Python's part: the reference tables and the recorder);
+* the Python loop on the same run (one repeat), and the ratio python / compiled;
+* the whole `udetask run CONFIG` process (interpreter start, imports, checks, the run, the
+  results folder) with the config's own controller, median of repeats, and which of numba and
+  sympy that process imported;
+* `udetask compare` on the paper case, whole process, figures included.
+
+Each run's status and RMS error are printed beside its timings (both loops), so a speed-up
+that changes answers shows.  Figures go to stdout and to a JSON file.
 """
 
 from __future__ import annotations
@@ -31,150 +37,133 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from udetask.config import load_config  # noqa: E402
+from udetask.errors import ConfigError  # noqa: E402
+from udetask.sim import compiled  # noqa: E402
 from udetask.spec import resolve  # noqa: E402
 
-CASES = {"twolink": "configs/twolink.yaml", "panda": "configs/panda.yaml"}
 CONTROLLERS = ["ude", "adaptive_nn", "idcsmc"]
+PROBE = ("import sys, runpy; sys.argv = ['udetask'] + sys.argv[1:]; "
+         "from udetask.__main__ import main\n"
+         "try:\n    main()\nexcept SystemExit:\n    pass\n"
+         "print('IMPORTED', 'numba' in sys.modules, 'sympy' in sys.modules, file=sys.stderr)")
 
 
-class Timer:
-    """Accumulates the wall time of the wrapped callable."""
-
-    def __init__(self, fn):
-        self.fn, self.total, self.calls = fn, 0.0, 0
-
-    def __call__(self, *a, **k):
-        t0 = time.perf_counter()
-        try:
-            return self.fn(*a, **k)
-        finally:
-            self.total += time.perf_counter() - t0
-            self.calls += 1
+def spec_for(config: Path, controller: str):
+    """The resolved run, or None when the config refuses this controller (printed)."""
+    cfg = load_config(config, ["simulation.on_violation=continue"])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return resolve(cfg, controller)
+    except ConfigError as exc:
+        print(f"{config.stem:8s} {controller:12s} refused: {exc.field}: {exc.detail[:90]}")
+        return None
 
 
-def pinocchio_cost(robot, states, repeats: int = 3) -> float:
-    """Seconds per stage of the Pinocchio calls alone, replayed on logged states."""
-    model, data, fid = robot.model, robot.model.createData(), robot.frame_id
-    best = np.inf
+def stage_split(spec, result, repeats: int = 2000) -> dict[str, float]:
+    """µs per call of the parts of one compiled stage, at a state of the run."""
+    loop = compiled.build_loop(spec.simulation())
+    i = result.time.shape[0] // 2
+    q = spec.robot.configuration(result.series["q"][i])
+    v = np.ascontiguousarray(result.series["dq"][i])
+    z = np.asarray(loop.initial_state(spec.q0, spec.v0), float)
+    ref = spec.reference.table(np.array([result.time[i]])).values[0]
+    dist = spec.plant.disturbance_table(np.array([result.time[i]]))[0]
+    pinocchio_us, terms_us, law_us, plant_us, stage_us = loop.time_parts(
+        q, v, z, np.ascontiguousarray(ref), np.ascontiguousarray(dist), repeats)
+    return {"pinocchio": pinocchio_us, "task_terms_rest": terms_us - pinocchio_us,
+            "law": law_us, "plant": plant_us, "stage": stage_us}
+
+
+def timed(sim, runner) -> tuple[float, object]:
+    t0 = time.perf_counter()
+    res = runner()
+    return time.perf_counter() - t0, res
+
+
+def bench_run(spec, repeats: int) -> dict:
+    sim = spec.simulation()
+    sim.run()                                         # warm-up
+    walls, res = [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        for q, v in states:
-            pin.computeAllTerms(model, data, q, v)
-            pin.computeCoriolisMatrix(model, data, q, v)
-            pin.updateFramePlacements(model, data)
-            pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-        best = min(best, (time.perf_counter() - t0) / len(states))
-    return best
+        wall, res = timed(sim, sim.run)
+        walls.append(wall)
+    assert res.engine == "compiled", res.engine
+    py_wall, py_res = timed(sim, sim.run_python)
+    steps = spec.settings.steps
+    wall = statistics.median(walls)
+    split = stage_split(spec, res)
+    per_step = 1e6 * wall / steps
+    split["per_step_outside_stages"] = per_step - 4.04 * split["stage"]   # 4 stages + checks
+    m, pm = res.metrics(), py_res.metrics()
+    return {"wall_s": wall, "steps": steps, "us_per_step": per_step,
+            "real_time_factor": spec.settings.duration / wall,
+            "python_wall_s": py_wall, "python_us_per_step": 1e6 * py_wall / steps,
+            "python_over_compiled": py_wall / wall, "split_us": split,
+            "status": m.status, "python_status": pm.status, "rms_error": m.rms_error,
+            "python_rms_error": pm.rms_error}
 
 
-def one_run(config: str, controller: str, overrides: list[str]) -> dict:
-    cfg = load_config(ROOT / config, [*overrides, "simulation.on_violation=continue"])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = resolve(cfg, controller)
-        sim = sc.simulation()
-        ev, cp, rs = Timer(sc.robot.evaluate), Timer(sc.controller.compute), Timer(
-            sc.plant.respond)
-        sc.robot.evaluate, sc.controller.compute, sc.plant.respond = ev, cp, rs
-        t0 = time.perf_counter()
-        res = sim.run()
-        wall = time.perf_counter() - t0
-    m = res.metrics()
-    steps = round(res.t_end / cfg.simulation.dt)
-    stages = ev.calls
-    states = [(sc.robot.configuration(q), dq) for q, dq in
-              zip(res.series["q"][::20], res.series["dq"][::20])]
-    pin_s = pinocchio_cost(sc.robot, states)
-    per_stage = wall / max(stages, 1)
-    split = {"pinocchio": pin_s, "task_terms_kernel": ev.total / stages - pin_s,
-             "controller": cp.total / stages, "plant": rs.total / stages}
-    split["integrator_logging_rest"] = per_stage - sum(split.values())
-    return {"wall_s": wall, "steps": steps, "stages": stages, "t_end": res.t_end,
-            "us_per_step": 1e6 * wall / max(steps, 1), "us_per_stage": 1e6 * per_stage,
-            "real_time_factor": res.t_end / wall,
-            "split_us_per_stage": {k: 1e6 * v for k, v in split.items()},
-            "status": m.status, "rms_error": m.rms_error, "max_error": m.max_error}
-
-
-def median_of(runs: list[dict]) -> dict:
-    out = dict(runs[0])
-    for key in ("wall_s", "us_per_step", "us_per_stage", "real_time_factor"):
-        out[key] = statistics.median(r[key] for r in runs)
-    out["split_us_per_stage"] = {k: statistics.median(r["split_us_per_stage"][k] for r in runs)
-                                 for k in runs[0]["split_us_per_stage"]}
-    out["repeats"] = len(runs)
-    return out
-
-
-def cold_start(config: str, repeats: int) -> dict:
-    """Wall time of the whole `udetask run` command, interpreter start included."""
-    times = []
+def whole_process(config: Path, repeats: int, *command: str) -> dict:
+    """Median wall time of `udetask COMMAND CONFIG --out ... --quiet`, interpreter included,
+    and whether numba and sympy were imported."""
+    times, imported = [], ""
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "udetask", "run", str(ROOT / config),
-                            "--out", f"{tmp}/r{i}", "--quiet"], check=False,
-                           capture_output=True)
+            out = subprocess.run([sys.executable, "-c", PROBE, *command, str(config),
+                                  "--out", f"{tmp}/r{i}", "--quiet"], capture_output=True,
+                                 text=True, check=False)
             times.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import udetask.cli, udetask.spec"],
-                       check=True)
-        imports = time.perf_counter() - t0
-    return {"command_wall_s": statistics.median(times), "imports_s": imports}
-
-
-def compare_wall(config: str) -> float:
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "udetask", "compare", str(ROOT / config),
-                        "--out", f"{tmp}/c", "--quiet"], check=False, capture_output=True)
-        return time.perf_counter() - t0
+            imported = next((ln for ln in out.stderr.splitlines() if ln.startswith("IMPORTED")),
+                            "IMPORTED ? ?")
+    _, numba, sympy = imported.split()
+    return {"wall_s": statistics.median(times), "numba_imported": numba == "True",
+            "sympy_imported": sympy == "True"}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--configs", default="", help="comma-separated config names (default all)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results.json"))
-    ap.add_argument("--cases", default=",".join(CASES))
     args = ap.parse_args()
-    report = {"machine": {"python": platform.python_version(), "cpu": platform.processor()
-                          or platform.machine(), "cores": os.cpu_count(),
-                          "pinocchio": pin.__version__, "numpy": np.__version__},
-              "cases": {}}
-    for case in args.cases.split(","):
-        config = CASES[case]
-        report["cases"][case] = {}
+    if compiled.engine_module()[0] is None:
+        sys.exit(f"the compiled engine is not built: {compiled.engine_module()[1]}")
+    names = [n for n in args.configs.split(",") if n] or sorted(
+        p.stem for p in (ROOT / "configs").glob("*.yaml"))
+    report = {"machine": {"python": platform.python_version(),
+                          "cpu": platform.processor() or platform.machine(),
+                          "cores": os.cpu_count(), "pinocchio": pin.__version__,
+                          "numpy": np.__version__, "load_average": os.getloadavg()},
+              "configs": {}}
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; µs per RK4 step "
+          "(4 stages), real-time factor, Python loop on the same run, and a compiled stage's "
+          "parts in µs")
+    for name in names:
+        config = ROOT / "configs" / f"{name}.yaml"
+        entry = report["configs"][name] = {}
         for ctrl in CONTROLLERS:
-            one_run(config, ctrl, ["simulation.duration=1"])          # warm-up (kernels)
-            runs = [one_run(config, ctrl, []) for _ in range(args.repeats)]
-            r = median_of(runs)
-            report["cases"][case][ctrl] = r
-            sp = r["split_us_per_stage"]
-            print(f"{case:8s} {ctrl:12s} {r['wall_s']:6.2f} s  {r['us_per_step']:7.1f} us/step "
-                  f"{r['real_time_factor']:6.1f}x real time | per stage: "
-                  f"pinocchio {sp['pinocchio']:.1f}, task kernel {sp['task_terms_kernel']:.1f}, "
-                  f"controller {sp['controller']:.1f}, plant {sp['plant']:.1f}, rest "
-                  f"{sp['integrator_logging_rest']:.1f} us | {r['status']}, RMS "
+            spec = spec_for(config, ctrl)
+            if spec is None:
+                continue
+            r = entry[ctrl] = bench_run(spec, args.repeats)
+            sp = r["split_us"]
+            print(f"{name:8s} {ctrl:12s} compiled {r['wall_s']:6.3f} s {r['us_per_step']:6.1f} "
+                  f"us/step {r['real_time_factor']:6.1f}x RT | python {r['python_wall_s']:6.2f} s "
+                  f"{r['python_us_per_step']:6.1f} us/step, ratio {r['python_over_compiled']:4.1f}"
+                  f" | stage {sp['stage']:.2f} = pinocchio {sp['pinocchio']:.2f} + terms "
+                  f"{sp['task_terms_rest']:.2f} + law {sp['law']:.2f} + plant {sp['plant']:.2f};"
+                  f" per step outside stages {sp['per_step_outside_stages']:.2f} | "
+                  f"{r['status']}/{r['python_status']} RMS "
                   f"{', '.join(f'{v:.6f}' for v in r['rms_error'])}", flush=True)
-        cs = cold_start(config, args.repeats)
-        report["cases"][case]["cold_start"] = cs
-        print(f"{case:8s} cold `udetask run` (interpreter + imports + build + run + files): "
-              f"{cs['command_wall_s']:.2f} s, of which imports {cs['imports_s']:.2f} s",
-              flush=True)
-    if "twolink" in report["cases"]:
-        wall = compare_wall(CASES["twolink"])
-        slowest = max(report["cases"]["twolink"][c]["wall_s"] for c in CONTROLLERS)
-        total = sum(report["cases"]["twolink"][c]["wall_s"] for c in CONTROLLERS)
-        report["compare_twolink"] = {"wall_s": wall, "slowest_single_run_s": slowest,
-                                     "sum_of_runs_s": total}
-        print(f"compare (twolink, 3 controllers, {os.cpu_count()} cores): {wall:.2f} s wall; "
-              f"slowest single run {slowest:.2f} s, sum of the three {total:.2f} s")
-    if {"twolink", "panda"} <= set(report["cases"]):
-        ratio = (report["cases"]["panda"]["ude"]["us_per_step"]
-                 / report["cases"]["twolink"]["ude"]["us_per_step"])
-        report["panda_over_twolink_per_step"] = ratio
-        print(f"Panda / two-link cost per step (ude): {ratio:.2f}")
+        cold = entry["udetask_run"] = whole_process(config, args.repeats, "run")
+        print(f"{name:8s} whole `udetask run` process: {cold['wall_s']:.2f} s (numba imported: "
+              f"{cold['numba_imported']}, sympy imported: {cold['sympy_imported']})", flush=True)
+    paper = ROOT / "configs" / "twolink.yaml"
+    cmp_ = report["compare_twolink"] = whole_process(paper, args.repeats, "compare")
+    print(f"whole `udetask compare configs/twolink.yaml` process (3 controllers, figures): "
+          f"{cmp_['wall_s']:.2f} s", flush=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
     print(f"written {args.out}")
 

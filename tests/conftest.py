@@ -53,3 +53,10 @@ def load(name: str = "twolink.yaml", *overrides: str):
     from udetask.config import load_config
 
     return load_config(CONFIGS / name, list(overrides))
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_derivative_cache(tmp_path_factory):
+    """The tests write their own derivative cache, never the user's."""
+    os.environ["UDETASK_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    yield

@@ -12,6 +12,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "udetask"
 LAYERS = [
     ["errors", "jit"],
     ["expressions", "interrupts", "linalg", "saturation", "vectors", "yamlsafe"],
+    ["derivatives"],
     ["results"],                       # plain data: imports nothing of the loop
     ["references", "robot"],
     ["controllers", "plant"],

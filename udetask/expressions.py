@@ -2,8 +2,10 @@
 
 A config writes y_d(t), F(t) and τ_d(t) as text such as ``0.21 - 0.03*sin(pi*t)``.  The text is
 parsed with Python's ``ast`` in ``eval`` mode and then *only read*: every node must belong to
-the grammar below, and the sympy expression is built from the tree here.  Nothing from the
-text reaches ``eval``, ``exec`` or a parser that evaluates.
+the grammar below, and a plain tree of tuples (:data:`Node`) is built from it here.  Nothing
+from the text reaches ``eval``, ``exec`` or a parser that evaluates: :func:`evaluate` walks the
+tree with numpy functions.  sympy sees the tree only to differentiate it
+(:mod:`udetask.derivatives`, whose answers are cached as trees of the same kind).
 
 Grammar::
 
@@ -26,24 +28,31 @@ from __future__ import annotations
 
 import ast
 import math
+from typing import Any
 
-import sympy as sp
+import numpy as np
 
 from udetask.errors import ConfigError
 
-T = sp.Symbol("t", real=True)
 MAX_LENGTH = 500
 MAX_DEPTH = 40
 
-#: the functions an expression may call, with their number of arguments
-FUNCTIONS: dict[str, tuple[object, int]] = {
-    "sin": (sp.sin, 1), "cos": (sp.cos, 1), "tan": (sp.tan, 1),
-    "asin": (sp.asin, 1), "acos": (sp.acos, 1), "atan": (sp.atan, 1), "atan2": (sp.atan2, 2),
-    "sinh": (sp.sinh, 1), "cosh": (sp.cosh, 1), "tanh": (sp.tanh, 1),
-    "exp": (sp.exp, 1), "log": (sp.log, 1), "sqrt": (sp.sqrt, 1),
+#: a parsed expression: ("t",), ("num", float), ("int", int), ("pi",), ("e",),
+#: ("add" | "mul", a, b, ...), ("sub" | "div" | "pow", a, b), ("neg", a), ("fn", name, *args)
+Node = tuple[Any, ...]
+
+#: the functions an expression may call, with their number of arguments and numpy function
+FUNCTIONS: dict[str, tuple[int, Any]] = {
+    "sin": (1, np.sin), "cos": (1, np.cos), "tan": (1, np.tan),
+    "asin": (1, np.arcsin), "acos": (1, np.arccos), "atan": (1, np.arctan),
+    "atan2": (2, np.arctan2),
+    "sinh": (1, np.sinh), "cosh": (1, np.cosh), "tanh": (1, np.tanh),
+    "exp": (1, np.exp), "log": (1, np.log), "sqrt": (1, np.sqrt),
 }
+#: functions only a derivative may contain (d|x|/dx of a smooth |x| written by sympy)
+DERIVATIVE_FUNCTIONS: dict[str, tuple[int, Any]] = {"abs": (1, np.abs), "sign": (1, np.sign)}
 #: the names an expression may use
-NAMES = {"t": T, "pi": sp.pi, "e": sp.E}
+NAMES: dict[str, Node] = {"t": ("t",), "pi": ("pi",), "e": ("e",)}
 #: refused because they are not twice differentiable, with what to write instead
 NOT_SMOOTH = {
     "abs": "sqrt(x**2 + 1e-6) for a smooth |x|",
@@ -57,9 +66,9 @@ NOT_SMOOTH = {
     "round": "a smooth ramp", "Heaviside": "(1 + tanh(x/0.01))/2 for a smooth step",
     "step": "(1 + tanh(x/0.01))/2 for a smooth step",
 }
-_OPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
-        ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
-        ast.Pow: lambda a, b: a ** b}
+_OPS = {ast.Add: "add", ast.Sub: "sub", ast.Mult: "mul", ast.Div: "div", ast.Pow: "pow"}
+#: the largest whole number kept exact (as sympy's own parser keeps it)
+EXACT_INT = 10**6
 
 
 def function_list() -> str:
@@ -71,7 +80,34 @@ class _Refused(Exception):
     pass
 
 
-def _build(node: ast.AST, depth: int) -> sp.Expr:
+def is_number(node: Node) -> bool:
+    """True for a number leaf."""
+    return node[0] in ("num", "int")
+
+
+def has_t(node: Node) -> bool:
+    """True when ``node`` depends on t."""
+    if node[0] == "t":
+        return True
+    return any(isinstance(c, tuple) and has_t(c) for c in node[1:])
+
+
+def _power_of_numbers(left: Node, right: Node) -> Node:
+    """A power of two numbers, bounded: kept exact for small whole numbers, else computed in
+    floating point (exact arithmetic would take forever on 9**9**9**9)."""
+    a, b = left[1], right[1]
+    if left[0] == right[0] == "int" and abs(b) <= 64 and abs(a) <= EXACT_INT:
+        return ("pow", left, right)
+    try:
+        value = math.pow(float(a), float(b))
+    except (OverflowError, ValueError):
+        raise _Refused("has a power of numbers that overflows or is undefined") from None
+    if not math.isfinite(value):
+        raise _Refused("has a power of numbers that overflows")
+    return ("num", value)
+
+
+def _build(node: ast.AST, depth: int) -> Node:
     if depth > MAX_DEPTH:
         raise _Refused(f"is nested deeper than {MAX_DEPTH} levels")
     if isinstance(node, ast.Constant):
@@ -80,31 +116,22 @@ def _build(node: ast.AST, depth: int) -> sp.Expr:
             raise _Refused(f"contains {type(v).__name__} {v!r}; only real numbers are allowed")
         if not math.isfinite(float(v)):
             raise _Refused(f"contains the non-finite number {v!r}")
-        if isinstance(v, int) and abs(v) <= 10**6:
-            return sp.Integer(v)       # exact, as sympy's own parser reads a whole number
-        return sp.Float(float(v))
+        if isinstance(v, int) and abs(v) <= EXACT_INT:
+            return ("int", v)
+        return ("num", float(v))
     if isinstance(node, ast.Name):
         if node.id in NAMES:
             return NAMES[node.id]
         raise _Refused(f"uses the unknown name {node.id!r}; only t, pi and e are defined")
     if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
         left, right = _build(node.left, depth + 1), _build(node.right, depth + 1)
-        if isinstance(node.op, ast.Pow) and left.is_Number and right.is_Number and not (
-                left.is_Integer and right.is_Integer and abs(int(right)) <= 64
-                and abs(int(left)) <= 10**6):
-            # a power of two numbers is computed here in floating point, bounded: sympy's
-            # exact arithmetic would take forever on 9**9**9**9
-            try:
-                value = math.pow(float(left), float(right))
-            except (OverflowError, ValueError):
-                raise _Refused("has a power of numbers that overflows or is undefined") from None
-            if not math.isfinite(value):
-                raise _Refused("has a power of numbers that overflows")
-            return sp.Float(value)
-        return _OPS[type(node.op)](left, right)
+        op = _OPS[type(node.op)]
+        if op == "pow" and is_number(left) and is_number(right):
+            return _power_of_numbers(left, right)
+        return (op, left, right)
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         arg = _build(node.operand, depth + 1)
-        return -arg if isinstance(node.op, ast.USub) else arg
+        return ("neg", arg) if isinstance(node.op, ast.USub) else arg
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name):
             raise _Refused("calls something that is not a plain function name")
@@ -117,10 +144,10 @@ def _build(node: ast.AST, depth: int) -> sp.Expr:
                            f"{', '.join(FUNCTIONS)}")
         if node.keywords or any(isinstance(a, ast.Starred) for a in node.args):
             raise _Refused(f"passes keyword or starred arguments to {name}()")
-        fn, arity = FUNCTIONS[name]
+        arity = FUNCTIONS[name][0]
         if len(node.args) != arity:
             raise _Refused(f"gives {name}() {len(node.args)} arguments; it takes {arity}")
-        return fn(*[_build(a, depth + 1) for a in node.args])  # type: ignore[operator]
+        return ("fn", name, *[_build(a, depth + 1) for a in node.args])
     what = type(node).__name__
     if isinstance(node, ast.BinOp):
         what = f"the operator {type(node.op).__name__}"
@@ -128,8 +155,8 @@ def _build(node: ast.AST, depth: int) -> sp.Expr:
                    "pi, e, + - * / ** and the listed functions)")
 
 
-def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
-    """``text`` as a sympy expression of ``t`` alone, by the grammar of the module docstring.
+def parse_tree(text: str | float | int, field: str) -> Node:
+    """``text`` as a :data:`Node` tree, by the grammar of the module docstring.
 
     Raises :class:`ConfigError` naming ``field`` when the text is not in the grammar.
     """
@@ -138,7 +165,7 @@ def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
     if isinstance(text, (int, float)):
         if not math.isfinite(float(text)):
             raise ConfigError(field, f"{text!r} is not finite")
-        return sp.Float(float(text))
+        return ("num", float(text))
     if len(text) > MAX_LENGTH:
         raise ConfigError(field, f"the expression is {len(text)} characters long; at most "
                           f"{MAX_LENGTH} are allowed")
@@ -150,11 +177,140 @@ def parse_time_expression(text: str | float | int, field: str) -> sp.Expr:
         raise ConfigError(field, f"cannot parse {text!r}; write an expression of t such as "
                           "'0.2*sin(pi*t)'") from None
     try:
-        expr = _build(tree.body, 0)
+        return _build(tree.body, 0)
     except _Refused as exc:
         raise ConfigError(field, f"{text!r} {exc}") from None
     except (OverflowError, ValueError, TypeError, ZeroDivisionError, RecursionError) as exc:
         raise ConfigError(field, f"{text!r} cannot be evaluated ({type(exc).__name__})") from None
-    if not isinstance(expr, sp.Expr) or expr.free_symbols - {T}:
-        raise ConfigError(field, f"{text!r} is not a real expression of t")
-    return expr
+
+
+def evaluate(node: Node, t: np.ndarray, memo: dict[Node, Any] | None = None) -> np.ndarray:
+    """The value of ``node`` at the times ``t`` (numpy arithmetic: NaN or inf where it is
+    undefined; the caller sets ``np.errstate``).  Repeated subtrees are computed once."""
+    memo = {} if memo is None else memo
+    value = np.broadcast_to(_value(node, t, memo), t.shape)
+    return np.array(value, dtype=float)
+
+
+_CONSTANTS = {"pi": np.float64(math.pi), "e": np.float64(math.e)}
+
+
+def _value(node: Node, t: np.ndarray, memo: dict[Node, Any]) -> Any:
+    hit = memo.get(node)
+    if hit is not None:
+        return hit
+    tag = node[0]
+    if tag == "t":
+        out: Any = t
+    elif tag in ("num", "int"):
+        out = np.float64(node[1])
+    elif tag in _CONSTANTS:
+        out = _CONSTANTS[tag]
+    elif tag == "add":
+        out = _value(node[1], t, memo)
+        for c in node[2:]:
+            out = out + _value(c, t, memo)
+    elif tag == "mul":
+        out = _value(node[1], t, memo)
+        for c in node[2:]:
+            out = out * _value(c, t, memo)
+    elif tag == "sub":
+        out = _value(node[1], t, memo) - _value(node[2], t, memo)
+    elif tag == "div":
+        out = _value(node[1], t, memo) / _value(node[2], t, memo)
+    elif tag == "pow":
+        out = np.power(_value(node[1], t, memo), _value(node[2], t, memo))
+    elif tag == "neg":
+        out = -_value(node[1], t, memo)
+    elif tag == "fn":
+        fn = (FUNCTIONS.get(node[1]) or DERIVATIVE_FUNCTIONS[node[1]])[1]
+        out = fn(*[_value(c, t, memo) for c in node[2:]])
+    else:
+        raise ValueError(f"not an expression node: {tag!r}")
+    memo[node] = out
+    return out
+
+
+def valid_tree(obj: Any, depth: int = 0) -> Node | None:
+    """``obj`` (JSON lists, e.g. read from the derivative cache) as a :data:`Node` when it is
+    one of this module's trees, else None: a damaged cache is never trusted."""
+    if depth > 400 or not isinstance(obj, (list, tuple)) or not obj:
+        return None
+    tag = obj[0]
+    if tag in ("t", "pi", "e") and len(obj) == 1:
+        return (tag,)
+    if tag == "num" and len(obj) == 2 and isinstance(obj[1], (int, float)) \
+            and not isinstance(obj[1], bool):
+        return ("num", float(obj[1]))
+    if tag == "int" and len(obj) == 2 and isinstance(obj[1], int) \
+            and not isinstance(obj[1], bool):
+        return ("int", obj[1])
+    arity = {"add": None, "mul": None, "sub": 2, "div": 2, "pow": 2, "neg": 1}
+    if tag in arity:
+        args = obj[1:]
+        if (arity[tag] is None and len(args) < 2) or (arity[tag] and len(args) != arity[tag]):
+            return None
+        kids = [valid_tree(a, depth + 1) for a in args]
+        return None if any(k is None for k in kids) else (tag, *kids)
+    if tag == "fn" and len(obj) >= 3 and isinstance(obj[1], str):
+        spec = FUNCTIONS.get(obj[1]) or DERIVATIVE_FUNCTIONS.get(obj[1])
+        if spec is None or len(obj) - 2 != spec[0]:
+            return None
+        kids = [valid_tree(a, depth + 1) for a in obj[2:]]
+        return None if any(k is None for k in kids) else ("fn", obj[1], *kids)
+    return None
+
+
+# ------------------------------------------------------------------ sympy, for derivatives
+def to_sympy(node: Node) -> Any:
+    """The exact sympy expression of a tree (sympy is imported here, not before)."""
+    import sympy as sp
+
+    tag = node[0]
+    if tag == "t":
+        return time_symbol()
+    if tag == "int":
+        return sp.Integer(node[1])
+    if tag == "num":
+        return sp.Float(node[1])
+    if tag == "pi":
+        return sp.pi
+    if tag == "e":
+        return sp.E
+    if tag == "neg":
+        return -to_sympy(node[1])
+    if tag == "fn":
+        fn = getattr(sp, {"abs": "Abs"}.get(node[1], node[1]))
+        return fn(*[to_sympy(c) for c in node[2:]])
+    kids = [to_sympy(c) for c in node[1:]]
+    if tag == "add":
+        return sp.Add(*kids)
+    if tag == "mul":
+        return sp.Mul(*kids)
+    if tag == "sub":
+        return kids[0] - kids[1]
+    if tag == "div":
+        return kids[0] / kids[1]
+    if tag == "pow":
+        return kids[0] ** kids[1]
+    raise ValueError(f"not an expression node: {tag!r}")
+
+
+def parse_time_expression(text: str | float | int, field: str) -> Any:
+    """``text`` as an exact sympy expression of ``t`` (the tree of :func:`parse_tree`)."""
+    return to_sympy(parse_tree(text, field))
+
+
+
+def time_symbol() -> Any:
+    """sympy's real symbol ``t`` (sympy keeps one object per name and assumptions)."""
+    import sympy as sp
+
+    return sp.Symbol("t", real=True)
+
+
+def __getattr__(name: str) -> Any:
+    """``T``, the sympy symbol of time, imported with sympy only when asked for."""
+    if name == "T":
+        return time_symbol()
+    raise AttributeError(name)

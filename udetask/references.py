@@ -3,8 +3,9 @@
 The paper needs y_d(t) and the constraint functions F_i1(t), F_i2(t) with derivatives up to the
 second order (Assumptions 2-3, eq. 20's α̇1).  Each is written in the config as a string such as
 ``0.21 - 0.03*sin(pi*t)``, read by the grammar of :mod:`udetask.expressions` (parsed, never
-evaluated) into an exact sympy expression, differentiated exactly, and compiled once into one
-numpy function.  Because the integrator's step is fixed, every time at
+evaluated) into a tree, differentiated exactly by sympy (:mod:`udetask.derivatives`, cached by
+text, so sympy is imported only for a text it has not seen) and computed by walking the trees
+with numpy.  Because the integrator's step is fixed, every time at
 which a stage is evaluated is known in advance: :meth:`Reference.table` evaluates all of them in
 one vectorised call, and the simulation then only indexes arrays.
 """
@@ -15,16 +16,15 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-import sympy as sp
 
+from udetask.derivatives import derivatives
 from udetask.errors import ConfigError
-from udetask.expressions import T, parse_time_expression
+from udetask.expressions import evaluate, parse_time_expression, parse_tree
 
 __all__ = [
     "Reference",
     "ReferenceSample",
     "ReferenceTable",
-    "T",
     "TimeFunctions",
     "parse_time_expression",
 ]
@@ -73,7 +73,7 @@ class ReferenceTable(NamedTuple):
 
 
 class TimeFunctions:
-    """Several scalar expressions of t with exact derivatives, compiled to one numpy function.
+    """Several scalar expressions of t with exact derivatives, computed together with numpy.
 
     ``evaluate(times)`` returns an array of shape (len(times), orders, count) holding the value
     and its first ``orders - 1`` derivatives of each expression.
@@ -82,19 +82,15 @@ class TimeFunctions:
     def __init__(self, texts: Sequence[str | float], field: str, orders: int = 3) -> None:
         self.texts = list(texts)
         self.field = field
-        self.exprs = [parse_time_expression(x, f"{field}[{i}]") for i, x in enumerate(texts)]
+        self.trees = [parse_tree(x, f"{field}[{i}]") for i, x in enumerate(texts)]
         self.orders = orders
-        self.count = len(self.exprs)
-        rows = []
-        for expr in self.exprs:
-            derivs = [expr]
-            for _ in range(orders - 1):
-                derivs.append(sp.diff(derivs[-1], T))
-            rows.append(derivs)
+        self.count = len(self.trees)
         # flattened order: derivative-major, then expression
-        flat = [rows[i][k] for k in range(orders) for i in range(self.count)]
-        # common subexpressions (sin(pi*t) and its kin) are computed once per call
-        self._fn = sp.lambdify(T, flat, modules="numpy", cse=True)
+        rows = []
+        for i, (text, tree) in enumerate(zip(self.texts, self.trees)):
+            more = derivatives(text, tree, f"{field}[{i}]") if orders > 1 else []
+            rows.append([tree, *more[: orders - 1]])
+        self._flat = [rows[i][k] for k in range(orders) for i in range(self.count)]
 
     def __reduce__(self) -> tuple:
         """Pickled as its texts (the compiled function is rebuilt from them)."""
@@ -118,13 +114,10 @@ class TimeFunctions:
     def fill(self, times: np.ndarray, out: np.ndarray) -> None:
         """Write values and derivatives at the 1-D ``times`` into ``out`` of shape
         (orders, count, len(times)) (time last: contiguous writes)."""
+        memo: dict = {}      # common subexpressions (sin(pi*t) and its kin) computed once
         with np.errstate(all="ignore"):
-            raw = self._fn(times)
-            for j, c in enumerate(raw):
-                arr = np.asarray(c)
-                if np.iscomplexobj(arr):  # a complex value is undefined for a real trajectory
-                    arr = np.where(arr.imag == 0, arr.real, np.nan)
-                out[j // self.count, j % self.count] = arr
+            for j, tree in enumerate(self._flat):
+                out[j // self.count, j % self.count] = evaluate(tree, times, memo)
 
     def evaluate(self, times: np.ndarray) -> np.ndarray:
         """Values and derivatives at ``times``: shape (len(times), orders, count); NaN where

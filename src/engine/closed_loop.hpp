@@ -5,6 +5,7 @@
 // accuracy checks); the messages of a stop are composed in Python from what is returned.
 #pragma once
 
+#include <chrono>
 #include <limits>
 #include <memory>
 
@@ -71,6 +72,7 @@ class ClosedLoop {
     a1.setZero(n); a.setZero(n); applied.setZero(n); lumped.setZero(n); Dx.setZero(m);
     const int nq = arm.model.nq;
     q.setZero(nq); qs.setZero(nq); q_new.setZero(nq); q_half.setZero(nq); dq.setZero(n);
+    dv.setZero(n);
     v.setZero(n); vs.setZero(n); v_new.setZero(n); v_half.setZero(n);
     const int nz = law->state_size;
     z.setZero(nz); zs.setZero(nz); z_new.setZero(nz); z_half.setZero(nz);
@@ -99,6 +101,28 @@ class ClosedLoop {
     VectorXd acc(n);
     stage(q_, v_, z_, ref, dist, 0.0, acc, stage_out);
     return {acc, stage_out.zdot};
+  }
+
+  // Where a stage's time goes, in µs per call, each part repeated at one state: Pinocchio's
+  // calls alone, the whole task-space evaluation (Pinocchio included), the control law, the
+  // plant, and one whole stage (for benchmarks/run.py).
+  std::vector<double> time_parts(const VectorXd& q_, const VectorXd& v_, const VectorXd& z_,
+                                 const double* ref, const double* dist, int repeats) {
+    using clock = std::chrono::steady_clock;
+    auto us = [&](auto&& body) {
+      const auto t0 = clock::now();
+      for (int r = 0; r < repeats; ++r) body();
+      return std::chrono::duration<double, std::micro>(clock::now() - t0).count() / repeats;
+    };
+    VectorXd acc(n);
+    arm.evaluate(q_, v_, terms);
+    std::vector<double> out;
+    out.push_back(us([&] { arm.dynamics(q_, v_, terms); }));
+    out.push_back(us([&] { arm.evaluate(q_, v_, terms); }));
+    out.push_back(us([&] { law->compute(terms, ref, z_, posture_torque(), stage_out); }));
+    out.push_back(us([&] { plant.respond(terms, stage_out.tau, dist, acc, applied); }));
+    out.push_back(us([&] { stage(q_, v_, z_, ref, dist, 0.0, acc, stage_out); }));
+    return out;
   }
 
   // Steps k_begin..k_last (inclusive) of the run; ``base`` is the step of the half-step
@@ -226,7 +250,7 @@ class ClosedLoop {
   Terms terms;
   Output out, stage_out;
   VectorXd angles, a1, a, applied, lumped, Dx;
-  VectorXd qs, q_new, q_half, dq, vs, v_new, v_half, zs, z_new, z_half;
+  VectorXd qs, q_new, q_half, dq, vs, v_new, v_half, zs, z_new, z_half, dv;
   VectorXd kv[4], ka[4], kz[4];
   double stage_time = 0.0;
 
@@ -261,20 +285,24 @@ class ClosedLoop {
       eval(0, 0);
     }
     const double hh2 = 0.5 * hh;
-    pinocchio::integrate(arm.model, q0, kv[0] * hh2, qs);
+    dv = kv[0] * hh2;
+    pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[0];
     zs = z0 + hh2 * kz[0];
     eval(1, 1);
-    pinocchio::integrate(arm.model, q0, kv[1] * hh2, qs);
+    dv = kv[1] * hh2;
+    pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[1];
     zs = z0 + hh2 * kz[1];
     eval(1, 2);
-    pinocchio::integrate(arm.model, q0, kv[2] * hh, qs);
+    dv = kv[2] * hh;
+    pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh * ka[2];
     zs = z0 + hh * kz[2];
     eval(2, 3);
     const double h6 = hh / 6.0;
-    pinocchio::integrate(arm.model, q0, (kv[0] + 2.0 * (kv[1] + kv[2]) + kv[3]) * h6, qo);
+    dv = (kv[0] + 2.0 * (kv[1] + kv[2]) + kv[3]) * h6;
+    pinocchio::integrate(arm.model, q0, dv, qo);
     vo = v0 + h6 * (ka[0] + 2.0 * (ka[1] + ka[2]) + ka[3]);
     zo = z0 + h6 * (kz[0] + 2.0 * (kz[1] + kz[2]) + kz[3]);
   }

@@ -135,6 +135,11 @@ NB_MODULE(_engine, mod) {
                throw nb::value_error("a barrier of the control law is crossed");
              }
            })
+      .def("time_parts",
+           [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
+              Table ref, Table dist, int repeats) {
+             return c.time_parts(q, v, z, ref.data(), dist.data(), repeats);
+           })
       .def("set_state",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z) {
              c.q = q;

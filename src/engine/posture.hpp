@@ -52,7 +52,7 @@ struct Posture {
       pinv.noalias() = JwN.transpose() * gram.inverse();
       const Eigen::Vector3d w = hold_stiffness * error - hold_damping * omega;
       const Eigen::Vector3d Ja = JwN * a;
-      a += pinv * w;
+      a.noalias() += pinv * w;
       a.noalias() -= pinv * Ja;
     }
     tau0.noalias() = t.M * a;

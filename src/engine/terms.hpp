@@ -11,7 +11,7 @@
 #include <vector>
 
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/compute-all-terms.hpp>
+#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
@@ -68,7 +68,7 @@ inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& L, MatrixXd&
 // σ_min(J), m <= 3, from the eigenvalues of J Jᵀ in closed form (udetask.linalg).
 inline double smallest_singular_value(const MatrixXd& J) {
   const int m = static_cast<int>(J.rows());
-  Eigen::MatrixXd A = J * J.transpose();
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 3, 3> A = J * J.transpose();
   double lam;
   if (m == 1) {
     lam = A(0, 0);
@@ -147,16 +147,24 @@ struct Arm {
 
   // Robot.evaluate + task_terms; throws SingularMatrix where the Python path raises
   // LinAlgError.
-  void evaluate(const VectorXd& q, const VectorXd& v, Terms& t) {
+  // Pinocchio's part: M (upper triangle), G, C, the frame's placement, Jacobian and J̇.
+  // The same quantities as the Python loop's computeAllTerms + computeCoriolisMatrix, in
+  // three lighter passes (C last: its joint Jacobians, J̇ and placements are the ones read).
+  void dynamics(const VectorXd& q, const VectorXd& v, Terms& t) {
     using namespace pinocchio;
-    const int n = t.n, m = t.m;
-    computeAllTerms(model, data, q, v);
+    crba(model, data, q, Convention::LOCAL);
+    computeGeneralizedGravity(model, data, q);
     computeCoriolisMatrix(model, data, q, v);
-    updateFramePlacements(model, data);
+    updateFramePlacement(model, data, frame);   // the end-effector's frame alone
     t.J6.setZero();
     getFrameJacobian(model, data, frame, LOCAL_WORLD_ALIGNED, t.J6);
     t.dJ6.setZero();
     getFrameJacobianTimeVariation(model, data, frame, LOCAL_WORLD_ALIGNED, t.dJ6);
+  }
+
+  void evaluate(const VectorXd& q, const VectorXd& v, Terms& t) {
+    const int n = t.n, m = t.m;
+    dynamics(q, v, t);
     const auto& placement = data.oMf[frame];
     t.R = placement.rotation();
     t.q = q;
@@ -218,7 +226,8 @@ struct Arm {
     t.tn2.noalias() -= t.C.transpose() * t.u;
     t.tm.noalias() = t.J_dot * t.u;
     t.tm.noalias() += t.JMinv * t.tn2;
-    t.lamdot_xdot.noalias() = -(t.Lam * t.tm);
+    t.lamdot_xdot.noalias() = t.Lam * t.tm;
+    t.lamdot_xdot = -t.lamdot_xdot;
   }
 
   // q as n joint angles: the tangent vector from the neutral configuration.

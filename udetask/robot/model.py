@@ -20,7 +20,6 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.errors import RobotError
-from udetask.linalg import smallest_singular_value
 from udetask.robot.catalogue import example_robot_data_dir
 from udetask.robot.task_space import TaskTerms, task_terms
 
@@ -293,8 +292,8 @@ class Robot:
                          " from the seed; check it is reachable, or give initial.q")
 
     def min_singular_value(self, q: np.ndarray) -> float:
-        """Smallest singular value of J(q) (the loop's own closed form)."""
-        return float(smallest_singular_value(np.ascontiguousarray(self.task_jacobian(q))))
+        """Smallest singular value of J(q) (by LAPACK: the start check needs no kernel)."""
+        return float(np.linalg.svd(self.task_jacobian(q), compute_uv=False)[-1])
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

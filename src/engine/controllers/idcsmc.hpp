@@ -27,7 +27,8 @@ class IDCSMCLaw : public Law {
     out.tau += t.Cv + t.g - z;
     for (int i = 0; i < m; ++i) w[i] = std::tanh(s[i] * inv_eps);
     F.noalias() = t.Lam * w;
-    out.zdot.noalias() = -k1 * (t.J.transpose() * F);
+    out.zdot.noalias() = t.J.transpose() * F;
+    out.zdot *= -k1;
     out.sig.segment(go[0], n) = z;
     out.sig.segment(go[1], m) = s;
   }

@@ -62,7 +62,8 @@ class UDELaw : public Law {
     tmp = alpha1_dot - mu1.cwiseProduct(e1) - c2.cwiseProduct(e2);
     force = t.mu + t.g_x;
     force.noalias() += t.Lam * tmp;
-    force.noalias() -= robust * (t.Lam_inv * v2);
+    tmp2.noalias() = t.Lam_inv * v2;
+    force -= robust * tmp2;
     force -= D_hat;                                                 // eq. (34)
     joint_torque(t, force, posture, out.tau, tmp2);
     saturate(out.tau, limit, out.applied);
