@@ -69,8 +69,9 @@ def stage_split(spec, result, repeats: int = 2000) -> dict[str, float]:
     z = np.asarray(loop.initial_state(spec.q0, spec.v0), float)
     ref = spec.reference.table(np.array([result.time[i]])).values[0]
     dist = spec.plant.disturbance_table(np.array([result.time[i]]))[0]
-    pinocchio_us, terms_us, law_us, plant_us, stage_us = loop.time_parts(
-        q, v, z, np.ascontiguousarray(ref), np.ascontiguousarray(dist), repeats)
+    parts = [loop.time_parts(q, v, z, np.ascontiguousarray(ref), np.ascontiguousarray(dist),
+                             repeats) for _ in range(5)]
+    pinocchio_us, terms_us, law_us, plant_us, stage_us = np.min(parts, axis=0)   # least noise
     return {"pinocchio": pinocchio_us, "task_terms_rest": terms_us - pinocchio_us,
             "law": law_us, "plant": plant_us, "stage": stage_us}
 
@@ -90,14 +91,14 @@ def bench_run(spec, repeats: int) -> dict:
         walls.append(wall)
     assert res.engine == "compiled", res.engine
     py_wall, py_res = timed(sim, sim.run_python)
-    steps = spec.settings.steps
+    steps = max(1, round(res.t_end / spec.settings.dt))     # a run may stop early
     wall = statistics.median(walls)
     split = stage_split(spec, res)
     per_step = 1e6 * wall / steps
     split["per_step_outside_stages"] = per_step - 4.04 * split["stage"]   # 4 stages + checks
     m, pm = res.metrics(), py_res.metrics()
     return {"wall_s": wall, "steps": steps, "us_per_step": per_step,
-            "real_time_factor": spec.settings.duration / wall,
+            "real_time_factor": res.t_end / wall,
             "python_wall_s": py_wall, "python_us_per_step": 1e6 * py_wall / steps,
             "python_over_compiled": py_wall / wall, "split_us": split,
             "status": m.status, "python_status": pm.status, "rms_error": m.rms_error,

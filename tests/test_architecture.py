@@ -20,7 +20,7 @@ LAYERS = [
     ["viz"],
     ["config"],
     ["spec"],
-    ["api", "compare"],
+    ["api", "compare", "campaign"],
     ["cli", "__init__"],
     ["__main__"],
 ]

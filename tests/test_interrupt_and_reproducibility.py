@@ -33,16 +33,18 @@ def _wait_for_progress(proc, seconds):
 @pytest.mark.slow
 def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path):
     out = tmp_path / "run"
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
+    # 3000 s: about 4 s to validate, then mid-run after the wait in either loop (the compiled
+    # one simulates 400 s in about 4 s)
+    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=3000",
                    "--out", str(out), "--quiet"])
-    _wait_for_progress(proc, 6.0)
+    _wait_for_progress(proc, 8.0)
     os.killpg(proc.pid, signal.SIGINT)          # what a terminal's Ctrl-C sends
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1, err
     assert "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["reason"]
-    assert 0 < metrics["t_end"] < 400
+    assert 0 < metrics["t_end"] < 3000
     res = load_run(out)
     assert len(res.time) > 10 and np.all(np.isfinite(res.series["y"]))
     assert res.time[-1] <= metrics["t_end"] + 1e-9
@@ -52,8 +54,8 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path):
 def test_sigint_during_compare_keeps_every_prefix(tmp_path):
     out = tmp_path / "cmp"
     proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=400", "--out", str(out), "--quiet"])
-    _wait_for_progress(proc, 8.0)
+                   "simulation.duration=3000", "--out", str(out), "--quiet"])
+    _wait_for_progress(proc, 10.0)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=180)
     assert "Traceback" not in err, err

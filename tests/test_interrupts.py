@@ -53,9 +53,11 @@ def test_sigint_at_any_moment_of_run(tmp_path, delay):
 
 def test_sigterm_keeps_the_prefix(tmp_path):
     out = tmp_path / "run"
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
+    # long enough to be mid-run after the sleep in either loop: the compiled one simulates
+    # 400 s in about 4 s, and 3000 s take about 4 s to validate and 30 s to run
+    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=3000",
                    "--out", str(out), "--quiet"], tmp_path)
-    time.sleep(6)
+    time.sleep(12)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1 and "Traceback" not in err, err
@@ -98,7 +100,7 @@ def _alive(pid):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_killing_compares_parent_leaves_no_worker(tmp_path):
     proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=400", "--out", str(tmp_path / "cmp"), "--quiet"],
+                   "simulation.duration=3000", "--out", str(tmp_path / "cmp"), "--quiet"],
                   tmp_path)
     deadline = time.time() + 60
     workers = []

@@ -12,13 +12,12 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
 from udetask.config import load_config
 from udetask.errors import ConfigError
 from udetask.sim import compiled
 from udetask.spec import resolve
-
-from conftest import CONFIGS
 
 pytestmark = pytest.mark.skipif(compiled.engine_module()[0] is None,
                                 reason="udetask._engine is not built")
@@ -217,7 +216,7 @@ def test_without_the_extension_runs_fall_back_to_python_with_one_notice(monkeypa
     err = capsys.readouterr().err
     assert err.count("compiled engine is not available") == 1, err
     assert len(err.strip().splitlines()) == 1
-    with pytest.raises(ConfigError, match="simulation.engine"):
+    with pytest.raises(ConfigError, match=r"simulation\.engine"):
         resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]))
 
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from udetask.errors import UdetaskError
+from udetask.errors import ConfigError, UdetaskError
 from udetask.interrupts import as_flag, clear, ignore_further, interrupted
 
 if TYPE_CHECKING:
@@ -337,6 +337,107 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
         sys.exit(EXIT_INTERRUPTED)
     if cmp.failed:
         sys.exit(EXIT_FAILED_RUN)
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--runs", type=click.IntRange(min=1), default=None,
+              help="Random draws per grid point (default: campaign.runs).")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Campaign folder (default: results/<config>-campaign); run again to resume.")
+@click.option("--workers", "-j", type=click.IntRange(min=1), default=None,
+              help="Local worker processes (default: cores).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="A Dask scheduler, e.g. tcp://host:8786 (pip install udetask[cluster]).")
+@click.option("--force", is_flag=True, help="Start over in an --out holding another campaign.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
+@_apply(common_options)
+@_guard
+def campaign(config: Path, runs: int | None, out: Path | None, workers: int | None,
+             scheduler: str | None, force: bool, quiet: bool, overrides: tuple[str, ...],
+             debug: bool) -> None:
+    """Run a Monte Carlo campaign or sweep (the config's campaign section), resumably."""
+    from udetask.campaign import finish, plan, table
+    from udetask.campaign.execute import Store, execute
+
+    extra = [f"campaign.runs={runs}"] if runs else []
+    plan_ = plan(config, [*overrides, *extra])
+    out = out or Path("results") / f"{Path(config).stem}-campaign"
+    store = Store(out, plan_, force)
+    executor, client = None, None
+    if scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise ConfigError("--scheduler", "needs Dask: pip install 'udetask[cluster]'"
+                              ) from None
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError("--scheduler", f"cannot reach {scheduler!r} ({exc})") from None
+        executor = client.get_executor()
+    done = len(store.rows)
+    if done and not quiet:
+        click.echo(f"{out}: resuming, {done} of {plan_.total} runs already done", err=True)
+    try:
+        outcome = _with_progress(lambda p: execute(plan_, executor, store=store,
+                                                   workers=workers, progress=p), quiet)
+    finally:
+        if client is not None:
+            client.close()
+    df = table(outcome.rows)
+    finish(out, df, plan_, outcome)
+    _WRITTEN.append(out)
+    if not quiet:
+        _print_campaign(df, plan_, out, outcome)
+    if outcome.missing:
+        why = outcome.stopped or "stopped"
+        click.echo(f"error: {why}: {plan_.total - outcome.missing} of {plan_.total} runs are "
+                   f"in {str(out)!r}; run the same command again to run the other "
+                   f"{outcome.missing}", err=True)
+        sys.exit(EXIT_INTERRUPTED if outcome.stopped == "interrupted" else EXIT_FAILED_RUN)
+
+
+def _with_progress(body, quiet: bool):
+    """Run ``body(progress)`` under a rich progress bar (runs done, failed, ETA)."""
+    if quiet:
+        return body(None)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("campaign"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[failed]} not ok"), TimeRemainingColumn(),
+                  console=_console(err=True), transient=False) as bar:
+        task = bar.add_task("runs", total=None, failed=0)
+
+        def progress(done: int, failed: int, total: int) -> None:
+            bar.update(task, completed=done, total=total, failed=failed)
+
+        return body(progress)
+
+
+def _print_campaign(df, plan_, out: Path, outcome) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"campaign: {plan_.total} runs, {outcome.ran} run now in "
+                    f"{outcome.wall_s:.1f} s")
+    for col in ("controller", "runs", "ok", "success", "median max error", "95 % max error"):
+        t.add_column(col)
+    for ctrl in plan_.controllers:
+        g = df[df["controller"] == ctrl] if len(df) else df
+        cols = [c for c in g.columns if c.startswith("max_error_")]
+        score = g[cols].astype(float).max(axis=1) if cols and len(g) else None
+        ok = int((g["status"] == "ok").sum()) if len(g) else 0
+        t.add_row(ctrl, str(len(g)), str(ok), f"{100 * ok / len(g):.1f} %" if len(g) else "-",
+                  f"{score.median():.3g}" if score is not None else "-",
+                  f"{score.quantile(0.95):.3g}" if score is not None else "-")
+    _console().print(t)
+    click.echo(f"summary, report and kept runs: {out}/")
 
 
 @main.command()

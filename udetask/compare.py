@@ -11,12 +11,9 @@ and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
-import threading
-import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +23,7 @@ import numpy as np
 
 from udetask.config import Config
 from udetask.errors import ConfigError
-from udetask.interrupts import as_flag, clear, request_interrupt
+from udetask.interrupts import as_flag, clear, die_with_parent, request_interrupt
 from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RunMetrics, plain_json
@@ -132,20 +129,7 @@ def _init_worker(parent: int) -> None:
     """
     signal.signal(signal.SIGINT, request_interrupt)
     signal.signal(signal.SIGTERM, request_interrupt)
-    with contextlib.suppress(Exception):
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:          # the parent died before the line above
-        os._exit(1)
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="udetask-parent-watch", daemon=True).start()
+    die_with_parent(parent)
 
 
 def _simulate(spec: RunSpec) -> SimResult:

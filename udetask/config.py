@@ -13,6 +13,7 @@ import difflib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import (
     BaseModel,
@@ -175,6 +176,84 @@ class CompareConfig(_Strict):
     reference_controller: str = "ude"   # the "improvement of the proposed controller" rows
 
 
+class NormalDraw(_Strict):
+    """A normal distribution: each of mean and std one number or one per element."""
+
+    mean: FiniteFloat | list[FiniteFloat]
+    std: Annotated[float, Field(ge=0, allow_inf_nan=False)] | list[
+        Annotated[float, Field(ge=0, allow_inf_nan=False)]]
+
+
+class Variation(_Strict):
+    """How one config value varies in a campaign: exactly one of ``uniform: [low, high]``,
+    ``normal: {mean, std}``, ``choice: [...]`` (random) or ``grid: [...]`` (every value, the grids
+    combined as a Cartesian product).  ``size`` draws a vector of that many independent values
+    (a number, ``joints`` or ``axes``); bounds, mean and std may also be given per element."""
+
+    uniform: list[FiniteFloat | list[FiniteFloat]] | None = Field(None, min_length=2,
+                                                                   max_length=2)
+    normal: NormalDraw | None = None
+    choice: list[Any] | None = Field(None, min_length=1)
+    grid: list[Any] | None = Field(None, min_length=1, max_length=10000)
+    size: Annotated[int, Field(ge=1, le=1000)] | Literal["joints", "axes"] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Variation:
+        kinds = [k for k in ("uniform", "normal", "choice", "grid") if getattr(self, k)]
+        if len(kinds) != 1:
+            raise ValueError("give exactly one of uniform, normal, choice, grid (got "
+                             f"{', '.join(kinds) or 'none'})")
+        if self.uniform is not None:
+            low, high = (np.atleast_1d(np.asarray(b, float)) for b in self.uniform)
+            if low.shape != high.shape and low.size != 1 and high.size != 1:
+                raise ValueError("uniform bounds must have the same length")
+            if np.any(np.broadcast_to(low, np.broadcast_shapes(low.shape, high.shape))
+                      > np.broadcast_to(high, np.broadcast_shapes(low.shape, high.shape))):
+                raise ValueError("uniform: [low, high] needs low <= high")
+        if self.size is not None and (self.choice is not None or self.grid is not None):
+            raise ValueError("size applies to uniform and normal draws only")
+        return self
+
+    @property
+    def kind(self) -> str:
+        """uniform, normal, choice or grid."""
+        return next(k for k in ("uniform", "normal", "choice", "grid") if getattr(self, k))
+
+
+class KeepConfig(_Strict):
+    """Which runs of a campaign keep their whole results folder (the summary has them all)."""
+
+    worst: Annotated[int, Field(ge=0, le=1000)] = 5
+    metric: str = Field("max_error", description="a metric of metrics.json: the worst runs "
+                        "have its largest value (the largest over axes for a vector; the "
+                        "smallest for min_constraint_margin)")
+    failed: bool | Annotated[int, Field(ge=0)] = Field(
+        50, description="folders of runs that did not end ok: true (all), false, or at most N")
+
+
+class CampaignConfig(_Strict):
+    """A Monte Carlo campaign or a parameter sweep (``udetask campaign``)."""
+
+    runs: Annotated[int, Field(ge=1, le=1_000_000)] = 1
+    seed: int = Field(0, description="run i's draws and seed derive from this and i alone")
+    controllers: list[str] | None = Field(None, min_length=1, description="every sample is run "
+                                          "with each of these (default: controller.name)")
+    vary: dict[str, Variation] = {}
+    keep: KeepConfig = KeepConfig()
+
+    @field_validator("vary")
+    @classmethod
+    def _keys(cls, v: dict[str, Variation]) -> dict[str, Variation]:
+        for key in v:
+            parts = key.split(".")
+            if not all(p.isidentifier() for p in parts):
+                raise ValueError(f"{key!r} is not a dotted config key such as "
+                                 "plant.uncertainty.inertia")
+            if parts[0] == "campaign":
+                raise ValueError(f"{key!r}: a campaign cannot vary its own section")
+        return v
+
+
 class Config(_Strict):
     """A whole run."""
 
@@ -187,7 +266,23 @@ class Config(_Strict):
     simulation: SimulationSettings = SimulationSettings()
     metrics: MetricsConfig = MetricsConfig()
     compare: CompareConfig = CompareConfig()
+    campaign: CampaignConfig | None = None
+    parameters: dict[str, FiniteFloat] = Field(
+        default={}, description="named numbers the expressions of t may use (a campaign or "
+        "--set parameters.NAME=... varies them)")
     seed: int = 0
+
+    @field_validator("parameters")
+    @classmethod
+    def _parameter_names(cls, v: dict[str, float]) -> dict[str, float]:
+        from udetask.expressions import FUNCTIONS, NAMES, NOT_SMOOTH
+
+        for name in v:
+            if not name.isidentifier() or name.startswith("_"):
+                raise ValueError(f"parameter name {name!r} must be a plain identifier")
+            if name in NAMES or name in FUNCTIONS or name in NOT_SMOOTH:
+                raise ValueError(f"parameter name {name!r} is taken by the expression grammar")
+        return v
 
     @field_validator("seed")
     @classmethod
@@ -352,6 +447,22 @@ def _validate_params(name: str, values: dict[str, Any], prefix: str, name_field:
         err = format_validation_error(exc, cls.Params, prefix, ControllerError)
         detail = err.detail.replace("unknown key;", f"not a parameter of {name!r};", 1)
         raise ControllerError(err.field, detail) from None
+
+
+def set_value(data: dict[str, Any], key: str, value: Any, field: str = "--set") -> None:
+    """Set the dotted ``key`` of nested dict ``data`` to the plain ``value``."""
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ConfigError(field, f"{key!r} is an empty key")
+    node = data
+    for p in parts[:-1]:
+        nxt = node.get(p)
+        if nxt is None:
+            nxt = node[p] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(field, f"{'.'.join(parts[:-1])} is not a section")
+        node = nxt
+    node[parts[-1]] = value
 
 
 def set_dotted(data: dict[str, Any], assignment: str) -> None:

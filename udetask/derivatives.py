@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from udetask.errors import ConfigError
-from udetask.expressions import Node, has_t, time_symbol, to_sympy, valid_tree
+from udetask.expressions import Node, has_t, parameters_of, time_symbol, to_sympy, valid_tree
 
 FORMAT = "udetask-derivatives-1"
 #: the highest derivative kept (the NSDF needs two)
@@ -95,6 +95,9 @@ def derivatives(text: str | float, tree: Node, field: str) -> list[Node]:
     if not has_t(tree):
         return [("int", 0)] * ORDERS
     key = repr(text) if not isinstance(text, str) else text.strip()
+    used = parameters_of(tree)
+    if used:         # the same text with other parameters is another expression
+        key += "\x1f" + ",".join(sorted(used))
     _load_file()
     hit = _MEMORY.get(key)
     if hit is not None:
@@ -131,9 +134,7 @@ def from_sympy(expr: Any) -> Node:
     import sympy as sp
 
     if expr.is_Symbol:
-        if expr.name != "t":
-            raise _NotInGrammar(f"the symbol {expr.name}")
-        return ("t",)
+        return ("t",) if expr.name == "t" else ("param", expr.name)
     if expr is sp.pi:
         return ("pi",)
     if expr is sp.E:
@@ -144,7 +145,7 @@ def from_sympy(expr: Any) -> Node:
         return ("num", float(expr))
     if expr.is_Float:
         return ("num", float(expr))
-    if expr in (sp.zoo, sp.nan) or expr.is_number and not expr.is_real:
+    if expr in (sp.zoo, sp.nan) or (expr.is_number and not expr.is_real):
         return ("num", math.nan)
     if expr is sp.oo:
         return ("num", math.inf)

@@ -11,7 +11,7 @@ Grammar::
 
     expr   := number | name | expr OP expr | ("-" | "+") expr | call
     OP     := + | - | * | / | **
-    name   := t | pi | e
+    name   := t | pi | e | a parameter of the config's ``parameters`` section
     call   := FUNCTION "(" expr ["," expr] ")"     positional arguments only
 
 ``FUNCTION`` is one of :data:`FUNCTIONS` (atan2 takes two arguments, the others one).  Numbers
@@ -37,7 +37,7 @@ from udetask.errors import ConfigError
 MAX_LENGTH = 500
 MAX_DEPTH = 40
 
-#: a parsed expression: ("t",), ("num", float), ("int", int), ("pi",), ("e",),
+#: a parsed expression: ("t",), ("num", float), ("int", int), ("pi",), ("e",), ("param", name),
 #: ("add" | "mul", a, b, ...), ("sub" | "div" | "pow", a, b), ("neg", a), ("fn", name, *args)
 Node = tuple[Any, ...]
 
@@ -107,7 +107,7 @@ def _power_of_numbers(left: Node, right: Node) -> Node:
     return ("num", value)
 
 
-def _build(node: ast.AST, depth: int) -> Node:
+def _build(node: ast.AST, depth: int, names: frozenset[str] = frozenset()) -> Node:
     if depth > MAX_DEPTH:
         raise _Refused(f"is nested deeper than {MAX_DEPTH} levels")
     if isinstance(node, ast.Constant):
@@ -122,15 +122,19 @@ def _build(node: ast.AST, depth: int) -> Node:
     if isinstance(node, ast.Name):
         if node.id in NAMES:
             return NAMES[node.id]
-        raise _Refused(f"uses the unknown name {node.id!r}; only t, pi and e are defined")
+        if node.id in names:
+            return ("param", node.id)
+        known = ", ".join(["t", "pi", "e", *sorted(names)])
+        raise _Refused(f"uses the unknown name {node.id!r}; the names defined are {known} "
+                       "(add a number to the config's parameters section to define one)")
     if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-        left, right = _build(node.left, depth + 1), _build(node.right, depth + 1)
+        left, right = _build(node.left, depth + 1, names), _build(node.right, depth + 1, names)
         op = _OPS[type(node.op)]
         if op == "pow" and is_number(left) and is_number(right):
             return _power_of_numbers(left, right)
         return (op, left, right)
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-        arg = _build(node.operand, depth + 1)
+        arg = _build(node.operand, depth + 1, names)
         return ("neg", arg) if isinstance(node.op, ast.USub) else arg
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name):
@@ -147,7 +151,7 @@ def _build(node: ast.AST, depth: int) -> Node:
         arity = FUNCTIONS[name][0]
         if len(node.args) != arity:
             raise _Refused(f"gives {name}() {len(node.args)} arguments; it takes {arity}")
-        return ("fn", name, *[_build(a, depth + 1) for a in node.args])
+        return ("fn", name, *[_build(a, depth + 1, names) for a in node.args])
     what = type(node).__name__
     if isinstance(node, ast.BinOp):
         what = f"the operator {type(node.op).__name__}"
@@ -155,8 +159,9 @@ def _build(node: ast.AST, depth: int) -> Node:
                    "pi, e, + - * / ** and the listed functions)")
 
 
-def parse_tree(text: str | float | int, field: str) -> Node:
-    """``text`` as a :data:`Node` tree, by the grammar of the module docstring.
+def parse_tree(text: str | float | int, field: str, parameters: Any = ()) -> Node:
+    """``text`` as a :data:`Node` tree, by the grammar of the module docstring; the names in
+    ``parameters`` (a collection of str) stand for numbers given at evaluation.
 
     Raises :class:`ConfigError` naming ``field`` when the text is not in the grammar.
     """
@@ -177,17 +182,22 @@ def parse_tree(text: str | float | int, field: str) -> Node:
         raise ConfigError(field, f"cannot parse {text!r}; write an expression of t such as "
                           "'0.2*sin(pi*t)'") from None
     try:
-        return _build(tree.body, 0)
+        return _build(tree.body, 0, frozenset(parameters))
     except _Refused as exc:
         raise ConfigError(field, f"{text!r} {exc}") from None
     except (OverflowError, ValueError, TypeError, ZeroDivisionError, RecursionError) as exc:
         raise ConfigError(field, f"{text!r} cannot be evaluated ({type(exc).__name__})") from None
 
 
-def evaluate(node: Node, t: np.ndarray, memo: dict[Node, Any] | None = None) -> np.ndarray:
+def evaluate(node: Node, t: np.ndarray, memo: dict[Node, Any] | None = None,
+             values: dict[str, float] | None = None) -> np.ndarray:
     """The value of ``node`` at the times ``t`` (numpy arithmetic: NaN or inf where it is
-    undefined; the caller sets ``np.errstate``).  Repeated subtrees are computed once."""
+    undefined; the caller sets ``np.errstate``), with the parameters' ``values``.  Repeated
+    subtrees are computed once (``memo`` is for one set of ``values``)."""
     memo = {} if memo is None else memo
+    if values:
+        for name, value in values.items():
+            memo.setdefault(("param", name), np.float64(value))
     value = np.broadcast_to(_value(node, t, memo), t.shape)
     return np.array(value, dtype=float)
 
@@ -222,6 +232,8 @@ def _value(node: Node, t: np.ndarray, memo: dict[Node, Any]) -> Any:
         out = np.power(_value(node[1], t, memo), _value(node[2], t, memo))
     elif tag == "neg":
         out = -_value(node[1], t, memo)
+    elif tag == "param":
+        raise KeyError(f"no value for the parameter {node[1]!r}")
     elif tag == "fn":
         fn = (FUNCTIONS.get(node[1]) or DERIVATIVE_FUNCTIONS[node[1]])[1]
         out = fn(*[_value(c, t, memo) for c in node[2:]])
@@ -245,6 +257,8 @@ def valid_tree(obj: Any, depth: int = 0) -> Node | None:
     if tag == "int" and len(obj) == 2 and isinstance(obj[1], int) \
             and not isinstance(obj[1], bool):
         return ("int", obj[1])
+    if tag == "param" and len(obj) == 2 and isinstance(obj[1], str) and obj[1].isidentifier():
+        return ("param", obj[1])
     arity = {"add": None, "mul": None, "sub": 2, "div": 2, "pow": 2, "neg": 1}
     if tag in arity:
         args = obj[1:]
@@ -277,6 +291,8 @@ def to_sympy(node: Node) -> Any:
         return sp.pi
     if tag == "e":
         return sp.E
+    if tag == "param":
+        return sp.Symbol(node[1], real=True)
     if tag == "neg":
         return -to_sympy(node[1])
     if tag == "fn":
@@ -296,9 +312,20 @@ def to_sympy(node: Node) -> Any:
     raise ValueError(f"not an expression node: {tag!r}")
 
 
-def parse_time_expression(text: str | float | int, field: str) -> Any:
+def parse_time_expression(text: str | float | int, field: str, parameters: Any = ()) -> Any:
     """``text`` as an exact sympy expression of ``t`` (the tree of :func:`parse_tree`)."""
-    return to_sympy(parse_tree(text, field))
+    return to_sympy(parse_tree(text, field, parameters))
+
+
+def parameters_of(node: Node) -> set[str]:
+    """The parameter names a tree uses."""
+    if node[0] == "param":
+        return {node[1]}
+    out: set[str] = set()
+    for c in node[1:]:
+        if isinstance(c, tuple):
+            out |= parameters_of(c)
+    return out
 
 
 

@@ -72,3 +72,24 @@ def as_flag(reset: bool = True) -> Iterator[None]:
     finally:
         for sig, previous in installed:
             signal.signal(sig, previous)
+
+
+def die_with_parent(parent: int) -> None:
+    """In a worker process: never outlive ``parent``.  On Linux the kernel kills the worker when
+    the parent dies (PR_SET_PDEATHSIG); elsewhere a watchdog thread notices and exits."""
+    import ctypes
+    import os
+    import time
+
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:          # the parent died before the line above
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="udetask-parent-watch", daemon=True).start()

@@ -12,7 +12,7 @@ one vectorised call, and the simulation then only indexes arrays.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -79,10 +79,13 @@ class TimeFunctions:
     and its first ``orders - 1`` derivatives of each expression.
     """
 
-    def __init__(self, texts: Sequence[str | float], field: str, orders: int = 3) -> None:
+    def __init__(self, texts: Sequence[str | float], field: str, orders: int = 3,
+                 parameters: Mapping[str, float] | None = None) -> None:
         self.texts = list(texts)
         self.field = field
-        self.trees = [parse_tree(x, f"{field}[{i}]") for i, x in enumerate(texts)]
+        self.parameters = dict(parameters or {})
+        self.trees = [parse_tree(x, f"{field}[{i}]", self.parameters)
+                      for i, x in enumerate(texts)]
         self.orders = orders
         self.count = len(self.trees)
         # flattened order: derivative-major, then expression
@@ -94,7 +97,7 @@ class TimeFunctions:
 
     def __reduce__(self) -> tuple:
         """Pickled as its texts (the compiled function is rebuilt from them)."""
-        return (TimeFunctions, (self.texts, self.field, self.orders))
+        return (TimeFunctions, (self.texts, self.field, self.orders, self.parameters))
 
     def check_finite(self, times: np.ndarray, vals: np.ndarray | None = None) -> None:
         """Refuse, naming ``field[i]``, the time and the value, an expression that is complex,
@@ -117,7 +120,8 @@ class TimeFunctions:
         memo: dict = {}      # common subexpressions (sin(pi*t) and its kin) computed once
         with np.errstate(all="ignore"):
             for j, tree in enumerate(self._flat):
-                out[j // self.count, j % self.count] = evaluate(tree, times, memo)
+                out[j // self.count, j % self.count] = evaluate(tree, times, memo,
+                                                                self.parameters)
 
     def evaluate(self, times: np.ndarray) -> np.ndarray:
         """Values and derivatives at ``times``: shape (len(times), orders, count); NaN where
@@ -132,17 +136,18 @@ class Reference:
     """y_d(t), F_i1(t) and F_i2(t) for m task axes, with derivatives to the second order."""
 
     def __init__(self, desired: Sequence[str], lower: Sequence[str], upper: Sequence[str],
-                 field: str = "reference") -> None:
+                 field: str = "reference", parameters: Mapping[str, float] | None = None
+                 ) -> None:
         m = len(desired)
         for name, seq in (("lower", lower), ("upper", upper)):
             if len(seq) != m:
                 raise ConfigError(f"{field}.{name}", f"has {len(seq)} entries but "
                                   f"{field}.desired has {m}; give one per task axis")
         self.m = m
-        self._args = (list(desired), list(lower), list(upper), field)
-        self._desired = TimeFunctions(desired, f"{field}.desired")
-        self._lower = TimeFunctions(lower, f"{field}.lower")
-        self._upper = TimeFunctions(upper, f"{field}.upper")
+        self._args = (list(desired), list(lower), list(upper), field, dict(parameters or {}))
+        self._desired = TimeFunctions(desired, f"{field}.desired", parameters=parameters)
+        self._lower = TimeFunctions(lower, f"{field}.lower", parameters=parameters)
+        self._upper = TimeFunctions(upper, f"{field}.upper", parameters=parameters)
 
     def __reduce__(self) -> tuple:
         """Pickled as its expression texts."""

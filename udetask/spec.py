@@ -126,7 +126,8 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
         if len(cfg.plant.disturbance) != n:
             raise ConfigError("plant.disturbance", f"has {len(cfg.plant.disturbance)} entries "
                               f"but the arm has {n} joints; give one per joint")
-        disturbance = TimeFunctions(cfg.plant.disturbance, "plant.disturbance", orders=1)
+        disturbance = TimeFunctions(cfg.plant.disturbance, "plant.disturbance", orders=1,
+                                    parameters=cfg.parameters)
         for grid in grid_blocks(cfg.simulation):
             disturbance.check_finite(grid)
     unc = cfg.plant.uncertainty
@@ -218,7 +219,8 @@ def _check(cfg: Config, load_visuals: bool) -> _Checked:
     if len(ref_cfg.desired) != m:
         raise ConfigError("reference.desired", f"has {len(ref_cfg.desired)} entries but "
                           f"task.axes has {m}; give one per task axis")
-    reference = Reference(ref_cfg.desired, ref_cfg.lower, ref_cfg.upper)
+    reference = Reference(ref_cfg.desired, ref_cfg.lower, ref_cfg.upper,
+                          parameters=cfg.parameters)
     settings = cfg.simulation
     limit = _torque_limit(cfg, robot)
     plant = _plant(cfg, robot, limit)

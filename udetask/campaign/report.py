@@ -1,0 +1,273 @@
+"""A campaign's summary, report and kept folders.
+
+``summary.parquet`` and ``summary.csv``: one row per run, sorted by run and controller.
+``report.md``: per controller the share of runs that ended ``ok``, quantiles of each metric
+over the runs that ran (status ok or a stop the run reports), the worst runs by the chosen
+metric, and the figures: each metric's distribution per controller, the chosen metric against
+each varied value, and for two grid entries the region where runs end ok.  ``runs/`` holds the
+whole results folder of the worst runs and of runs that did not end ok (``campaign.keep``),
+each computed again (the runs are deterministic, so it is the same run).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from udetask.campaign.execute import CampaignPlan, atomic_text, configured
+from udetask.campaign.sampling import samples
+
+FIRST = ["run", "controller", "seed"]
+#: the metrics the report tabulates (prefixes of summary columns)
+REPORTED = ("rms_error", "max_error", "min_constraint_margin", "constraint_violations",
+            "tau_commanded_max", "saturated_fraction", "disturbance_estimate_rms_error",
+            "joint_limit_position_samples", "max_local_error")
+
+
+def table(rows: list[dict[str, Any]]) -> Any:
+    """The rows as a pandas DataFrame in a stable column and row order."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    varied = [c for c in df.columns if c not in FIRST and c not in _metric_columns(df)
+              and c not in ("status", "reason", "run_wall_s")]
+    order = FIRST + varied + ["status", "reason"] + sorted(_metric_columns(df)) + ["run_wall_s"]
+    df = df[[c for c in order if c in df.columns]]
+    return df.sort_values(["run", "controller"], kind="stable").reset_index(drop=True)
+
+
+def _metric_columns(df: Any) -> list[str]:
+    keys = ("engine", "t_end", "samples", "constraint_violations", "min_constraint_margin",
+            "wall_time_s", "warnings", "rms_error_", "max_error_", "disturbance_",
+            "tau_commanded_max_", "tau_applied_max_", "saturated_fraction_", "joint_limit_",
+            "max_local_error")
+    return [c for c in df.columns if any(c == k or c.startswith(k) for k in keys)]
+
+
+def write_summary(folder: Path, df: Any) -> None:
+    """summary.csv and summary.parquet, each written whole or not at all."""
+    atomic_text(folder / "summary.csv", df.to_csv(index=False))
+    tmp = folder / ".summary.parquet.tmp"
+    df.to_parquet(tmp, index=False)
+    tmp.replace(folder / "summary.parquet")
+
+
+def ranking(df: Any, metric: str) -> Any:
+    """A score per run for ``metric`` (largest is worst): the largest over axes or joints of
+    a vector metric; the negated margin for min_constraint_margin."""
+    cols = [c for c in df.columns if c == metric or c.startswith(metric + "_")]
+    if not cols:
+        return None
+    values = df[cols].astype(float).max(axis=1)
+    return -df[cols].astype(float).min(axis=1) if metric == "min_constraint_margin" else values
+
+
+def kept_runs(df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
+    """(run, controller, why) of the runs whose whole folder is kept."""
+    keep = plan.campaign.keep
+    out: dict[tuple[int, str], str] = {}
+    score = ranking(df, keep.metric)
+    ran = df[df["status"].isin(["ok", "constraint_violated", "diverged", "singular",
+                                "joint_limit", "inaccurate"])]
+    if score is not None and keep.worst:
+        for ctrl, group in ran.groupby("controller"):
+            worst = score.loc[group.index].sort_values(ascending=False, kind="stable")
+            for i in worst.index[: keep.worst]:
+                out[(int(df.at[i, "run"]), str(ctrl))] = f"worst {keep.metric}"
+    if keep.failed:
+        limit = None if keep.failed is True else int(keep.failed)
+        failed = ran[ran["status"] != "ok"]
+        for n, i in enumerate(failed.index):
+            if limit is not None and n >= limit:
+                break
+            out.setdefault((int(df.at[i, "run"]), str(df.at[i, "controller"])),
+                           f"status {df.at[i, 'status']}")
+    return [(r, c, why) for (r, c), why in sorted(out.items())]
+
+
+def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
+    """Compute again and write the kept runs' folders under ``runs/``."""
+    from udetask.config import config_from_dict
+    from udetask.results.folders import write_run
+    from udetask.spec import resolve
+
+    kept = kept_runs(df, plan)
+    (folder / "runs").mkdir(exist_ok=True)
+    by_index = {s.index: s for s in samples(plan.campaign, plan.joints, plan.axes,
+                                             sorted({r for r, _, _ in kept}))}
+    for run, ctrl, _why in kept:
+        target = folder / "runs" / f"{run:05d}-{ctrl}"
+        if (target / "metrics.json").is_file():
+            continue
+        cfg = config_from_dict(configured(plan.data, by_index[run]), Path(plan.base_dir))
+        spec = resolve(cfg, ctrl)
+        write_run(target, spec.run(), spec.config, force=True)
+    return kept
+
+
+def _quantiles(values: Any) -> list[float]:
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return [np.nan] * 5
+    return [*np.quantile(v, [0.05, 0.25, 0.5, 0.95]), float(v.max())]
+
+
+def report(folder: Path, df: Any, plan: CampaignPlan, kept: list[tuple[int, str, str]],
+           complete: bool, note: str = "") -> Path:
+    """report.md with its figures."""
+    lines = [f"# Campaign: {Path(plan.config_file).name}", ""]
+    lines += [f"{plan.samples} samples x {len(plan.controllers)} controllers = {plan.total} "
+              f"runs; {len(df)} done" + ("" if complete else f" ({note or 'incomplete'}; run "
+                                          "the same command again to resume)") + ".", ""]
+    if plan.campaign.vary:
+        lines += ["Varied: " + "; ".join(f"`{k}` {v.kind} {_spec_text(v)}"
+                                         for k, v in plan.campaign.vary.items()) + ".", ""]
+    lines += ["## Success", "", "| controller | runs | ok | success rate | statuses |",
+              "|---|---|---|---|---|"]
+    for ctrl in plan.controllers:
+        g = df[df["controller"] == ctrl] if len(df) else df
+        ok = int((g["status"] == "ok").sum()) if len(g) else 0
+        counts = g["status"].value_counts().to_dict() if len(g) else {}
+        rate = f"{100 * ok / len(g):.1f} %" if len(g) else "-"
+        lines.append(f"| {ctrl} | {len(g)} | {ok} | {rate} | "
+                     + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) + " |")
+    lines += ["", "## Metrics (quantiles over the runs that ran)", "",
+              "| metric | controller | 5 % | 25 % | median | 95 % | max |",
+              "|---|---|---|---|---|---|---|"]
+    ran = df[df["status"] != "invalid"] if len(df) else df
+    for col in [c for c in df.columns if any(c.startswith(p) for p in REPORTED)]:
+        for ctrl in plan.controllers:
+            g = ran[ran["controller"] == ctrl][col]
+            if not len(g):
+                continue
+            q = _quantiles(g)
+            lines.append(f"| {col} | {ctrl} | " + " | ".join(_num(x) for x in q) + " |")
+    keep = plan.campaign.keep
+    score = ranking(df, keep.metric)
+    if score is not None and len(df):
+        lines += ["", f"## Worst runs by {keep.metric}", "",
+                  "| run | controller | status | score | varied values |", "|---|---|---|---|---|"]
+        varied = [c for c in df.columns if any(c == k or c.startswith(k + "[")
+                                               for k in plan.campaign.vary)]
+        for i in score.sort_values(ascending=False, kind="stable").index[:10]:
+            vals = ", ".join(f"{c}={_num(df.at[i, c])}" for c in varied)
+            lines.append(f"| {df.at[i, 'run']} | {df.at[i, 'controller']} | "
+                         f"{df.at[i, 'status']} | {_num(score[i])} | {vals} |")
+    if kept:
+        lines += ["", "Whole results folders in `runs/`: " + ", ".join(
+            f"`{r:05d}-{c}` ({why})" for r, c, why in kept) + "."]
+    figures = _figures(folder, df, plan)
+    if figures:
+        lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
+    path = folder / "report.md"
+    atomic_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _spec_text(v: Any) -> str:
+    if v.kind == "uniform":
+        return f"[{v.uniform[0]}, {v.uniform[1]}]" + (f" x{v.size}" if v.size else "")
+    if v.kind == "normal":
+        return f"mean {v.normal.mean}, std {v.normal.std}" + (f" x{v.size}" if v.size else "")
+    return str(v.choice if v.kind == "choice" else v.grid)
+
+
+def _num(x: Any) -> str:
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if not np.isfinite(f):
+        return "-"
+    return f"{f:.4g}"
+
+
+def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
+    """Distributions per controller, the chosen metric against each varied value, and the
+    success region of a 2-D grid."""
+    if not len(df):
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    ran = df[df["status"] != "invalid"]
+    metrics = [c for c in df.columns if c.startswith(("rms_error_", "max_error_"))]
+    metrics += [c for c in ("min_constraint_margin",) if c in df.columns]
+    if metrics and len(ran):
+        fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.4),
+                                 squeeze=False)
+        for ax, col in zip(axes[0], metrics):
+            data = [np.asarray(ran[ran["controller"] == c][col], float) for c in plan.controllers]
+            data = [d[np.isfinite(d)] for d in data]
+            ax.boxplot([d if d.size else [np.nan] for d in data],
+                       tick_labels=list(plan.controllers))
+            ax.set_title(col, fontsize=9)
+            ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+            if col != "min_constraint_margin" and all(d.size and d.min() > 0 for d in data):
+                ax.set_yscale("log")
+        fig.tight_layout()
+        path = folder / "fig_distributions.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(path)
+    metric = plan.campaign.keep.metric
+    score = ranking(df, metric)
+    varied = [c for c in df.columns if any(c == k or c.startswith(k + "[")
+                                           for k in plan.campaign.vary)]
+    numeric = [c for c in varied if np.issubdtype(np.asarray(df[c]).dtype, np.number)]
+    if score is not None and numeric:
+        cols = min(3, len(numeric))
+        rows_ = int(np.ceil(len(numeric) / cols))
+        fig, axes = plt.subplots(rows_, cols, figsize=(4 * cols, 3.2 * rows_), squeeze=False)
+        for ax, col in zip(axes.ravel(), numeric):
+            for ctrl in plan.controllers:
+                g = ran[ran["controller"] == ctrl]
+                ax.scatter(g[col], score[g.index], s=8, label=ctrl)
+            ax.set_xlabel(col, fontsize=8)
+            ax.set_ylabel(metric, fontsize=8)
+            if np.all(score[ran.index] > 0):
+                ax.set_yscale("log")
+        for ax in axes.ravel()[len(numeric):]:
+            ax.axis("off")
+        axes.ravel()[0].legend(fontsize=7)
+        fig.tight_layout()
+        path = folder / "fig_metric_vs_values.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(path)
+    grids = [k for k, v in plan.campaign.vary.items() if v.kind == "grid"]
+    if len(grids) == 2 and all(k in df.columns for k in grids):
+        a, b = grids
+        xs, ys = list(plan.campaign.vary[a].grid), list(plan.campaign.vary[b].grid)
+        fig, axes = plt.subplots(1, len(plan.controllers),
+                                 figsize=(3.6 * len(plan.controllers), 3.2), squeeze=False)
+        for ax, ctrl in zip(axes[0], plan.controllers):
+            rate = np.full((len(ys), len(xs)), np.nan)
+            g = df[df["controller"] == ctrl]
+            for ix, x in enumerate(xs):
+                for iy, y in enumerate(ys):
+                    cell = g[(g[a] == x) & (g[b] == y)]
+                    if len(cell):
+                        rate[iy, ix] = float((cell["status"] == "ok").mean())
+            im = ax.imshow(rate, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+            ax.set_xticks(range(len(xs)), [f"{x:g}" if isinstance(x, float) else str(x)
+                                           for x in xs], fontsize=7, rotation=45)
+            ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, float) else str(y)
+                                           for y in ys], fontsize=7)
+            ax.set_xlabel(a, fontsize=8)
+            ax.set_ylabel(b, fontsize=8)
+            ax.set_title(f"{ctrl}: share ok", fontsize=9)
+        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8)
+        path = folder / "fig_success_region.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        out.append(path)
+    return out
