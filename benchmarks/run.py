@@ -148,6 +148,10 @@ def main() -> None:
             spec = spec_for(config, ctrl)
             if spec is None:
                 continue
+            if spec.simulation().engine() != "compiled":
+                print(f"{name:8s} {ctrl:12s} runs in the Python loop only "
+                      f"({'sampled-data control' if spec.control.sampled else 'by choice'})")
+                continue
             r = entry[ctrl] = bench_run(spec, args.repeats)
             sp = r["split_us"]
             print(f"{name:8s} {ctrl:12s} compiled {r['wall_s']:6.3f} s {r['us_per_step']:6.1f} "

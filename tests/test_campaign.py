@@ -197,3 +197,32 @@ def test_a_bad_campaign_is_one_line_and_exit_2(tmp_path, overrides, field):
     assert res.returncode == 2, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and field in res.stderr, res.stderr
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process table")
+def test_a_killed_worker_keeps_every_finished_run(tmp_path):
+    out = tmp_path / "camp"
+    overrides = small(runs=30, duration=2.0, controllers="[ude]")
+    args = [sys.executable, "-m", "udetask", "campaign", str(TWOLINK), "--out", str(out),
+            "--workers", "2", "--quiet"]
+    for item in overrides:
+        args += ["--set", item]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    rows_file = out / "runs.jsonl"
+    deadline = time.time() + 60
+    while time.time() < deadline and (not rows_file.is_file()
+                                      or len(rows_file.read_text().splitlines()) < 3):
+        time.sleep(0.1)
+    children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)],
+                              capture_output=True, text=True).stdout.split()
+    assert children, "no worker process"
+    os.kill(int(children[0]), signal.SIGKILL)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    assert "worker" in err and "run the same command again" in err, err
+    done = len(rows_file.read_text().splitlines())
+    assert 3 <= done < 30
+    df = campaign.run(campaign.plan(TWOLINK, overrides), out=out, workers=2)
+    assert df.attrs["complete"] and df.attrs["ran"] == 30 - done

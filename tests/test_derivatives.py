@@ -125,7 +125,7 @@ def test_parameters_are_constants_of_the_expressions(cache):
     np.testing.assert_allclose(vals[:, 2], -18 * np.sin(3 * times), rtol=1e-14, atol=1e-14)
     other = TimeFunctions(["A*sin(w*t)"], "f", parameters={"A": -1.0, "w": 0.5})  # cache hit
     np.testing.assert_allclose(other.evaluate(times)[:, 1, 0], -0.5 * np.cos(0.5 * times))
-    with pytest.raises(ConfigError, match="unknown name 'B'.*parameters section"):
+    with pytest.raises(ConfigError, match=r"unknown name 'B'.*parameters section"):
         TimeFunctions(["B*t"], "f", parameters={"A": 1.0})
 
 

@@ -31,20 +31,26 @@ def _wait_for_progress(proc, seconds):
 
 
 @pytest.mark.slow
-def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path):
+@pytest.mark.parametrize("config, overrides, engine", [
+    # the Python loop: 400 s take half a second to validate and about 25 s to run
+    ("twolink.yaml", ["simulation.duration=400", "simulation.engine=python"], "python"),
+    # the compiled loop: the Panda's 1000 s take a few seconds to validate and 25-30 to run
+    ("panda.yaml", ["simulation.duration=1000"], "compiled"),
+])
+def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, config, overrides, engine):
     out = tmp_path / "run"
-    # 3000 s: about 4 s to validate, then mid-run after the wait in either loop (the compiled
-    # one simulates 400 s in about 4 s)
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=3000",
-                   "--out", str(out), "--quiet"])
-    _wait_for_progress(proc, 8.0)
+    sets = [x for o in overrides for x in ("--set", o)]
+    proc = _start(["run", str(CONFIGS / config), *sets, "--out", str(out), "--quiet"])
+    _wait_for_progress(proc, 10.0)
     os.killpg(proc.pid, signal.SIGINT)          # what a terminal's Ctrl-C sends
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1, err
     assert "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["reason"]
-    assert 0 < metrics["t_end"] < 3000
+    assert metrics["engine"] == engine
+    duration = float(overrides[0].split("=")[1])
+    assert 0 < metrics["t_end"] < duration
     res = load_run(out)
     assert len(res.time) > 10 and np.all(np.isfinite(res.series["y"]))
     assert res.time[-1] <= metrics["t_end"] + 1e-9
@@ -53,9 +59,11 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path):
 @pytest.mark.slow
 def test_sigint_during_compare_keeps_every_prefix(tmp_path):
     out = tmp_path / "cmp"
+    # the Python loop: about 25 s per run, half a second to validate
     proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=3000", "--out", str(out), "--quiet"])
-    _wait_for_progress(proc, 10.0)
+                   "simulation.duration=400", "--set", "simulation.engine=python", "--out",
+                   str(out), "--quiet"])
+    _wait_for_progress(proc, 8.0)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=180)
     assert "Traceback" not in err, err

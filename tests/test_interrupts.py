@@ -53,11 +53,11 @@ def test_sigint_at_any_moment_of_run(tmp_path, delay):
 
 def test_sigterm_keeps_the_prefix(tmp_path):
     out = tmp_path / "run"
-    # long enough to be mid-run after the sleep in either loop: the compiled one simulates
-    # 400 s in about 4 s, and 3000 s take about 4 s to validate and 30 s to run
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=3000",
-                   "--out", str(out), "--quiet"], tmp_path)
-    time.sleep(12)
+    # the Python loop: 400 s take half a second to validate and about 25 s to run
+    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
+                   "--set", "simulation.engine=python", "--out", str(out), "--quiet"],
+                  tmp_path)
+    time.sleep(6)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1 and "Traceback" not in err, err
@@ -100,8 +100,8 @@ def _alive(pid):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_killing_compares_parent_leaves_no_worker(tmp_path):
     proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=3000", "--out", str(tmp_path / "cmp"), "--quiet"],
-                  tmp_path)
+                   "simulation.duration=400", "--set", "simulation.engine=python", "--out",
+                   str(tmp_path / "cmp"), "--quiet"], tmp_path)
     deadline = time.time() + 60
     workers = []
     while time.time() < deadline and len(workers) < 2:

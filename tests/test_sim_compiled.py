@@ -76,6 +76,10 @@ def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, co
     except ConfigError as exc:   # refused at this dt: compare the unstable run itself
         assert exc.field == "simulation.dt"
         overrides.append("simulation.check_step=false")
+    cfg = load_config(CONFIGS / config, overrides)
+    if cfg.control.sampled:     # sampled-data control exists in the Python loop alone
+        assert resolve(cfg, controller).simulation().engine() == "python"
+        overrides.append("control={}")      # and its continuous twin is pinned below
     fast, slow = both(config, *overrides, controller=controller)
     assert_same(fast, slow)
 
@@ -88,8 +92,11 @@ def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, co
     ["simulation.log_interval=0.001"],
     ["simulation.log_interval=0.003"],
     ["simulation.accuracy_check_every=7"],
+    ["plant.friction={viscous: [0.5, 0.2], coulomb: 0.3, smoothing: 0.05}"],
+    ["plant.uncertainty={type: inertial, mass_scale: 0.9}",
+     "plant.friction={viscous: 0.4, coulomb: [0.2, 0.1], from_urdf: true}"],
 ], ids=["ude-literal", "mu2-paper", "inertial-spread", "inertial-com", "log-every-step",
-        "log-every-3", "check-every-7"])
+        "log-every-3", "check-every-7", "friction-scaled", "friction-inertial"])
 def test_the_variants_of_the_paper_case_are_the_same_in_both_loops(overrides):
     assert_same(*both("twolink.yaml", "simulation.duration=1.5", *overrides))
 

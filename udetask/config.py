@@ -28,12 +28,13 @@ from pydantic import (
 from udetask.controllers.base import ControllerParams
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError, ControllerError
-from udetask.sim.settings import SimulationSettings
+from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
 
 Expr = str | float
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class _Strict(BaseModel):
@@ -142,6 +143,17 @@ class InertialUncertainty(_Strict):
     com_shift: list[FiniteFloat] | None = None
 
 
+class FrictionConfig(_Strict):
+    """Joint friction of the true arm, unknown to the controller: τ_f = b q̇ + f_c tanh(q̇/v_s)
+    (viscous ``b`` and smoothed Coulomb ``f_c``; ``smoothing`` is v_s).  ``from_urdf`` adds the
+    URDF's ``<dynamics damping friction>`` per joint (Pinocchio reads them)."""
+
+    viscous: NonNegative | list[NonNegative] = 0.0
+    coulomb: NonNegative | list[NonNegative] = 0.0
+    smoothing: PositiveFloat = Field(0.01, description="v_s of tanh(q̇/v_s), rad/s")
+    from_urdf: bool = False
+
+
 class PlantConfig(_Strict):
     """The true arm: model error, external disturbance τ_d(t), saturation limits U_m."""
 
@@ -149,6 +161,7 @@ class PlantConfig(_Strict):
                            Field(discriminator="type")] = ScaledUncertainty()
     disturbance: list[Expr] | None = None
     torque_limit: PositiveFloat | list[PositiveFloat] | None = None
+    friction: FrictionConfig | None = None
 
 
 class ControllerConfig(BaseModel):
@@ -264,6 +277,7 @@ class Config(_Strict):
     plant: PlantConfig = PlantConfig()
     controller: ControllerConfig = ControllerConfig()
     simulation: SimulationSettings = SimulationSettings()
+    control: ControlSettings = ControlSettings()
     metrics: MetricsConfig = MetricsConfig()
     compare: CompareConfig = CompareConfig()
     campaign: CampaignConfig | None = None
@@ -294,6 +308,20 @@ class Config(_Strict):
     # set by load_config, not part of the file
     _base_dir: Path = PrivateAttr(default=Path("."))
     _params: dict[str, ControllerParams] = PrivateAttr(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _control_grid(self) -> Config:
+        """control.period and control.delay are whole multiples of simulation.dt."""
+        dt = self.simulation.dt
+        for name in ("period", "delay"):
+            value = getattr(self.control, name)
+            if value is None or value == 0:
+                continue
+            ratio = value / dt
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+                raise ConfigError(f"control.{name}", f"{value:g} s must be a whole multiple "
+                                  f"of simulation.dt ({dt:g} s)")
+        return self
 
     @model_validator(mode="after")
     def _controller_params(self) -> Config:
@@ -479,15 +507,7 @@ def set_dotted(data: dict[str, Any], assignment: str) -> None:
         raise ConfigError("--set", f"{assignment!r}: {exc}") from None
     except yaml.YAMLError:
         value = raw
-    node = data
-    for p in parts[:-1]:
-        nxt = node.get(p)
-        if nxt is None:
-            nxt = node[p] = {}
-        if not isinstance(nxt, dict):
-            raise ConfigError("--set", f"{'.'.join(parts[:-1])} is not a section")
-        node = nxt
-    node[parts[-1]] = value
+    set_value(data, key, value)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:

@@ -12,7 +12,7 @@ pickles, so ``compare`` resolves once in the parent and sends specs to its worke
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,7 @@ from udetask.config import Config
 from udetask.controllers.base import Controller, ControlSetup, OrientationHold, PostureTask
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError, InfeasibleStartError, RobotError
-from udetask.plant.base import Plant
+from udetask.plant.base import Friction, Plant
 from udetask.plant.inertial import InertialPlant
 from udetask.plant.scaled import ScaledPlant
 from udetask.references import Reference, TimeFunctions
@@ -29,7 +29,7 @@ from udetask.results.result import SimResult
 from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
 from udetask.robot.model import Robot
 from udetask.sim.loop import Simulation
-from udetask.sim.settings import SimulationSettings
+from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.sim.stability import fastest_mode
 from udetask.vectors import as_vector
 
@@ -48,6 +48,8 @@ class RunSpec:
     max_error_after: float
     config: dict[str, Any]      # the fully resolved config, for config.yaml
     warnings: tuple[str, ...] = ()   # found while checking; they become the run's warnings
+    control: ControlSettings = field(default_factory=ControlSettings)   # sampled-data control
+    seed: int = 0                                     # the config's seed (measurement noise)
 
     @property
     def controller_name(self) -> str:
@@ -57,7 +59,8 @@ class RunSpec:
     def simulation(self) -> Simulation:
         """The closed loop of this specification."""
         return Simulation(self.robot, self.plant, self.controller, self.reference, self.q0,
-                          self.v0, self.settings, self.max_error_after, self.warnings)
+                          self.v0, self.settings, self.max_error_after, self.warnings,
+                          self.control, self.seed)
 
     def run(self, progress: Any = None) -> SimResult:
         """Simulate and return the result."""
@@ -130,9 +133,10 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
                                     parameters=cfg.parameters)
         for grid in grid_blocks(cfg.simulation):
             disturbance.check_finite(grid)
+    friction = _friction(cfg, robot)
     unc = cfg.plant.uncertainty
     if unc.type == "scaled":
-        return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance)
+        return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance, friction)
     scale = unc.mass_scale
     bodies = robot.model.njoints - 1
     if isinstance(scale, list) and len(scale) != bodies:
@@ -141,7 +145,21 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
     if unc.com_shift is not None and len(unc.com_shift) != 3:
         raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
     return InertialPlant(robot.model, limit, scale, unc.com_shift, unc.mass_spread, cfg.seed,
-                         disturbance)
+                         disturbance, friction)
+
+
+def _friction(cfg: Config, robot: Robot) -> Friction | None:
+    """plant.friction (plus the URDF's <dynamics damping friction> with from_urdf)."""
+    fc = cfg.plant.friction
+    if fc is None:
+        return None
+    n = robot.n
+    viscous = as_vector(fc.viscous, n, "plant.friction.viscous", "one per joint")
+    coulomb = as_vector(fc.coulomb, n, "plant.friction.coulomb", "one per joint")
+    if fc.from_urdf:
+        viscous = viscous + np.asarray(robot.model.damping, float)
+        coulomb = coulomb + np.asarray(robot.model.friction, float)
+    return Friction(viscous, coulomb, fc.smoothing)
 
 
 def _initial_state(cfg: Config, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
@@ -276,7 +294,8 @@ def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = Fa
     for name in controllers:
         ctrl = _controller(cfg, name, c.robot, c.limit, c.q0)
         spec = RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
-                       cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings)
+                       cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings,
+                       cfg.control, cfg.seed)
         engine = spec.simulation().engine()   # refuses simulation.engine=compiled it can't do
         _check_step(cfg, name, c, ctrl, spec if engine == "compiled" else None)
         specs.append(spec)
@@ -289,7 +308,9 @@ def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller,
     mode at the start (:mod:`udetask.sim.stability`); with ``compiled``, the closed loop's
     derivative is the compiled engine's (the run's own)."""
     dt = cfg.simulation.dt
-    if not cfg.simulation.check_step:
+    if not cfg.simulation.check_step or cfg.control.sampled:
+        # with sampled control the controller is not part of the ODE RK4 integrates: the
+        # plant under a held torque is, and the accuracy monitor watches it
         return
     derivative = None
     if compiled is not None:

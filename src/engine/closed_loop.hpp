@@ -213,8 +213,10 @@ class ClosedLoop {
         }, q_new, v_new, z_new);
         if (checked) {
           pinocchio::difference(arm.model, q_half, q_new, dq);
-          const double err = std::max(dq.cwiseAbs().maxCoeff(),
-                                      h * (v_half - v_new).cwiseAbs().maxCoeff());
+          // NaN propagates, as numpy's max does in the Python loop
+          const double err =
+              std::max(dq.cwiseAbs().maxCoeff<Eigen::PropagateNaN>(),
+                       h * (v_half - v_new).cwiseAbs().maxCoeff<Eigen::PropagateNaN>());
           const bool finite = std::isfinite(err);
           if (!finite || err > stats.max_local_error) {
             stats.max_local_error = finite ? err : std::numeric_limits<double>::infinity();

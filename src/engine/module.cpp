@@ -76,6 +76,12 @@ ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<i
   } else {
     throw std::invalid_argument("no compiled plant named " + plant_kind);
   }
+  if (plant_params.count("viscous")) {
+    plant.friction = true;
+    plant.viscous = vec(plant_params, "viscous");
+    plant.coulomb = vec(plant_params, "coulomb");
+    plant.smoothing = num(plant_params, "smoothing");
+  }
   Settings opt;
   opt.dt = num(settings, "dt");
   opt.max_velocity = num(settings, "max_velocity");

@@ -152,6 +152,8 @@ def row_of(metrics: RunMetrics) -> dict[str, Any]:
     for kind in ("position", "velocity"):
         row[f"joint_limit_{kind}_samples"] = (limits.get(kind) or {}).get("samples", 0)
     row["max_local_error"] = (m.get("accuracy") or {}).get("max_local_error")
+    for key, value in (m.get("control") or {}).items():     # continuous, or the sampling
+        row[f"control_{key}"] = value
     return row
 
 

@@ -44,7 +44,7 @@ def _metric_columns(df: Any) -> list[str]:
     keys = ("engine", "t_end", "samples", "constraint_violations", "min_constraint_margin",
             "wall_time_s", "warnings", "rms_error_", "max_error_", "disturbance_",
             "tau_commanded_max_", "tau_applied_max_", "saturated_fraction_", "joint_limit_",
-            "max_local_error")
+            "max_local_error", "control_")
     return [c for c in df.columns if any(c == k or c.startswith(k) for k in keys)]
 
 

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from udetask.plant.base import Plant
+from udetask.plant.base import Friction, Plant
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
 from udetask.saturation import saturate
@@ -26,8 +26,9 @@ class InertialPlant(Plant):
     def __init__(self, model: pin.Model, torque_limit: np.ndarray,
                  mass_scale: float | Sequence[float] = 1.0,
                  com_shift: Sequence[float] | None = None, mass_spread: float = 0.0,
-                 seed: int = 0, disturbance: TimeFunctions | None = None) -> None:
-        super().__init__(torque_limit, disturbance)
+                 seed: int = 0, disturbance: TimeFunctions | None = None,
+                 friction: Friction | None = None) -> None:
+        super().__init__(torque_limit, disturbance, friction)
         true_model = model.copy()
         scales = np.broadcast_to(np.asarray(mass_scale, float), (model.njoints - 1,)).copy()
         if mass_spread > 0:
@@ -60,5 +61,6 @@ class InertialPlant(Plant):
                 ) -> tuple[np.ndarray, np.ndarray]:
         """q̈ = ABA(q, q̇, U(τ) + τ_d) on the true model."""
         applied = saturate(tau, self.torque_limit)
-        a = pin.aba(self.model, self.data, terms.q, terms.v, applied + tau_d)
+        a = pin.aba(self.model, self.data, terms.q, terms.v,
+                    applied + self.external(terms.v, tau_d))
         return np.array(a, dtype=float).reshape(-1), applied

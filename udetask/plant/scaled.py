@@ -8,7 +8,7 @@ import numpy as np
 
 from udetask.jit import njit
 from udetask.linalg import mv
-from udetask.plant.base import Plant
+from udetask.plant.base import Friction, Plant
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
 from udetask.saturation import saturate
@@ -18,8 +18,9 @@ class ScaledPlant(Plant):
     """True M, C, G = s_M M0, s_C C0, s_G G0 (section 4.1)."""
 
     def __init__(self, torque_limit: np.ndarray, inertia: float = 0.9, coriolis: float = 0.8,
-                 gravity: float = 0.9, disturbance: TimeFunctions | None = None) -> None:
-        super().__init__(torque_limit, disturbance)
+                 gravity: float = 0.9, disturbance: TimeFunctions | None = None,
+                 friction: Friction | None = None) -> None:
+        super().__init__(torque_limit, disturbance, friction)
         self.inertia, self.coriolis, self.gravity = inertia, coriolis, gravity
 
     compiled_plant = "scaled"
@@ -31,8 +32,9 @@ class ScaledPlant(Plant):
     def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
         """q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0)."""
-        return scaled_plant(terms.M_inv, terms.Cv, terms.g, tau, self.torque_limit, tau_d,
-                            self.inertia, self.coriolis, self.gravity)
+        return scaled_plant(terms.M_inv, terms.Cv, terms.g, tau, self.torque_limit,
+                            self.external(terms.v, tau_d), self.inertia, self.coriolis,
+                            self.gravity)
 
 
 @njit(cache=True)

@@ -46,6 +46,7 @@ class RunMetrics:
     joint_limit_violations: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
     engine: str = "python"        # which loop computed the run: "compiled" or "python"
+    control: dict[str, Any] = field(default_factory=dict)   # continuous or sampled-data
     extra: dict[str, Any] = field(default_factory=dict)
 
     def joint_limit_samples(self, kind: str = "position") -> int:
@@ -85,7 +86,7 @@ class RunMetrics:
             kwargs[k] = v
         missing = names - set(kwargs) - {"warnings", "disturbance_estimate_rms_error",
                                          "disturbance_rms", "joint_limit_violations",
-                                         "accuracy", "engine"}
+                                         "accuracy", "engine", "control"}
         if missing:
             raise KeyError(", ".join(sorted(missing)))
         return cls(**kwargs, extra={k: v for k, v in data.items() if k not in names})

@@ -63,6 +63,8 @@ class SimResult:
     limit_steps: dict[str, float] = field(default_factory=dict)
     accuracy: dict[str, float] = field(default_factory=dict)
     engine: str = "python"          # the loop that computed it: "compiled" or "python"
+    control: dict[str, object] = field(default_factory=dict)   # continuous, or sampled with
+    # its period, delay, noise and quantisation (udetask.sim.settings.ControlSettings)
 
     @property
     def max_error_after(self) -> float:
@@ -164,6 +166,7 @@ class SimResult:
             joint_limit_violations=limits,
             accuracy=dict(self.accuracy),
             engine=self.engine,
+            control=dict(self.control) or {"mode": "continuous"},
         )
 
     def _joint_limit_violations(self) -> dict[str, dict[str, object]]:

@@ -94,9 +94,13 @@ def requested_engine(setting: str) -> str:
     return env or setting
 
 
-def why_not_compiled(robot: Any, plant: Any, controller: Any) -> str | None:
+def why_not_compiled(robot: Any, plant: Any, controller: Any, control: Any = None
+                     ) -> str | None:
     """None when the engine reproduces this closed loop, else why it cannot."""
     from udetask.robot.model import Robot
+
+    if control is not None and control.sampled:
+        return "sampled-data control (the control section) runs in the Python loop"
 
     if type(controller).__dict__.get("compiled_law") is None:
         return f"controller {controller.name!r} has no compiled law (a Python plugin)"
@@ -110,13 +114,14 @@ def why_not_compiled(robot: Any, plant: Any, controller: Any) -> str | None:
     return None
 
 
-def choose_engine(setting: str, robot: Any, plant: Any, controller: Any) -> str:
+def choose_engine(setting: str, robot: Any, plant: Any, controller: Any, control: Any = None
+                  ) -> str:
     """"compiled" or "python" for one run (module docstring); raises :class:`ConfigError`
     when the compiled engine is required but cannot serve."""
     wanted = requested_engine(setting)
     if wanted == "python":
         return "python"
-    reason = why_not_compiled(robot, plant, controller)
+    reason = why_not_compiled(robot, plant, controller, control)
     if reason is None:
         module, missing = engine_module()
         if module is not None:
@@ -151,6 +156,10 @@ def build_loop(sim: Any) -> Any:
     kind = type(plant).__dict__["compiled_plant"]
     plant_params = {k: _floats(v) for k, v in plant.compiled_parameters().items()}
     plant_params["torque_limit"] = _floats(plant.torque_limit)
+    if plant.friction is not None:
+        plant_params.update(viscous=_floats(plant.friction.viscous),
+                            coulomb=_floats(plant.friction.coulomb),
+                            smoothing=[float(plant.friction.smoothing)])
     plant_text = plant.model.saveToString() if kind == "inertial" else ""
     settings = {"dt": opt.dt, "max_velocity": opt.max_velocity, "max_torque": opt.max_torque,
                 "singular_threshold": opt.singular_threshold,
@@ -197,7 +206,8 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
 
     block = python_loop.TABLE_BLOCK_STEPS      # steps per call (and per tabulated block)
     loop = build_loop(sim)
-    rec = Recorder(steps // opt.log_stride + 2, robot, ctrl, plant, opt, sim.max_error_after)
+    rec = Recorder(steps // opt.log_stride + 2, robot, ctrl, plant, opt, sim.max_error_after,
+                   control=sim.control)
     if loop.width != rec.width:
         raise RuntimeError(f"engine row width {loop.width} != recorder width {rec.width}")
     for i, text in enumerate(sim.warnings):

@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from udetask.controllers.base import BarrierBroken, Controller
+from udetask.controllers.base import BarrierBroken, Controller, ControlOutput
 from udetask.interrupts import as_flag, interrupted, request_interrupt
 from udetask.plant.base import Plant
 from udetask.references import Reference, ReferenceSample
@@ -37,7 +37,8 @@ from udetask.results.result import SimResult
 from udetask.robot.model import Robot
 from udetask.sim.recorder import Recorder
 from udetask.sim.rk4 import axpy, rk4_step, tuple_combine
-from udetask.sim.settings import SimulationSettings
+from udetask.sim.sampled import Measurement
+from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.sim.stops import (
     JOINT_LIMIT_HINT,
     NON_FINITE,
@@ -76,19 +77,23 @@ class Simulation:
 
     def __init__(self, robot: Robot, plant: Plant, controller: Controller, reference: Reference,
                  q0: np.ndarray, v0: np.ndarray, settings: SimulationSettings,
-                 max_error_after: float = 2.0, warnings: tuple[str, ...] = ()) -> None:
+                 max_error_after: float = 2.0, warnings: tuple[str, ...] = (),
+                 control: ControlSettings | None = None, seed: int = 0) -> None:
         self.robot, self.plant, self.controller = robot, plant, controller
         self.reference = reference
         self.q0, self.v0 = np.asarray(q0, float), np.asarray(v0, float)
         self.settings = settings
         self.max_error_after = max_error_after
         self.warnings = tuple(warnings)
+        self.control = control if control is not None else ControlSettings()
+        self.seed = seed
 
     def engine(self) -> str:
         """The loop that will run: "compiled" or "python" (:mod:`udetask.sim.compiled`)."""
         from udetask.sim.compiled import choose_engine
 
-        return choose_engine(self.settings.engine, self.robot, self.plant, self.controller)
+        return choose_engine(self.settings.engine, self.robot, self.plant, self.controller,
+                             self.control)
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
         """Integrate from t = 0 to ``duration``; never raises for a failed run."""
@@ -106,7 +111,7 @@ class Simulation:
         h = opt.dt
         half = 0.5 * h
         rec = Recorder(opt.steps // opt.log_stride + 2, robot, ctrl, plant, opt,
-                       self.max_error_after)
+                       self.max_error_after, control=self.control)
         for i, text in enumerate(self.warnings):
             rec.warn(f"spec-{i}", text)
         # the reference and τ_d are tabulated on the half-step grid one block of steps at a
@@ -133,6 +138,14 @@ class Simulation:
         grid, ref_rows, dist = tables(0)
         base = 0
         z = ctrl.initial_state(terms, ReferenceSample(ref_rows[0]))
+        # sampled-data control: the measurement channel, the held output and the controller's
+        # own workspace (the plant's terms stay the true state's)
+        sampler = (Measurement(self.control, h, robot, self.seed) if self.control.sampled
+                   else None)
+        measured = robot.workspace() if sampler is not None else None
+        held: ControlOutput | None = None
+        z_next = z
+        no_rate = np.zeros_like(z)
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
         position_limited = bool(np.isfinite(robot.position_lower).any())
         limited = position_limited or bool(np.isfinite(robot.velocity_limit).any())
@@ -144,9 +157,13 @@ class Simulation:
 
         def stage(c: int, x: tuple[np.ndarray, np.ndarray, np.ndarray]
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            """(q̇, q̈, ż) at stage time t_k + c h/2 (the closed loop's derivative)."""
+            """(q̇, q̈, ż) at stage time t_k + c h/2 (the closed loop's derivative; with
+            sampled control the held torque drives the plant and z does not move)."""
             i = i0 + c
             evaluate(x[0], x[1], terms)
+            if held is not None:
+                a, _ = respond(terms, held.torque, dist[i])
+                return x[1], a, no_rate
             out = compute(grid[i], terms, ReferenceSample(ref_rows[i]), x[2], False)
             a, _ = respond(terms, out.torque, dist[i])
             return x[1], a, out.state_derivative
@@ -171,7 +188,15 @@ class Simulation:
                     t = grid[i0]
                     evaluate(q, v, terms)
                     ref = ReferenceSample(ref_rows[i0])
-                    out = compute(t, terms, ref, z, log)
+                    if sampler is None:
+                        out = compute(t, terms, ref, z, log)
+                    else:                          # a control instant, or the held output
+                        sampler.push(q, v)
+                        if sampler.is_instant(k):
+                            evaluate(*sampler.measure(), measured)
+                            held = compute(t, measured, ref, z, True)
+                            z_next = axpy(z, sampler.period * h, held.state_derivative)
+                        out = held
                     a1, applied = respond(terms, out.torque, dist[i0])
                     code, i = step_checks(terms.q, terms.v, out.torque, applied, terms.x,
                                           ref.lower, ref.upper, opt.max_velocity,
@@ -183,7 +208,7 @@ class Simulation:
                         raise _Stop("diverged", self._divergence(code, i, terms.v, out.torque,
                                                                  t))
                     if code in (TOO_FAST, TOO_MUCH_TORQUE):   # finite: the stop row is kept
-                        if not log:
+                        if not log and sampler is None:
                             out = compute(t, terms, ref, z, True)
                         rec.record(t, terms, ref, out, applied, a1, dist[i0])
                         raise _Stop("diverged", self._divergence(code, i, terms.v, out.torque,
@@ -208,17 +233,18 @@ class Simulation:
                     if stop is None and interrupted():
                         stop = _Stop("interrupted", interrupted_reason(t))
                     if log or stop is not None:   # the state a run stops at is the last row
-                        if not log:               # its signals too
+                        if not log and sampler is None:       # its signals too
                             out = compute(t, terms, ref, z, True)
                         rec.record(t, terms, ref, out, applied, a1, dist[i0])
                     if stop is not None:
                         raise stop
                     if k == opt.steps:
                         break
-                    k1 = (v, a1, out.state_derivative)
+                    k1 = (v, a1, out.state_derivative if sampler is None else no_rate)
                     halves = None
                     if k % every == 0:          # the local-error estimate (Richardson)
-                        halves = self._two_half_steps(q, v, z, t, k1, advance)
+                        halves = self._two_half_steps(q, v, z, t, k1, advance,
+                                                      None if held is None else held.torque)
                     q_new, v_new, z_new = rk4_step(stage, (q, v, z), h, advance,
                                                    tuple_combine, k1=k1)
                     if halves is not None:
@@ -232,7 +258,7 @@ class Simulation:
                             j = int(np.argmax(np.abs(dq))) if np.isfinite(dq).all() else 0
                             raise _Stop("inaccurate", inaccurate_reason(
                                 t, err, names[j + 1], opt.accuracy_tolerance))
-                    q, v, z = q_new, v_new, z_new
+                    q, v, z = q_new, v_new, (z_new if sampler is None else z_next)
                     if progress is not None and k % 500 == 0:
                         progress(t)
             except _Stop as stop:
@@ -269,10 +295,12 @@ class Simulation:
         return None
 
     def _two_half_steps(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, t: float,
-                        k1: tuple[np.ndarray, np.ndarray, np.ndarray], advance
+                        k1: tuple[np.ndarray, np.ndarray, np.ndarray], advance,
+                        held: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The state after two RK4 steps of h/2 from (q, v, z) at t (the reference and τ_d at
-        the quarter-step times are evaluated for this alone)."""
+        the quarter-step times are evaluated for this alone); ``held``: the torque of sampled
+        control, held over the step."""
         h = self.settings.dt
         times = t + np.arange(5) * (0.25 * h)
         rows = self.reference.table(times).values
@@ -284,6 +312,8 @@ class Simulation:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             i = base[0] + c
             self.robot.evaluate(x[0], x[1], terms)
+            if held is not None:
+                return x[1], self.plant.respond(terms, held, dist[i])[0], np.zeros_like(x[2])
             out = self.controller.compute(times[i], terms, ReferenceSample(rows[i]), x[2],
                                           False)
             a, _ = self.plant.respond(terms, out.torque, dist[i])

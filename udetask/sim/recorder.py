@@ -24,7 +24,7 @@ from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
 from udetask.robot.model import Robot
 from udetask.robot.task_space import TaskTerms
-from udetask.sim.settings import SimulationSettings
+from udetask.sim.settings import ControlSettings, SimulationSettings
 
 CHUNK_ROWS = 4096
 SPOOL_BYTES = 64 << 20
@@ -36,8 +36,10 @@ class Recorder:
 
     def __init__(self, samples: int, robot: Robot, controller: Controller, plant: Plant,
                  settings: SimulationSettings, max_error_after: float,
-                 chunk_rows: int | None = None, spool_bytes: int | None = None) -> None:
+                 chunk_rows: int | None = None, spool_bytes: int | None = None,
+                 control: ControlSettings | None = None) -> None:
         n, m = robot.n, robot.m
+        self.control = (control or ControlSettings()).describe()
         widths = {"q": n, "dq": n, "y": m, "yd": m, "bound_lower": m, "bound_upper": m,
                   "tau_cmd": n, "tau_applied": n, "Dx": m, "sigma_min": 1}
         signals = controller.signal_names()
@@ -202,7 +204,7 @@ class Recorder:
             status=status, reason=reason, t_end=t_end, wall_time_s=wall,
             settings={"dt": st.dt, "log_interval": st.log_interval, "duration": st.duration,
                       "max_error_after": self.max_error_after},
-            peaks=peaks, warnings=list(self.warnings),
+            peaks=peaks, warnings=list(self.warnings), control=dict(self.control),
             joint_limits={"lower": self.robot.position_lower.copy(),
                           "upper": self.robot.position_upper.copy(),
                           "velocity": self.robot.velocity_limit.copy()},

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class SimulationSettings(BaseModel):
@@ -63,3 +64,54 @@ class SimulationSettings(BaseModel):
     def log_stride(self) -> int:
         """Steps between two log samples."""
         return max(1, int(round(self.log_interval / self.dt)))
+
+
+class NoiseSettings(BaseModel):
+    """Standard deviations of the measurement noise on the joint angles q (rad or m) and on
+    q̇ (rad/s or m/s)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    q: NonNegative = 0.0
+    dq: NonNegative = 0.0
+
+
+class ControlSettings(BaseModel):
+    """Sampled-data control (the config's ``control`` section).
+
+    Without any option the controller is evaluated at every RK4 stage on the exact state (the
+    paper's continuous law).  With ``period`` it runs every ``period`` seconds; ``delay`` is
+    the measurement-to-torque latency; both are whole multiples of ``simulation.dt``.  The
+    measurement is the state ``delay`` old, plus Gaussian ``noise`` (seeded by the config's
+    ``seed``) and rounded to the encoder ``quantization``.  The torque is held between
+    instants (zero-order hold) and the controller's own states advance by forward Euler at
+    the control rate, z⁺ = z + period ż.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    period: PositiveFloat | None = Field(None, description="control period, s (default: "
+                                         "continuous, every RK4 stage)")
+    delay: NonNegative = Field(0.0, description="measurement-to-torque latency, s")
+    noise: NoiseSettings = NoiseSettings()
+    quantization: PositiveFloat | None = Field(None, description="encoder resolution, rad")
+
+    @property
+    def sampled(self) -> bool:
+        """True when the controller runs at a fixed rate (any option set)."""
+        return (self.period is not None or self.delay > 0 or self.noise.q > 0
+                or self.noise.dq > 0 or self.quantization is not None)
+
+    def steps(self, dt: float) -> tuple[int, int]:
+        """(period, delay) in plant steps of ``dt`` (period 1 when only noise or delay is
+        set: the controller then runs every plant step)."""
+        period = 1 if self.period is None else int(round(self.period / dt))
+        return max(period, 1), int(round(self.delay / dt))
+
+    def describe(self) -> dict[str, object]:
+        """What metrics.json says of the control (``continuous`` or the sampled options)."""
+        if not self.sampled:
+            return {"mode": "continuous"}
+        return {"mode": "sampled", "period": self.period, "delay": self.delay,
+                "noise_q": self.noise.q, "noise_dq": self.noise.dq,
+                "quantization": self.quantization}

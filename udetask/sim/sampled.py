@@ -1,0 +1,60 @@
+"""The measurement channel of sampled-data control (the config's ``control`` section).
+
+The controller runs every ``period`` plant steps on the state measured ``delay`` steps before
+(the initial state until that much time has passed), with Gaussian noise on the joint angles
+(added in the tangent space: ``pin.integrate``) and on q̇, then rounded to the encoder
+resolution.  The noise is drawn from ``SeedSequence([seed, NOISE_STREAM])``, so it is the same
+for the same config and seed, and independent of the plant's own draws.  The loop holds the
+controller's torque between instants (zero-order hold) and advances its states by forward
+Euler at the control rate (:meth:`udetask.sim.loop.Simulation.run_python`).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pinocchio as pin
+
+from udetask.robot.model import Robot
+from udetask.sim.settings import ControlSettings
+
+#: the random stream of the measurement noise (the plant's own draws use others)
+NOISE_STREAM = 0x6E6F6973
+
+
+class Measurement:
+    """What the sampled controller sees of the arm (module docstring)."""
+
+    def __init__(self, settings: ControlSettings, dt: float, robot: Robot, seed: int) -> None:
+        self.period, self.delay = settings.steps(dt)
+        self.robot = robot
+        self.noise_q, self.noise_dq = settings.noise.q, settings.noise.dq
+        self.resolution = settings.quantization
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), NOISE_STREAM]))
+        self._history: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.delay + 1)
+
+    def push(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Record the true state of the current plant step."""
+        self._history.append((q.copy(), v.copy()))
+
+    def is_instant(self, k: int) -> bool:
+        """True when the controller runs at plant step ``k``."""
+        return k % self.period == 0
+
+    def delayed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The true state ``delay`` steps before the latest push (the first one before)."""
+        return self._history[0]
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """The measurement at this instant: delayed, noisy, quantised."""
+        q, v = self.delayed()
+        n = self.robot.n
+        if self.noise_q > 0:
+            q = pin.integrate(self.robot.model, q, self.rng.normal(0.0, self.noise_q, n))
+        if self.noise_dq > 0:
+            v = v + self.rng.normal(0.0, self.noise_dq, n)
+        if self.resolution is not None:
+            angles = self.robot.joint_angles(q)
+            q = self.robot.configuration(np.round(angles / self.resolution) * self.resolution)
+        return q, v
