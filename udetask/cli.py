@@ -363,9 +363,8 @@ def campaign(config: Path, runs: int | None, out: Path | None, workers: int | No
     extra = [f"campaign.runs={runs}"] if runs else []
     plan_ = plan(config, [*overrides, *extra])
     out = out or Path("results") / f"{Path(config).stem}-campaign"
-    store = Store(out, plan_, force)
     executor, client = None, None
-    if scheduler:
+    if scheduler:             # reached before anything is written
         try:
             from dask.distributed import Client
         except ImportError:
@@ -376,6 +375,12 @@ def campaign(config: Path, runs: int | None, out: Path | None, workers: int | No
         except (OSError, TimeoutError, ValueError) as exc:
             raise ConfigError("--scheduler", f"cannot reach {scheduler!r} ({exc})") from None
         executor = client.get_executor()
+    try:
+        store = Store(out, plan_, force)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     done = len(store.rows)
     if done and not quiet:
         click.echo(f"{out}: resuming, {done} of {plan_.total} runs already done", err=True)

@@ -154,6 +154,16 @@ class FrictionConfig(_Strict):
     from_urdf: bool = False
 
 
+class MujocoConfig(_Strict):
+    """What MuJoCo adds when it is the true arm (``plant.engine: mujoco``): rotor
+    ``armature`` and viscous ``damping`` per joint, and the URDF's own ``<dynamics>`` with
+    ``urdf_dynamics``."""
+
+    armature: NonNegative | list[NonNegative] = 0.0
+    damping: NonNegative | list[NonNegative] = 0.0
+    urdf_dynamics: bool = False
+
+
 class PlantConfig(_Strict):
     """The true arm: model error, external disturbance τ_d(t), saturation limits U_m."""
 
@@ -162,6 +172,11 @@ class PlantConfig(_Strict):
     disturbance: list[Expr] | None = None
     torque_limit: PositiveFloat | list[PositiveFloat] | None = None
     friction: FrictionConfig | None = None
+    engine: Literal["pinocchio", "mujoco"] = Field(
+        "pinocchio", description="who computes the true arm's dynamics: Pinocchio (the scaled "
+        "or inertial plant) or MuJoCo (an independent implementation; pip install "
+        "'udetask[mujoco]')")
+    mujoco: MujocoConfig = MujocoConfig()
 
 
 class ControllerConfig(BaseModel):

@@ -135,6 +135,8 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
             disturbance.check_finite(grid)
     friction = _friction(cfg, robot)
     unc = cfg.plant.uncertainty
+    if cfg.plant.engine == "mujoco":
+        return _mujoco_plant(cfg, robot, limit, disturbance, friction)
     if unc.type == "scaled":
         return ScaledPlant(limit, unc.inertia, unc.coriolis, unc.gravity, disturbance, friction)
     scale = unc.mass_scale
@@ -146,6 +148,30 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
         raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
     return InertialPlant(robot.model, limit, scale, unc.com_shift, unc.mass_spread, cfg.seed,
                          disturbance, friction)
+
+
+def _mujoco_plant(cfg: Config, robot: Robot, limit: np.ndarray,
+                  disturbance: TimeFunctions | None, friction: Friction | None) -> Plant:
+    """The true arm in MuJoCo (:mod:`udetask.plant.mujoco`)."""
+    from udetask.plant.mujoco import MujocoPlant
+
+    unc = cfg.plant.uncertainty
+    if unc.type != "inertial" or unc.com_shift is not None or unc.mass_spread:
+        raise ConfigError("plant.uncertainty", "with plant.engine: mujoco give {type: inertial, "
+                          "mass_scale: ...} (MuJoCo computes the true dynamics itself; scaled "
+                          "terms, com_shift and mass_spread are Pinocchio plants' options)")
+    if cfg.robot.locked_joints or (cfg.robot.base is not None and any(cfg.robot.base.rpy)):
+        raise ConfigError("plant.engine", "mujoco loads the URDF as it is: robot.locked_joints "
+                          "and a rotated robot.base are not supported with it")
+    n = robot.n
+    mc = cfg.plant.mujoco
+    scale = unc.mass_scale
+    if isinstance(scale, list) and len(scale) != n:
+        raise ConfigError("plant.uncertainty.mass_scale", f"needs 1 or {n} values")
+    return MujocoPlant(robot.source, robot, limit, scale,
+                       as_vector(mc.armature, n, "plant.mujoco.armature", "one per joint"),
+                       as_vector(mc.damping, n, "plant.mujoco.damping", "one per joint"),
+                       mc.urdf_dynamics, disturbance, friction)
 
 
 def _friction(cfg: Config, robot: Robot) -> Friction | None:
