@@ -134,6 +134,21 @@ def test_a_worker_exception_and_an_invalid_sample_become_rows(tmp_path):
                .splitlines()]
     assert len(on_disk) == 4
     assert (tmp_path / "c" / "summary.parquet").is_file()
+    report = (tmp_path / "c" / "report.md").read_text()
+    for figure in ("fig_distributions.png", "fig_metric_vs_values.png"):
+        path = tmp_path / "c" / figure
+        assert figure in report and 10_000 < path.stat().st_size < 2_000_000, figure
+
+
+def test_a_2d_grid_draws_its_success_region(tmp_path):
+    overrides = [*small(runs=1, duration=0.3, controllers="[ude]")[:-1],
+                 "campaign={controllers: [ude], vary: {controller.c1: {grid: [20, 40]}, "
+                 "controller.c2: {grid: [50, 100]}}}"]
+    df = campaign.run(campaign.plan(TWOLINK, overrides), out=tmp_path / "g", workers=1)
+    assert len(df) == 4 and sorted(zip(df["controller.c1"], df["controller.c2"])) == [
+        (20, 50), (20, 100), (40, 50), (40, 100)]
+    path = tmp_path / "g" / "fig_success_region.png"
+    assert 10_000 < path.stat().st_size < 2_000_000
 
 
 @pytest.mark.slow

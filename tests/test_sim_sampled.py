@@ -141,3 +141,32 @@ def test_bad_control_and_friction_settings_name_their_field(overrides, field):
     with pytest.raises(ConfigError) as info:
         resolve(load_config(CONFIGS / "twolink.yaml", overrides))
     assert info.value.field == field, info.value
+
+
+def test_actuator_rates_follow_the_saturated_command_and_their_limit():
+    from udetask.plant import Actuator
+
+    lag = Actuator(0.01, np.array([5.0, 50.0]))
+    rate = lag.rate(np.array([1.0, 1.0]), np.array([0.0, 0.9]))
+    np.testing.assert_allclose(rate, [5.0, 10.0])       # joint 1 at its limit, 2 on the lag
+    free = Actuator(0.01).rate(np.array([1.0, 1.0]), np.array([0.0, 0.9]))
+    np.testing.assert_allclose(free, [100.0, 10.0])
+
+
+def test_a_run_with_actuators_lags_and_respects_the_rate_limit():
+    R = 300.0
+    res = run("simulation.duration=0.5", f"plant.actuator={{time_constant: 0.005, "
+              f"rate_limit: {R}}}", *EVERY_STEP)
+    assert res.engine == "python"
+    applied, cmd = res.series["tau_applied"], res.series["tau_cmd"]
+    limit = res.torque_limit
+    np.testing.assert_allclose(applied[0], np.clip(cmd[0], -limit, limit))   # τ_a(0) = U(τ(0))
+    rates = np.abs(np.diff(applied, axis=0)) / 1e-3
+    assert rates.max() <= R * (1 + 1e-9) and rates.max() > 0.5 * R          # the limit binds
+    assert not np.allclose(applied[1:], np.clip(cmd[1:], -limit, limit))    # it lags
+    with pytest.raises(ConfigError) as info:
+        resolve(load_config(CONFIGS / "twolink.yaml", ["plant.actuator={time_constant: 1e-4}"]))
+    assert info.value.field == "plant.actuator.time_constant"
+    with pytest.raises(ConfigError, match="actuator"):
+        resolve(load_config(CONFIGS / "twolink.yaml", ["plant.actuator={time_constant: 0.01}",
+                                                       "simulation.engine=compiled"]))

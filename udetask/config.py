@@ -164,6 +164,14 @@ class MujocoConfig(_Strict):
     urdf_dynamics: bool = False
 
 
+class ActuatorConfig(_Strict):
+    """First-order actuators: τ̇_a = clip((U(τ) - τ_a)/time_constant, ±rate_limit)."""
+
+    time_constant: PositiveFloat = Field(description="T_a of the lag, s")
+    rate_limit: PositiveFloat | list[PositiveFloat] | None = Field(
+        None, description="largest |dτ_a/dt| per joint, N m/s (none: unlimited)")
+
+
 class PlantConfig(_Strict):
     """The true arm: model error, external disturbance τ_d(t), saturation limits U_m."""
 
@@ -172,6 +180,7 @@ class PlantConfig(_Strict):
     disturbance: list[Expr] | None = None
     torque_limit: PositiveFloat | list[PositiveFloat] | None = None
     friction: FrictionConfig | None = None
+    actuator: ActuatorConfig | None = None
     engine: Literal["pinocchio", "mujoco"] = Field(
         "pinocchio", description="who computes the true arm's dynamics: Pinocchio (the scaled "
         "or inertial plant) or MuJoCo (an independent implementation; pip install "

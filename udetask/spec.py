@@ -21,7 +21,7 @@ from udetask.config import Config
 from udetask.controllers.base import Controller, ControlSetup, OrientationHold, PostureTask
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError, InfeasibleStartError, RobotError
-from udetask.plant.base import Friction, Plant
+from udetask.plant.base import Actuator, Friction, Plant
 from udetask.plant.inertial import InertialPlant
 from udetask.plant.scaled import ScaledPlant
 from udetask.references import Reference, TimeFunctions
@@ -133,6 +133,22 @@ def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
                                     parameters=cfg.parameters)
         for grid in grid_blocks(cfg.simulation):
             disturbance.check_finite(grid)
+    plant = _true_arm(cfg, robot, limit, disturbance)
+    ac = cfg.plant.actuator
+    if ac is not None:
+        if cfg.simulation.dt > ac.time_constant:
+            # the lag's mode -1/T_a: RK4 would still be stable up to 2.8 T_a, but not accurate
+            raise ConfigError("plant.actuator.time_constant", f"{ac.time_constant:g} s is "
+                              f"shorter than simulation.dt ({cfg.simulation.dt:g} s); use a "
+                              "smaller dt or a slower actuator")
+        rate = (None if ac.rate_limit is None else
+                as_vector(ac.rate_limit, robot.n, "plant.actuator.rate_limit", "one per joint"))
+        plant.actuator = Actuator(ac.time_constant, rate)
+    return plant
+
+
+def _true_arm(cfg: Config, robot: Robot, limit: np.ndarray,
+              disturbance: TimeFunctions | None) -> Plant:
     friction = _friction(cfg, robot)
     unc = cfg.plant.uncertainty
     if cfg.plant.engine == "mujoco":

@@ -30,6 +30,25 @@ class Friction:
         return self.viscous * v + self.coulomb * np.tanh(v / self.smoothing)
 
 
+@dataclass(frozen=True)
+class Actuator:
+    """First-order actuators with an optional torque-rate limit: the torque on the joints,
+    τ_a, follows the saturated command with time constant ``time_constant`` T_a,
+
+        τ̇_a = clip((U(τ) - τ_a) / T_a, -R, R),      τ_a(0) = U(τ(0)),
+
+    with R = ``rate_limit`` (N m/s per joint; none when None).  The controller does not know
+    it: the lag is part of the lumped uncertainty."""
+
+    time_constant: float
+    rate_limit: np.ndarray | None = None
+
+    def rate(self, command: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """τ̇_a for the saturated command U(τ) and the actuators' torque τ_a."""
+        r = (command - torque) / self.time_constant
+        return r if self.rate_limit is None else np.clip(r, -self.rate_limit, self.rate_limit)
+
+
 class Plant(ABC):
     """Forward dynamics of the true arm, whose actuators saturate at ``torque_limit``; an
     optional :class:`Friction` opposes the motion."""
@@ -39,6 +58,26 @@ class Plant(ABC):
         self.torque_limit = np.asarray(torque_limit, float)
         self.disturbance = disturbance
         self.friction = friction
+        #: the actuators' dynamics (set by the spec; None: the torque acts at once)
+        self.actuator: Actuator | None = None
+
+    def actuator_state(self, tau0: np.ndarray) -> np.ndarray:
+        """The plant's own state at t = 0: τ_a(0) = U(τ(0)) with actuators, else empty."""
+        if self.actuator is None:
+            return np.zeros(0)
+        return np.minimum(np.maximum(tau0, -self.torque_limit), self.torque_limit)
+
+    def respond_with(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray,
+                     torque: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q̈, the torque acting on the joints, τ̇_a): :meth:`respond` when there are no
+        actuator dynamics (``torque`` empty), else the arm driven by the actuators' torque
+        ``torque`` = τ_a, which follows U(τ) (:class:`Actuator`)."""
+        if self.actuator is None:
+            a, applied = self.respond(terms, tau, tau_d)
+            return a, applied, torque
+        command = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        a, applied = self.respond(terms, torque, tau_d)
+        return a, applied, self.actuator.rate(command, torque)
 
     def external(self, v: np.ndarray, tau_d: np.ndarray) -> np.ndarray:
         """τ_d - τ_f(q̇): what acts on the joints besides the applied torque."""

@@ -104,6 +104,8 @@ def why_not_compiled(robot: Any, plant: Any, controller: Any, control: Any = Non
 
     if type(controller).__dict__.get("compiled_law") is None:
         return f"controller {controller.name!r} has no compiled law (a Python plugin)"
+    if getattr(plant, "actuator", None) is not None:
+        return "actuator dynamics (plant.actuator) run in the Python loop"
     if type(plant).__dict__.get("compiled_plant") is None:
         return f"the plant {type(plant).__name__} has no compiled counterpart"
     if type(robot).evaluate is not Robot.evaluate:

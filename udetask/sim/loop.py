@@ -128,7 +128,7 @@ class Simulation:
         integrate = pin.integrate
         evaluate = robot.evaluate
         compute = ctrl.compute
-        respond = plant.respond
+        respond_with = plant.respond_with
         terms = robot.workspace()   # reused by every stage: one set of buffers
         limit = plant.torque_limit
 
@@ -146,6 +146,10 @@ class Simulation:
         held: ControlOutput | None = None
         z_next = z
         no_rate = np.zeros_like(z)
+        # the plant's own state: the actuators' torque τ_a (empty without actuator dynamics)
+        p = (plant.actuator_state(compute(grid[0], terms, ReferenceSample(ref_rows[0]), z,
+                                          False).torque)
+             if plant.actuator is not None else np.zeros(0))
         strict = ctrl.needs_feasible_output or opt.on_violation == "stop"
         position_limited = bool(np.isfinite(robot.position_lower).any())
         limited = position_limited or bool(np.isfinite(robot.velocity_limit).any())
@@ -155,23 +159,22 @@ class Simulation:
         every = opt.accuracy_check_every
         i0 = 0
 
-        def stage(c: int, x: tuple[np.ndarray, np.ndarray, np.ndarray]
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            """(q̇, q̈, ż) at stage time t_k + c h/2 (the closed loop's derivative; with
+        def stage(c: int, x: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+            """(q̇, q̈, ż, τ̇_a) at stage time t_k + c h/2 (the closed loop's derivative; with
             sampled control the held torque drives the plant and z does not move)."""
             i = i0 + c
             evaluate(x[0], x[1], terms)
             if held is not None:
-                a, _ = respond(terms, held.torque, dist[i])
-                return x[1], a, no_rate
+                a, _, rate = respond_with(terms, held.torque, dist[i], x[3])
+                return x[1], a, no_rate, rate
             out = compute(grid[i], terms, ReferenceSample(ref_rows[i]), x[2], False)
-            a, _ = respond(terms, out.torque, dist[i])
-            return x[1], a, out.state_derivative
+            a, _, rate = respond_with(terms, out.torque, dist[i], x[3])
+            return x[1], a, out.state_derivative, rate
 
-        def advance(x: tuple[np.ndarray, np.ndarray, np.ndarray],
-                    k: tuple[np.ndarray, np.ndarray, np.ndarray], c: float
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            return integrate(model, x[0], k[0] * c), axpy(x[1], c, k[1]), axpy(x[2], c, k[2])
+        def advance(x: tuple[np.ndarray, ...], k: tuple[np.ndarray, ...], c: float
+                    ) -> tuple[np.ndarray, ...]:
+            return (integrate(model, x[0], k[0] * c), axpy(x[1], c, k[1]), axpy(x[2], c, k[2]),
+                    axpy(x[3], c, k[3]))
 
         status: Status = "ok"
         reason = ""
@@ -197,7 +200,7 @@ class Simulation:
                             held = compute(t, measured, ref, z, True)
                             z_next = axpy(z, sampler.period * h, held.state_derivative)
                         out = held
-                    a1, applied = respond(terms, out.torque, dist[i0])
+                    a1, applied, p_rate = respond_with(terms, out.torque, dist[i0], p)
                     code, i = step_checks(terms.q, terms.v, out.torque, applied, terms.x,
                                           ref.lower, ref.upper, opt.max_velocity,
                                           opt.max_torque, limit, rec.peak_commanded,
@@ -240,13 +243,13 @@ class Simulation:
                         raise stop
                     if k == opt.steps:
                         break
-                    k1 = (v, a1, out.state_derivative if sampler is None else no_rate)
+                    k1 = (v, a1, out.state_derivative if sampler is None else no_rate, p_rate)
                     halves = None
                     if k % every == 0:          # the local-error estimate (Richardson)
-                        halves = self._two_half_steps(q, v, z, t, k1, advance,
+                        halves = self._two_half_steps((q, v, z, p), t, k1, advance,
                                                       None if held is None else held.torque)
-                    q_new, v_new, z_new = rk4_step(stage, (q, v, z), h, advance,
-                                                   tuple_combine, k1=k1)
+                    q_new, v_new, z_new, p_new = rk4_step(stage, (q, v, z, p), h, advance,
+                                                          tuple_combine, k1=k1)
                     if halves is not None:
                         dq = pin.difference(model, halves[0], q_new)
                         err = max(float(np.max(np.abs(dq))),
@@ -258,7 +261,7 @@ class Simulation:
                             j = int(np.argmax(np.abs(dq))) if np.isfinite(dq).all() else 0
                             raise _Stop("inaccurate", inaccurate_reason(
                                 t, err, names[j + 1], opt.accuracy_tolerance))
-                    q, v, z = q_new, v_new, (z_new if sampler is None else z_next)
+                    q, v, z, p = q_new, v_new, (z_new if sampler is None else z_next), p_new
                     if progress is not None and k % 500 == 0:
                         progress(t)
             except _Stop as stop:
@@ -294,13 +297,12 @@ class Simulation:
             rec.warn("limit-position" if position else "limit-velocity", msg + JOINT_LIMIT_HINT)
         return None
 
-    def _two_half_steps(self, q: np.ndarray, v: np.ndarray, z: np.ndarray, t: float,
-                        k1: tuple[np.ndarray, np.ndarray, np.ndarray], advance,
-                        held: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The state after two RK4 steps of h/2 from (q, v, z) at t (the reference and τ_d at
-        the quarter-step times are evaluated for this alone); ``held``: the torque of sampled
-        control, held over the step."""
+    def _two_half_steps(self, x: tuple[np.ndarray, ...], t: float,
+                        k1: tuple[np.ndarray, ...], advance, held: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, ...]:
+        """The state after two RK4 steps of h/2 from x = (q, q̇, z, τ_a) at t (the reference
+        and τ_d at the quarter-step times are evaluated for this alone); ``held``: the torque
+        of sampled control, held over the step."""
         h = self.settings.dt
         times = t + np.arange(5) * (0.25 * h)
         rows = self.reference.table(times).values
@@ -308,18 +310,18 @@ class Simulation:
         terms = self.robot.workspace()
         base = [0]
 
-        def stage(c: int, x: tuple[np.ndarray, np.ndarray, np.ndarray]
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def stage(c: int, x: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
             i = base[0] + c
             self.robot.evaluate(x[0], x[1], terms)
             if held is not None:
-                return x[1], self.plant.respond(terms, held, dist[i])[0], np.zeros_like(x[2])
+                a, _, rate = self.plant.respond_with(terms, held, dist[i], x[3])
+                return x[1], a, np.zeros_like(x[2]), rate
             out = self.controller.compute(times[i], terms, ReferenceSample(rows[i]), x[2],
                                           False)
-            a, _ = self.plant.respond(terms, out.torque, dist[i])
-            return x[1], a, out.state_derivative
+            a, _, rate = self.plant.respond_with(terms, out.torque, dist[i], x[3])
+            return x[1], a, out.state_derivative, rate
 
-        mid = rk4_step(stage, (q, v, z), 0.5 * h, advance, tuple_combine, k1=k1)
+        mid = rk4_step(stage, x, 0.5 * h, advance, tuple_combine, k1=k1)
         base[0] = 2
         return rk4_step(stage, mid, 0.5 * h, advance, tuple_combine)
 
