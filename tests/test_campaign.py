@@ -151,20 +151,26 @@ def test_a_2d_grid_draws_its_success_region(tmp_path):
     assert 10_000 < path.stat().st_size < 2_000_000
 
 
-@pytest.mark.slow
-def test_ctrl_c_keeps_every_finished_run_and_the_same_command_resumes(tmp_path):
-    out = tmp_path / "camp"
+def _started_campaign(out, overrides, rows=3):
+    """`udetask campaign` in its own process group, once ``rows`` runs are on disk."""
     args = [sys.executable, "-m", "udetask", "campaign", str(TWOLINK), "--out", str(out),
             "--workers", "2", "--quiet"]
-    for item in small(runs=40, duration=2.0, controllers="[ude]"):
+    for item in overrides:
         args += ["--set", item]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     rows_file = out / "runs.jsonl"
     deadline = time.time() + 60
     while time.time() < deadline and (not rows_file.is_file()
-                                      or len(rows_file.read_text().splitlines()) < 3):
+                                      or len(rows_file.read_text().splitlines()) < rows):
         time.sleep(0.1)
+    return proc, rows_file
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_every_finished_run_and_the_same_command_resumes(tmp_path):
+    out = tmp_path / "camp"
+    proc, rows_file = _started_campaign(out, small(runs=40, duration=2.0, controllers="[ude]"))
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "Traceback" not in err, err
@@ -219,17 +225,7 @@ def test_a_bad_campaign_is_one_line_and_exit_2(tmp_path, overrides, field):
 def test_a_killed_worker_keeps_every_finished_run(tmp_path):
     out = tmp_path / "camp"
     overrides = small(runs=30, duration=2.0, controllers="[ude]")
-    args = [sys.executable, "-m", "udetask", "campaign", str(TWOLINK), "--out", str(out),
-            "--workers", "2", "--quiet"]
-    for item in overrides:
-        args += ["--set", item]
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    rows_file = out / "runs.jsonl"
-    deadline = time.time() + 60
-    while time.time() < deadline and (not rows_file.is_file()
-                                      or len(rows_file.read_text().splitlines()) < 3):
-        time.sleep(0.1)
+    proc, rows_file = _started_campaign(out, overrides)
     children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)],
                               capture_output=True, text=True).stdout.split()
     assert children, "no worker process"
