@@ -71,11 +71,11 @@ class ClosedLoop {
     stats.saturated_steps.assign(n, 0);
     a1.setZero(n); a.setZero(n); applied.setZero(n); lumped.setZero(n); Dx.setZero(m);
     const int nq = arm.model.nq;
-    q.setZero(nq); qs.setZero(nq); q_new.setZero(nq); q_half.setZero(nq); dq.setZero(n);
-    dv.setZero(n);
+    q.setZero(nq); qs.setZero(nq); q_new.setZero(nq); q_mid.setZero(nq); q_half.setZero(nq);
+    dq.setZero(n); dv.setZero(n); v_mid.setZero(n);
     v.setZero(n); vs.setZero(n); v_new.setZero(n); v_half.setZero(n);
     const int nz = law->state_size;
-    z.setZero(nz); zs.setZero(nz); z_new.setZero(nz); z_half.setZero(nz);
+    z.setZero(nz); zs.setZero(nz); z_new.setZero(nz); z_mid.setZero(nz); z_half.setZero(nz);
     for (auto& k : kv) k.setZero(n);
     for (auto& k : ka) k.setZero(n);
     for (auto& k : kz) k.setZero(nz);
@@ -153,12 +153,12 @@ class ClosedLoop {
         const int code = step_checks(ref0, idx);
         if (code == NON_FINITE) {
           if (rows_before + rows == 0 && terms.x.allFinite())
-            record(t, ref0, d0, log, rows);
+            record(t, ref0, log, rows);
           k_end = k;
           return {NON_FINITE, {t, double(idx), 0.0}};
         }
         if (code == TOO_FAST || code == TOO_MUCH_TORQUE) {
-          record(t, ref0, d0, log, rows);
+          record(t, ref0, log, rows);
           return {code, {t, double(idx), code == TOO_FAST ? terms.v[idx] : out.tau[idx]}};
         }
         stats.steps += 1;
@@ -180,7 +180,7 @@ class ClosedLoop {
           }
         }
         if (stop.code == CONTINUE && k == interrupt_at) stop = {INTERRUPTED, {t}};
-        if (logged || stop.code != CONTINUE) record(t, ref0, d0, log, rows);
+        if (logged || stop.code != CONTINUE) record(t, ref0, log, rows);
         if (stop.code != CONTINUE) return stop;
         if (k == opt.steps) return {FINISHED, {t}};
         // k1 = (q̇, q̈, ż) at the step's start
@@ -192,12 +192,11 @@ class ClosedLoop {
           const double* rq = ref_quarter + 5 * check * rs;
           const double* dq_ = dist_quarter + 5 * check * n;
           const double hq = 0.25 * h;
-          rk4(q, v, z, 0.5 * h, true, [&](int c, double) {
+          rk4(q, v, z, 0.5 * h, true, [&](int c) {
             return std::tuple<const double*, const double*, double>{
                 rq + c * rs, dq_ + c * n, t + double(c) * hq};
-          }, q_half, v_half, z_half);
-          VectorXd qm = q_half, vm = v_half, zm = z_half;
-          rk4(qm, vm, zm, 0.5 * h, false, [&](int c, double) {
+          }, q_mid, v_mid, z_mid);
+          rk4(q_mid, v_mid, z_mid, 0.5 * h, false, [&](int c) {
             return std::tuple<const double*, const double*, double>{
                 rq + (2 + c) * rs, dq_ + (2 + c) * n, t + double(2 + c) * hq};
           }, q_half, v_half, z_half);
@@ -206,7 +205,7 @@ class ClosedLoop {
           ka[0] = a1;
           kz[0] = out.zdot;
         }
-        rk4(q, v, z, h, true, [&](int c, double) {
+        rk4(q, v, z, h, true, [&](int c) {
           return std::tuple<const double*, const double*, double>{
               ref_half + (i0 + c) * rs, dist_half + (i0 + c) * n,
               static_cast<double>(2 * k + c) * half};
@@ -252,7 +251,7 @@ class ClosedLoop {
   Terms terms;
   Output out, stage_out;
   VectorXd angles, a1, a, applied, lumped, Dx;
-  VectorXd qs, q_new, q_half, dq, vs, v_new, v_half, zs, z_new, z_half, dv;
+  VectorXd qs, q_new, q_mid, q_half, dq, vs, v_new, v_mid, v_half, zs, z_new, z_mid, z_half, dv;
   VectorXd kv[4], ka[4], kz[4];
   double stage_time = 0.0;
 
@@ -271,37 +270,37 @@ class ClosedLoop {
   }
 
   // x⁺ of one RK4 step of size hh from (q0, v0, z0); with ``have_k1`` the first stage is
-  // kv[0], ka[0], kz[0], else it is evaluated.  at(c, ·) gives the stage's reference row,
-  // τ_d row and time for c = 0, 1, 2 half steps of hh.
+  // kv[0], ka[0], kz[0], else it is evaluated.  at(c) gives the stage's reference row, τ_d
+  // row and time for c = 0, 1, 2 half steps of hh.
   template <class At>
   void rk4(const VectorXd& q0, const VectorXd& v0, const VectorXd& z0, double hh, bool have_k1,
            At at, VectorXd& qo, VectorXd& vo, VectorXd& zo) {
-    auto eval = [&](int c, int slot) {
-      auto [r, d, ts] = at(c, 0.0);
+    auto derivative_at = [&](int c, int slot) {   // stage c's (q̇, q̈, ż) into slot
+      auto [r, d, ts] = at(c);
       stage(qs, vs, zs, r, d, ts, ka[slot], stage_out);
       kv[slot] = vs;
       kz[slot] = stage_out.zdot;
     };
     if (!have_k1) {
       qs = q0; vs = v0; zs = z0;
-      eval(0, 0);
+      derivative_at(0, 0);
     }
     const double hh2 = 0.5 * hh;
     dv = kv[0] * hh2;
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[0];
     zs = z0 + hh2 * kz[0];
-    eval(1, 1);
+    derivative_at(1, 1);
     dv = kv[1] * hh2;
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[1];
     zs = z0 + hh2 * kz[1];
-    eval(1, 2);
+    derivative_at(1, 2);
     dv = kv[2] * hh;
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh * ka[2];
     zs = z0 + hh * kz[2];
-    eval(2, 3);
+    derivative_at(2, 3);
     const double h6 = hh / 6.0;
     dv = (kv[0] + 2.0 * (kv[1] + kv[2]) + kv[3]) * h6;
     pinocchio::integrate(arm.model, q0, dv, qo);
@@ -366,7 +365,7 @@ class ClosedLoop {
   }
 
   // One log row at the step's start (udetask.sim.recorder.Recorder.record, raw angles).
-  void record(double t, const double* ref, const double* dist, double* log, long& rows) {
+  void record(double t, const double* ref, double* log, long& rows) {
     double* r = log + rows * width;
     int c = 0;
     r[c++] = t;
@@ -385,7 +384,6 @@ class ClosedLoop {
     for (int i = 0; i < m; ++i) r[c++] = Dx[i];
     r[c++] = terms.sigma;
     for (int i = 0; i < out.sig.size(); ++i) r[c++] = out.sig[i];
-    (void)dist;
     rows += 1;
   }
 };

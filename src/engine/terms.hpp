@@ -104,9 +104,10 @@ struct Terms {
   Eigen::Matrix3d R;
   double sigma = 0.0;
   bool damped = false;
+  VectorXd p;   // the task momentum Λ ẋ (the UDE filters it)
   // scratch
   MatrixXd L, Li;
-  VectorXd p, u, tn, tn2, tm;
+  VectorXd u, tn, tn2, tm;
 
   void resize(int n_, int m_) {
     n = n_;

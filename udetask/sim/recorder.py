@@ -92,17 +92,25 @@ class Recorder:
             self._warned.add(key)
             self.warnings.append(text)
 
-    def _unwrap(self, angles: np.ndarray) -> np.ndarray:
-        """Continuous joint angles: :func:`numpy.unwrap` applied one row at a time."""
-        if self._last_angles is not None:
-            d = angles - self._last_angles
-            dd = np.mod(d + math.pi, 2 * math.pi) - math.pi
-            dd[(dd == -math.pi) & (d > 0)] = math.pi
-            correct = dd - d
-            correct[np.abs(d) < math.pi] = 0.0
-            self._wrap = self._wrap + correct
-        self._last_angles = angles
-        return angles + self._wrap if self.rows else angles
+    def _unwrap(self, raw: np.ndarray) -> np.ndarray:
+        """Continuous joint angles of the next rows ``raw`` (rows x n): exactly what
+        :func:`numpy.unwrap` gives for the whole column, carried across calls."""
+        previous = self._last_angles
+        stack = raw if previous is None else np.vstack([previous, raw])
+        d = np.diff(stack, axis=0)
+        dd = np.mod(d + math.pi, 2 * math.pi) - math.pi
+        dd[(dd == -math.pi) & (d > 0)] = math.pi
+        correct = dd - d
+        correct[np.abs(d) < math.pi] = 0.0
+        # the running sum of corrections, added in the same order as row by row
+        acc = np.add.accumulate(np.vstack([self._wrap[None, :], correct]), axis=0)
+        wraps = acc if previous is None else acc[1:]
+        self._wrap = acc[-1].copy()
+        self._last_angles = raw[-1].copy()
+        unwrapped = raw + wraps
+        if self.rows == 0:
+            unwrapped[0] = raw[0]
+        return unwrapped
 
     def record(self, t: float, terms: TaskTerms, ref: ReferenceSample, out: ControlOutput,
                applied: np.ndarray, accel: np.ndarray, disturbance: np.ndarray) -> None:
@@ -110,7 +118,7 @@ class Recorder:
         row = self.buffer[self.filled]
         sl = self.slices
         row[0] = t
-        row[sl["q"]] = self._unwrap(self.robot.joint_angles(terms.q))
+        row[sl["q"]] = self._unwrap(self.robot.joint_angles(terms.q)[None, :])[0]
         row[sl["dq"]] = terms.v
         row[sl["y"]] = terms.x
         row[sl["yd"]] = ref.yd
@@ -138,23 +146,7 @@ class Recorder:
         if rows.shape[0] == 0:
             return
         qs = self.slices["q"]
-        raw = rows[:, qs]
-        previous = self._last_angles
-        stack = raw if previous is None else np.vstack([previous, raw])
-        d = np.diff(stack, axis=0)
-        dd = np.mod(d + math.pi, 2 * math.pi) - math.pi
-        dd[(dd == -math.pi) & (d > 0)] = math.pi
-        correct = dd - d
-        correct[np.abs(d) < math.pi] = 0.0
-        # the running sum of corrections, added in the same order as row by row
-        acc = np.add.accumulate(np.vstack([self._wrap[None, :], correct]), axis=0)
-        wraps = acc if previous is None else acc[1:]
-        self._wrap = acc[-1].copy()
-        self._last_angles = raw[-1].copy()
-        unwrapped = raw + wraps
-        if self.rows == 0:
-            unwrapped[0] = raw[0]
-        rows[:, qs] = unwrapped
+        rows[:, qs] = self._unwrap(rows[:, qs])
         done = 0
         while done < rows.shape[0]:
             take = min(self.chunk_rows - self.filled, rows.shape[0] - done)

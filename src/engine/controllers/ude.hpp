@@ -15,14 +15,14 @@ class UDELaw : public Law {
     K = num(p, "K"); robust = num(p, "robust"); sign = num(p, "sign");
     literal = num(p, "literal") != 0.0;
     zeta.setZero(m); e1.setZero(m); mu1.setZero(m); alpha1.setZero(m); alpha1_dot.setZero(m);
-    e2.setZero(m); v2.setZero(m); pm.setZero(m); D_hat.setZero(m); force.setZero(m);
+    e2.setZero(m); v2.setZero(m); D_hat.setZero(m); force.setZero(m);
     deficit.setZero(m); tmp.setZero(m); tmp2.setZero(m); dtau.setZero(n);
   }
 
   // η1 = η2 = 0 (section 4.1) and ξ = p(0) = Λ ẋ, so D̂(0) = 0.
   void initial_state(const Terms& t, VectorXd& z) override {
     z.setZero(state_size);
-    z.segment(so[2], m) = t.Lam * t.x_dot;
+    z.segment(so[2], m) = t.p;                   // p = Λ ẋ, from the task-space terms
   }
 
   void compute(const Terms& t, const double* ref, const VectorXd& z, const VectorXd* posture,
@@ -57,8 +57,7 @@ class UDELaw : public Law {
     // Step 2: UDE and control law, eqs. (25), (34)
     e2 = t.x_dot - alpha1;
     v2 = e2 - eta2;
-    pm.noalias() = t.Lam * t.x_dot;
-    D_hat = (pm - xi).cwiseProduct(inv_T);
+    D_hat = (t.p - xi).cwiseProduct(inv_T);      // t.p = Λ ẋ (Terms computes it once)
     tmp = alpha1_dot - mu1.cwiseProduct(e1) - c2.cwiseProduct(e2);
     force = t.mu + t.g_x;
     force.noalias() += t.Lam * tmp;
@@ -99,7 +98,7 @@ class UDELaw : public Law {
   VectorXd c1, c2, inv_T;
   double K, robust, sign;
   bool literal;
-  VectorXd zeta, e1, mu1, alpha1, alpha1_dot, e2, v2, pm, D_hat, force, deficit, tmp, tmp2, dtau;
+  VectorXd zeta, e1, mu1, alpha1, alpha1_dot, e2, v2, D_hat, force, deficit, tmp, tmp2, dtau;
 };
 
 }  // namespace udetask
