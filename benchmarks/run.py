@@ -62,7 +62,7 @@ def spec_for(config: Path, controller: str):
 
 def stage_split(spec, result, repeats: int = 2000) -> dict[str, float]:
     """µs per call of the parts of one compiled stage, at a state of the run."""
-    loop = compiled.build_loop(spec.simulation())
+    loop = compiled.build_loop(spec.simulation()).loop
     i = result.time.shape[0] // 2
     q = spec.robot.configuration(result.series["q"][i])
     v = np.ascontiguousarray(result.series["dq"][i])

@@ -20,9 +20,17 @@ Registered with ``@register`` here; a package would list it under the entry-poin
     [project.entry-points."udetask.controllers"]
     task_pi = "my_package.task_pi:TaskPI"
 
-Run it on the paper's case with ``python examples/custom_controller.py``.
+``python examples/custom_controller.py`` runs it on 6 s of the paper's case beside the paper's
+controller, as the contrast the paper is about: the PI-D compensates only the nominal model, so
+the external disturbance τ_d and the model error are left to its gains; its tracking error
+grows beyond the few millimetres by which the desired path clears the box, and nothing in its
+law sees the bound, so it leaves the box (``constraint_violated``).  Without τ_d it stays
+inside.  The UDE controller estimates the lumped disturbance (eqs. 34-36) and keeps the output
+inside through the NSDF (eqs. 7-17): on the same plant it ends ``ok``.  The script prints the
+three runs and the numbers behind that explanation.
 """
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -75,12 +83,48 @@ class TaskPI(Controller[TaskPIParams]):
         return ControlOutput(tau, zdot, signals)
 
 
+CONFIG = Path(__file__).resolve().parent.parent / "configs" / "twolink.yaml"
+# the config's controller section holds the UDE's gains: the plugin's go under
+# compare.params, validated by TaskPIParams as the config loads
+CASE = ["simulation.duration=6", "simulation.on_violation=continue",
+        "compare.params.task_pi={ki: 50}"]
+
+
+def run(controller, *overrides):
+    """One run of the paper's case (6 s) with ``controller``."""
+    return resolve(load_config(CONFIG, [*CASE, *overrides]), controller).run()
+
+
+def clearance(result):
+    """The smallest distance from the desired path to the box's edge, m (every axis)."""
+    yd, low, high = (result.series[k] for k in ("yd", "bound_lower", "bound_upper"))
+    return float(np.min(np.minimum(high - yd, yd - low)))
+
+
+def line(title, result):
+    m = result.metrics()
+    outside = f"{m.constraint_violations} samples outside the box"
+    why = f"; {m.reason}" if m.reason else ""
+    return (f"  {title:<28s} {m.status:<20s} MAX error (t > {m.max_error_after:g} s) "
+            f"{1000 * max(m.max_error):5.2f} mm, {outside}{why}")
+
+
 if __name__ == "__main__":
-    config = Path(__file__).resolve().parent.parent / "configs" / "twolink.yaml"
-    # the config's controller section holds the UDE's gains: the plugin's go under
-    # compare.params, validated by TaskPIParams as the config loads
-    cfg = load_config(config, ["simulation.duration=6", "simulation.on_violation=continue",
-                               "compare.params.task_pi={ki: 50}"])
-    m = resolve(cfg, "task_pi").run().metrics()
-    print(f"task_pi: {m.status}, RMS {m.rms_error}, MAX(t>{m.max_error_after:g}s) "
-          f"{m.max_error}, violations {m.constraint_violations}")
+    pid = run("task_pi")
+    calm = run("task_pi", "plant.disturbance=[0, 0]")
+    ude = run("ude")
+    print("6 s of the paper's case (configs/twolink.yaml):")
+    print(line("task_pi (this plugin)", pid))
+    print(line("task_pi without τ_d", calm))
+    print(line("ude (the paper's UDE+NSDF)", ude))
+    worst = 1000 * max(pid.metrics().max_error)
+    tau_d = ", ".join(load_config(CONFIG, CASE).plant.disturbance)
+    print(textwrap.fill(
+        f"The desired path passes {1000 * clearance(pid):.1f} mm from the box's edge.  The "
+        f"PI-D compensates only the nominal model: τ_d = [{tau_d}] N m and the model error "
+        f"are left to its gains, which leave errors up to {worst:.1f} mm, and no term of its "
+        f"law sees the bound.  Without τ_d its error is "
+        f"{1000 * max(calm.metrics().max_error):.1f} mm.  The UDE controller estimates the "
+        f"lumped disturbance (eqs. 34-36) and the NSDF (eqs. 7-17) keeps the output inside "
+        f"its box: {1000 * max(ude.metrics().max_error):.2f} mm, "
+        f"{ude.metrics().constraint_violations} samples outside.", width=95))

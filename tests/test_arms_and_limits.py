@@ -102,13 +102,15 @@ def test_a_run_leaving_a_joint_limit_warns_or_stops():
     # the Z1's wrist roll 1 rad/s velocity limit is easy to exceed from a 5 cm start offset
     common = [tight, "initial.position=[0.0, 0.0, 0.052]"]
     warned = resolve(load("z1.yaml", *common)).run()
-    assert warned.status == "ok"
-    assert any("left its URDF" in w for w in warned.warnings), warned.warnings
+    assert warned.status == "joint_limit_exceeded"          # ran to the end, but not ok
+    assert warned.t_end == 0.5
+    assert any("beyond its URDF velocity limit" in w for w in warned.warnings), warned.warnings
     assert warned.metrics().joint_limit_samples("velocity") > 0
     stopped = resolve(load("z1.yaml", *common, "simulation.on_joint_limit=stop")).run()
     assert stopped.status == "joint_limit" and "limit" in stopped.reason
     ignored = resolve(load("z1.yaml", *common, "simulation.on_joint_limit=ignore")).run()
-    assert not any("left its URDF" in w for w in ignored.warnings)
+    assert ignored.status == "ok"
+    assert not any("URDF" in w for w in ignored.warnings)
     assert ignored.metrics().joint_limit_samples("velocity") > 0      # still counted
 
 

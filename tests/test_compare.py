@@ -62,3 +62,92 @@ def test_a_run_interrupted_before_its_first_step_still_tabulates(tmp_path):
     assert math.isnan(cmp_.row("ude")[-1])
     print_comparison(cmp_, tmp_path)
     assert "null" not in json.dumps(cmp_.to_json()["runs"]["ude"]["status"])
+
+
+def _tabulated(names: list[str], axes: str, joints: int):
+    """A comparison of ``names`` with results on ``axes`` and ``joints``, as tabulated (the
+    numbers are placeholders: only the layout is under test)."""
+    from udetask.compare import Comparison
+    from udetask.results.metrics import RunMetrics
+    from udetask.results.result import SimResult
+
+    m, n = len(axes), joints
+    cmp_ = Comparison("x.yaml", [], names, names[0], 2.0)
+    for name in names:
+        cmp_.results[name] = SimResult(np.zeros(1), {}, list(axes),
+                                       [f"joint{j}" for j in range(n)], np.ones(n), name)
+        cmp_.metrics[name] = RunMetrics(
+            status="constraint_violated", reason="", controller=name, t_end=20.0,
+            samples=2001, rms_error=[0.0123456] * m, max_error=[0.00123456] * m,
+            max_error_after=2.0, constraint_violations=12345, min_constraint_margin=-0.0123,
+            tau_commanded_max=[123.4] * n, tau_applied_max=[87.0] * n, torque_limit=[87.0] * n,
+            saturated_fraction=[0.123] * n, wall_time_s=1.0, axes=tuple(axes),
+            joints=tuple(f"joint{j}" for j in range(n)), dt=1e-3, log_interval=0.01,
+            duration=20.0)
+    return cmp_
+
+
+def test_the_tables_keep_every_name_whole_on_an_80_column_terminal(monkeypatch, capsys):
+    """The paper's three controllers on a 7-joint arm with three task axes (the widest
+    built-in case): printed at 80 columns, every controller name, improvement row and status
+    is on one line, whole, and no number loses digits to an ellipsis."""
+    from udetask.compare import print_comparison
+
+    monkeypatch.setenv("COLUMNS", "80")
+    names = ["ude", "adaptive_nn", "idcsmc"]
+    print_comparison(_tabulated(names, "xyz", 7), "out")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines and max(len(line) for line in lines) <= 80
+    whole = [*names, "ude vs adaptive_nn", "ude vs idcsmc", "constraint_violated", "12345"]
+    for text in whole:
+        assert any(text in line for line in lines), (text, "\n".join(lines))
+    assert "…" not in "\n".join(lines)
+    assert any("0.012346" in line for line in lines)
+
+
+def _compare(tmp_path, *args):
+    from click.testing import CliRunner
+
+    from udetask.cli import main
+
+    out = tmp_path / "cmp"
+    res = CliRunner().invoke(main, ["compare", str(CONFIGS / "twolink.yaml"), "--out",
+                                    str(out), "--quiet", *args])
+    assert res.exit_code == 2, (res.exit_code, res.stderr)
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in res.output + res.stderr, err
+    assert not out.exists() and not list(tmp_path.glob(".cmp.partial-*"))
+    return err
+
+
+def test_controllers_option_errors_name_the_option(tmp_path):
+    """What --controllers gets wrong is refused naming --controllers, before anything runs."""
+    assert _compare(tmp_path, "--controllers", "ude,idcsmc,ude").startswith(
+        "error: --controllers: 'ude' is listed twice")
+    err = _compare(tmp_path, "--controllers", "ude,idcmsc")
+    assert err.startswith("error: --controllers: unknown controller 'idcmsc'"), err
+    assert "did you mean 'idcsmc'" in err
+    assert _compare(tmp_path, "--controllers", "ude,").startswith(
+        "error: --controllers: an empty controller name")
+    # the improvement rows need their reference: it may not be left out
+    err = _compare(tmp_path, "--controllers", "adaptive_nn,idcsmc")
+    assert err.startswith("error: --controllers: leaves out compare.reference_controller "
+                          "'ude'"), err
+
+
+def test_config_errors_of_compare_name_the_config_field(tmp_path):
+    """A duplicate in compare.controllers (never given as --controllers) names the field."""
+    err = _compare(tmp_path, "--set", "compare.controllers=[ude, idcsmc, ude]")
+    assert err.startswith("error: compare.controllers[2]: 'ude' is listed twice"), err
+    err = _compare(tmp_path, "--set", "compare.reference_controller=udee")
+    assert err.startswith("error: compare.reference_controller: 'udee' is not one of "
+                          "compare.controllers"), err
+    assert "did you mean 'ude'" in err
+
+
+def test_a_reference_among_the_controllers_option_keeps_the_improvement_rows():
+    from udetask.compare import compared_controllers
+
+    cfg = load_config(CONFIGS / "twolink.yaml", ["compare.reference_controller=idcsmc"])
+    assert compared_controllers(cfg, ["idcsmc", "ude"]) == ["idcsmc", "ude"]
+    assert compared_controllers(cfg, None) == ["ude", "adaptive_nn", "idcsmc"]

@@ -1,6 +1,7 @@
 """The derivative cache: the same answers from sympy and from the cache, sympy and numba left
-unimported by a run the cache and the compiled engine serve, and a cache that is never trusted
-blindly nor written over a file that is not udetask's."""
+unimported by a run the cache and the compiled engine serve (sympy runs in a worker), and a
+cache that is never trusted blindly nor written over a file that is not udetask's.  The cache's
+trust rules are tested in test_derivatives_cache.py, the budget in test_derivatives_budget.py."""
 
 from __future__ import annotations
 
@@ -26,23 +27,28 @@ def cache(tmp_path, monkeypatch):
     """A fresh, empty cache folder and no derivatives held in memory."""
     monkeypatch.setenv("UDETASK_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(derivatives, "_MEMORY", {})
-    monkeypatch.setattr(derivatives, "_FILE_READ", [False])
-    return tmp_path / "derivatives.json"
+    return tmp_path / "derivatives"
 
 
 def _forget(monkeypatch):
     monkeypatch.setattr(derivatives, "_MEMORY", {})
-    monkeypatch.setattr(derivatives, "_FILE_READ", [False])
+
+
+def _entry(text):
+    return json.loads(derivatives.entry_path(text).read_text())
 
 
 def test_a_cache_hit_gives_exactly_what_sympy_gave(cache, monkeypatch):
     times = np.linspace(-1.0, 3.0, 101)
     fresh = TimeFunctions(TEXTS, "reference.desired").evaluate(times)
-    assert cache.is_file()
-    data = json.loads(cache.read_text())
-    assert data["format"] == derivatives.FORMAT and "0.5" not in data["entries"]  # constants
+    assert cache.is_dir()
+    assert len(list(cache.iterdir())) == len(TEXTS) - 1            # constants are not cached
+    data = _entry(TEXTS[0])
+    assert data["format"] == derivatives.FORMAT and data["key"] == TEXTS[0]
+    assert data["producer"] == derivatives.producer()
     _forget(monkeypatch)
     monkeypatch.setitem(sys.modules, "sympy", None)       # a hit must not need sympy
+    monkeypatch.setattr(derivatives, "_compute", None)    # nor the worker
     cached = TimeFunctions(TEXTS, "reference.desired").evaluate(times)
     np.testing.assert_array_equal(cached, fresh)
 
@@ -58,16 +64,18 @@ def test_the_cached_derivatives_are_the_exact_ones(cache):
 def test_a_damaged_entry_is_recomputed_and_a_foreign_file_left_alone(cache, monkeypatch):
     times = np.linspace(0.0, 1.0, 5)
     want = TimeFunctions(TEXTS[:1], "f").evaluate(times)
-    data = json.loads(cache.read_text())
-    data["entries"][TEXTS[0]] = [["fn", "__import__", ["t"]], ["t"]]   # not a tree of ours
-    cache.write_text(json.dumps(data))
+    path = derivatives.entry_path(TEXTS[0])
+    data = _entry(TEXTS[0])
+    data["trees"] = [["fn", "__import__", ["t"]], ["t"]]           # not a tree of ours
+    path.write_text(json.dumps(data, separators=(",", ":")))
+    _forget(monkeypatch)
+    with pytest.warns(derivatives.DerivativeCacheWarning, match=r"^f\[0\]: .*damaged"):
+        np.testing.assert_array_equal(TimeFunctions(TEXTS[:1], "f").evaluate(times), want)
+    assert _entry(TEXTS[0])["trees"][0][0] != "fn"                   # rewritten
+    path.write_text("my own notes\n")                     # not udetask's: never written over
     _forget(monkeypatch)
     np.testing.assert_array_equal(TimeFunctions(TEXTS[:1], "f").evaluate(times), want)
-    assert json.loads(cache.read_text())["entries"][TEXTS[0]][0][0] != "fn"   # rewritten
-    cache.write_text("my own notes\n")                    # not udetask's: never written over
-    _forget(monkeypatch)
-    np.testing.assert_array_equal(TimeFunctions(TEXTS[:1], "f").evaluate(times), want)
-    assert cache.read_text() == "my own notes\n"
+    assert path.read_text() == "my own notes\n"
 
 
 def test_a_derivative_outside_the_grammar_names_the_field(cache):
@@ -103,7 +111,7 @@ def test_a_run_served_by_the_engine_and_the_cache_imports_neither_sympy_nor_numb
     env = {**os.environ, "UDETASK_CACHE_DIR": str(tmp_path)}
     cold = subprocess.run([sys.executable, "-c", PROBE, str(CONFIGS / "twolink.yaml")],
                           capture_output=True, text=True, env=env, cwd=ROOT, check=True)
-    assert cold.stdout.split() == ["compiled", "False", "True"]     # sympy: a cache miss
+    assert cold.stdout.split() == ["compiled", "False", "False"]    # sympy: in its worker
     warm = subprocess.run([sys.executable, "-c", PROBE, str(CONFIGS / "twolink.yaml")],
                           capture_output=True, text=True, env=env, cwd=ROOT, check=True)
     assert warm.stdout.split() == ["compiled", "False", "False"]

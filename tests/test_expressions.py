@@ -86,3 +86,46 @@ def test_the_readme_lists_the_parsers_functions():
     line = re.search(r"^function := (.*?)\s+\(", readme, re.M)
     assert line, "the README's grammar block"
     assert line.group(1).split() == list(FUNCTIONS)
+
+
+@pytest.mark.parametrize(("text", "constant"), [
+    ("2**2**2**2**2**2*t", "2 ** 2 ** 2 ** 2 ** 2"),      # 2**65536 has 65537 bits
+    ("exp(exp(exp(100)))*t", "exp(exp(100))"),
+    ("t + 1/(1e200*1e200)", "1e+200 * 1e+200"),
+    ("sin(t) + cosh(1000)", "cosh(1000)"),
+])
+def test_a_constant_that_overflows_is_refused_naming_it(text, constant):
+    with pytest.raises(ConfigError, match="overflows floating point") as info:
+        parse_time_expression(text, "reference.desired[0]")
+    assert info.value.field == "reference.desired[0]"
+    assert repr(constant) in info.value.detail
+
+
+def test_an_exact_power_that_underflows_is_refused():
+    # 2**-(2**1000) is exact for sympy: a number of 2**1000 bits
+    with pytest.raises(ConfigError, match="underflows floating point"):
+        parse_time_expression("t*2**-(2**1000)", "f")
+
+
+@pytest.mark.parametrize("text", ["10**300*t", "t*2**-1000", "log(-1)*t + 1", "t/exp(700)",
+                                  "A**A**A**A*t", "2**2**2**2**t", "(1/3)**100*t"])
+def test_constants_within_floating_point_are_kept_exact(text):
+    parse_time_expression(text, "f", ["A"])
+
+
+@pytest.mark.parametrize("tower", ["2**2**2**2**2**2*t", "2**2**2**2**2**2**t"])
+def test_validating_a_power_tower_ends_at_once_with_one_line(tower):
+    """A process, so that a hang fails (at the bound) instead of stopping the suite: sympy
+    computing 2**(2**65536) exactly grows without end."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    res = subprocess.run([sys.executable, "-m", "udetask", "validate",
+                          str(CONFIGS / "twolink.yaml"), "--set",
+                          f"reference.desired=[{tower!r}, 'cos(pi*t)']"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: reference.desired[0]: "), lines

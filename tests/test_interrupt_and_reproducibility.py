@@ -3,48 +3,32 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, ready_workers, wait_until
 
 from udetask.config import load_config
 from udetask.results import load_run
 from udetask.spec import resolve
 
 
-def _start(args):
-    return subprocess.Popen([sys.executable, "-m", "udetask", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-
-def _wait_for_progress(proc, seconds):
-    deadline = time.time() + seconds
-    while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert proc.poll() is None, proc.communicate()
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("config, overrides, engine", [
-    # the Python loop: 400 s take half a second to validate and about 25 s to run
     ("twolink.yaml", ["simulation.duration=400", "simulation.engine=python"], "python"),
-    # the compiled loop: the Panda's 1000 s take a few seconds to validate and 25-30 to run
     ("panda.yaml", ["simulation.duration=1000"], "compiled"),
 ])
-def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, config, overrides, engine):
+def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, udetask_command, config,
+                                                       overrides, engine):
     out = tmp_path / "run"
     sets = [x for o in overrides for x in ("--set", o)]
-    proc = _start(["run", str(CONFIGS / config), *sets, "--out", str(out), "--quiet"])
-    _wait_for_progress(proc, 10.0)
-    os.killpg(proc.pid, signal.SIGINT)          # what a terminal's Ctrl-C sends
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
+    cmd = udetask_command("run", str(CONFIGS / config), *sets, "--out", str(out))
+    cmd.wait_for_run()                      # the loop is under way, however long start-up took
+    cmd.signal(signal.SIGINT)               # what a terminal's Ctrl-C sends
+    code, err = cmd.finish()
+    assert code == 1, err
     assert "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["reason"]
@@ -57,20 +41,21 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, config, overrid
 
 
 @pytest.mark.slow
-def test_sigint_during_compare_keeps_every_prefix(tmp_path):
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigint_during_compare_keeps_every_prefix(tmp_path, udetask_command):
     out = tmp_path / "cmp"
-    # the Python loop: about 25 s per run, half a second to validate
-    proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=400", "--set", "simulation.engine=python", "--out",
-                   str(out), "--quiet"])
-    _wait_for_progress(proc, 8.0)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=180)
+    cmd = udetask_command("compare", str(CONFIGS / "twolink.yaml"), "--set",
+                          "simulation.duration=400", "--set", "simulation.engine=python",
+                          "--out", str(out), "--quiet")
+    # one worker per controller, each ready to stop its run at the Ctrl-C
+    wait_until(lambda: len(ready_workers(cmd.pid)) >= 3, "three ready workers")
+    cmd.signal(signal.SIGINT)
+    code, err = cmd.finish()
     assert "Traceback" not in err, err
     cmp = json.loads((out / "comparison.json").read_text())
     statuses = {n: r["status"] for n, r in cmp["runs"].items()}
-    assert "interrupted" in statuses.values(), statuses
-    assert proc.returncode == 1
+    assert set(statuses.values()) == {"interrupted"}, statuses
+    assert code == 1
 
 
 def _series(cfg_overrides):

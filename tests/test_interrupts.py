@@ -1,25 +1,23 @@
 """Every moment of a run can be interrupted: Ctrl-C during start-up, validation, the run and
-compare's workers, a second Ctrl-C, SIGTERM, and SIGKILL of compare's parent."""
+compare's workers, a second Ctrl-C, SIGTERM, and SIGKILL of compare's parent.
+
+No test waits a fixed time: each synchronises on the moment it targets (a module's import
+finishing, the run's progress bar, a worker having installed its handlers), through
+:class:`conftest.Command`, so a loaded machine only makes them slower."""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import subprocess
 import sys
-import time
 
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, children, imported, ready_workers, wait_until
 
 pytestmark = pytest.mark.slow
 
-
-def _start(args, tmp_path):
-    return subprocess.Popen([sys.executable, "-m", "udetask", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            cwd=tmp_path)
+RUN_400_S = ["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400"]
 
 
 def _complete_or_absent(out):
@@ -31,87 +29,107 @@ def _complete_or_absent(out):
     assert not partial, partial
 
 
-# 0.15 s: the command's own imports (click, Pinocchio, numba: about a second); before that
-# only the interpreter itself starts, where a Ctrl-C is Python's to report
-@pytest.mark.parametrize("delay", [0.15, 0.4, 1.0, 1.5, 4.0])
-def test_sigint_at_any_moment_of_run(tmp_path, delay):
+#: the moments of ``udetask run`` before its loop, each marked by the import that ends it:
+#: the command's own imports (its Ctrl-C handler is installed first), reading the config,
+#: and validating it (the URDF check is imported while the robot is resolved)
+START_UP = {"importing the command": "udetask.interrupts", "reading the config": "udetask.config",
+            "validating": "udetask.robot.urdf_check"}
+
+
+@pytest.mark.parametrize("moment", list(START_UP))
+def test_sigint_during_start_up_exits_130_with_nothing_written(tmp_path, udetask_command,
+                                                               moment):
     out = tmp_path / "run"
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
-                   "--out", str(out), "--quiet"], tmp_path)
-    time.sleep(delay)
-    os.killpg(proc.pid, signal.SIGINT)
-    time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGINT)            # a second Ctrl-C changes nothing
-    _, err = proc.communicate(timeout=120)
-    assert "Traceback" not in err, err
-    assert proc.returncode in (1, 130), (proc.returncode, err)
-    assert len(err.strip().splitlines()) <= 2, err
+    cmd = udetask_command(*RUN_400_S, "--out", str(out), cwd=tmp_path)
+    cmd.wait_for(imported(START_UP[moment]), moment)
+    cmd.signal(signal.SIGINT)
+    cmd.signal(signal.SIGINT)                   # a second Ctrl-C changes nothing
+    code, err = cmd.finish()
+    assert code == 130, (code, err)
+    assert "Traceback" not in err and "nothing" in err, err
+    assert len(err.splitlines()) == 1, err
+    assert not out.exists()
     _complete_or_absent(out)
-    if proc.returncode == 130 and "nothing" in err:
-        assert not out.exists()
 
 
-def test_sigterm_keeps_the_prefix(tmp_path):
+def test_sigint_during_the_run_keeps_its_prefix(tmp_path, udetask_command):
     out = tmp_path / "run"
-    # the Python loop: 400 s take half a second to validate and about 25 s to run
-    proc = _start(["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
-                   "--set", "simulation.engine=python", "--out", str(out), "--quiet"],
-                  tmp_path)
-    time.sleep(6)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1 and "Traceback" not in err, err
-    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
-
-
-@pytest.mark.parametrize("delay", [1.0, 3.0])
-def test_sigint_while_compare_starts_its_workers(tmp_path, delay):
-    out = tmp_path / "cmp"
-    proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=400", "--out", str(out), "--quiet"], tmp_path)
-    time.sleep(delay)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=180)
+    cmd = udetask_command(*RUN_400_S, "--out", str(out), cwd=tmp_path)
+    cmd.wait_for_run()
+    cmd.signal(signal.SIGINT)
+    cmd.signal(signal.SIGINT)                   # a second Ctrl-C changes nothing
+    code, err = cmd.finish()
+    assert code == 1, (code, err)
     assert "Traceback" not in err, err
-    assert proc.returncode in (1, 130), (proc.returncode, err)
+    assert len(err.splitlines()) <= 2, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and 0 < metrics["t_end"] < 400
+    _complete_or_absent(out)
+
+
+def test_sigterm_keeps_the_prefix(tmp_path, udetask_command):
+    out = tmp_path / "run"
+    cmd = udetask_command(*RUN_400_S, "--set", "simulation.engine=python", "--out", str(out),
+                          cwd=tmp_path)
+    cmd.wait_for_run()
+    cmd.signal(signal.SIGTERM, group=False)
+    code, err = cmd.finish()
+    assert code == 1 and "Traceback" not in err, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and 0 < metrics["t_end"] < 400
+
+
+COMPARE_400_S = ["compare", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
+                 "--quiet"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("moment", ["validating", "starting its workers"])
+def test_sigint_while_compare_starts_its_workers(tmp_path, udetask_command, moment):
+    out = tmp_path / "cmp"
+    cmd = udetask_command(*COMPARE_400_S, "--out", str(out), cwd=tmp_path)
+    if moment == "validating":
+        cmd.wait_for(imported("udetask.robot.urdf_check"), moment)
+    else:
+        wait_until(lambda: children(cmd.pid), "a worker process")
+    cmd.signal(signal.SIGINT)
+    code, err = cmd.finish()
+    assert "Traceback" not in err, err
+    if moment == "validating":
+        assert code == 130 and "nothing" in err, (code, err)
+    assert code in (1, 130), (code, err)
     if out.exists():
         runs = json.loads((out / "comparison.json").read_text())["runs"]
         assert runs and all(r["status"] in ("interrupted", "ok", "constraint_violated")
                             for r in runs.values())
     else:
-        assert proc.returncode == 130 and "nothing" in err
-
-
-def _children(pid):
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True,
-                         text=True).stdout
-    return [int(p) for p in out.split()]
+        assert code == 130 and "nothing" in err
 
 
 def _alive(pid):
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        with open(f"/proc/{pid}/stat") as fh:     # a zombie is not running
+            return fh.read().split()[2] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
         return False
-    with open(f"/proc/{pid}/stat") as fh:     # a zombie is not running
-        return fh.read().split()[2] != "Z"
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_killing_compares_parent_leaves_no_worker(tmp_path):
-    proc = _start(["compare", str(CONFIGS / "twolink.yaml"), "--set",
-                   "simulation.duration=400", "--set", "simulation.engine=python", "--out",
-                   str(tmp_path / "cmp"), "--quiet"], tmp_path)
-    deadline = time.time() + 60
-    workers = []
-    while time.time() < deadline and len(workers) < 2:
-        time.sleep(0.5)
-        workers = _children(proc.pid)
-    assert len(workers) >= 2, workers
-    time.sleep(2.0)
-    proc.kill()
-    proc.wait(timeout=10)
-    deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(w) for w in workers):
-        time.sleep(0.2)
-    assert not any(_alive(w) for w in workers), workers
+def test_killing_compares_parent_leaves_no_worker(tmp_path, udetask_command):
+    cmd = udetask_command(*COMPARE_400_S, "--set", "simulation.engine=python", "--out",
+                          str(tmp_path / "cmp"), cwd=tmp_path)
+    def three_ready():
+        workers = ready_workers(cmd.pid)
+        return workers if len(workers) >= 3 else []
+
+    workers = wait_until(three_ready, "three ready workers")
+    others = children(cmd.pid)            # the workers and multiprocessing's helpers
+    cmd.proc.kill()
+    cmd.proc.wait(timeout=60)
+    try:
+        wait_until(lambda: not any(_alive(w) for w in others), "every worker gone", 120)
+    except AssertionError:
+        survivors = [w for w in others if _alive(w)]
+        for w in survivors:                   # started by this test: do not leave them
+            os.kill(w, signal.SIGKILL)
+        pytest.fail(f"workers outlived compare: {survivors} (of {workers})")

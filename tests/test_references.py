@@ -56,3 +56,28 @@ def test_references_pickle_by_their_texts():
     back = pickle.loads(pickle.dumps(ref))
     t = np.linspace(0, 1, 11)
     np.testing.assert_array_equal(back.table(t).values, ref.table(t).values)
+
+
+def test_a_family_of_functions_stands_for_expressions_and_pickles_with_the_reference():
+    from udetask.data_reference import SampledFunctions
+
+    t = np.linspace(0, 2, 41)
+    lower = SampledFunctions(t, np.column_stack([1 + 0 * t, 1 + t]), "reference.lower")
+    ref = Reference(["0.1*t", "0"], lower, ["1", "2"])
+    assert ref.families[1] is lower
+    s = ref.at(1.0)
+    np.testing.assert_allclose([s.lower[1], s.lower_dot[1], s.lower_ddot[1]], [2, 1, 0],
+                               atol=1e-12)
+    back = pickle.loads(pickle.dumps(ref))
+    np.testing.assert_array_equal(back.table(t).values, ref.table(t).values)
+
+
+def test_a_family_of_the_wrong_size_or_order_is_refused():
+    from udetask.data_reference import SampledFunctions
+
+    t = np.linspace(0, 2, 41)
+    with pytest.raises(ConfigError, match="has 1 entries but reference.desired has 2") as e:
+        Reference(["0", "0"], SampledFunctions(t, t, "reference.lower"), ["1", "1"])
+    assert e.value.field == "reference.lower"
+    with pytest.raises(ConfigError, match="orders 3"):
+        Reference(["0"], TimeFunctions(["1"], "reference.lower", orders=1), ["1"])

@@ -29,7 +29,9 @@ def test_metrics_follow_from_the_series(result):
 
 
 def test_a_results_folder_round_trips(tmp_path, result):
-    written = write_run(tmp_path / "r", result, {"note": "x"}, extra={"versions": {"a": "1"}})
+    done = write_run(tmp_path / "r", result, {"note": "x"}, extra={"versions": {"a": "1"}})
+    assert done.folder == tmp_path / "r"
+    written = done.metrics
     back = load_run(tmp_path / "r")
     assert set(back.series) == set(result.series)
     for k, v in result.series.items():
@@ -69,17 +71,20 @@ def test_plot_draws_one_run(result, tmp_path):
 
 
 def test_a_folder_created_meanwhile_by_another_run_is_not_replaced(tmp_path):
-    from udetask.results.folders import LAST_WRITTEN, MARKER, atomic_folder
+    from udetask.results import folders
+    from udetask.results.folders import MARKER, atomic_folder
 
     out = tmp_path / "out"
-    with atomic_folder(out) as tmp:
+    target = atomic_folder(out)
+    with target as tmp:
         (tmp / "mine.txt").write_text("second run")
         out.mkdir()                                   # the first run lands meanwhile
         (out / MARKER).write_text("x")
         (out / "theirs.txt").write_text("first run")
     assert (out / "theirs.txt").read_text() == "first run"
-    beside = LAST_WRITTEN[0]
+    beside = target.written                           # the writer says where, nothing global
     assert beside != out and beside.parent == tmp_path
+    assert not hasattr(folders, "LAST_WRITTEN")
     assert (beside / "mine.txt").read_text() == "second run"
     assert not list(tmp_path.glob(".out.partial-*"))
 
@@ -98,3 +103,23 @@ def test_a_full_disk_is_one_line_and_keeps_nothing_half_written(tmp_path, monkey
         folders.write_run(tmp_path / "r", result, {})
     assert str(tmp_path / "r") in info.value.field
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("umask", [0o002, 0o022, 0o027, 0o077])
+def test_a_results_folder_has_the_permissions_mkdir_gives(tmp_path, umask):
+    """A results folder follows the user's umask like any folder (a temporary folder would
+    be 0o700, unreadable to a group sharing the results)."""
+    import os
+    import stat
+
+    from udetask.results.folders import atomic_folder
+
+    previous = os.umask(umask)
+    try:
+        with atomic_folder(tmp_path / "run") as tmp:
+            (tmp / "metrics.json").write_text("{}")
+        (tmp_path / "by-mkdir").mkdir()
+    finally:
+        os.umask(previous)
+    mode = stat.S_IMODE((tmp_path / "run").stat().st_mode)
+    assert mode == stat.S_IMODE((tmp_path / "by-mkdir").stat().st_mode) == 0o777 & ~umask

@@ -45,7 +45,7 @@ def assert_same(fast, slow, tol: float = TOL) -> None:
         np.testing.assert_allclose(fast.series[name], series, rtol=tol, atol=tol, err_msg=name)
     a, b = fast.metrics().to_json(), slow.metrics().to_json()
     for key in b:
-        if key in ("wall_time_s", "engine"):
+        if key in ("wall_time_s", "engine", "law"):
             continue
         _close(a[key], b[key], tol, key)
 
@@ -76,10 +76,6 @@ def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, co
     except ConfigError as exc:   # refused at this dt: compare the unstable run itself
         assert exc.field == "simulation.dt"
         overrides.append("simulation.check_step=false")
-    cfg = load_config(CONFIGS / config, overrides)
-    if cfg.control.sampled:     # sampled-data control exists in the Python loop alone
-        assert resolve(cfg, controller).simulation().engine() == "python"
-        overrides.append("control={}")      # and its continuous twin is pinned below
     fast, slow = both(config, *overrides, controller=controller)
     assert_same(fast, slow)
 
@@ -95,8 +91,19 @@ def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, co
     ["plant.friction={viscous: [0.5, 0.2], coulomb: 0.3, smoothing: 0.05}"],
     ["plant.uncertainty={type: inertial, mass_scale: 0.9}",
      "plant.friction={viscous: 0.4, coulomb: [0.2, 0.1], from_urdf: true}"],
+    ["plant.friction={viscous: 0.1, coulomb: 0.2, smoothing: [0.05, 0.02]}"],
+    ["plant.actuator={time_constant: 0.005}"],
+    ["plant.actuator={time_constant: 0.005, rate_limit: [500.0, 200.0]}"],
+    ["control.period=0.002"],
+    ["control.period=0.003", "control.delay=0.002", "control.noise={q: 1e-5, dq: 1e-4}",
+     "control.quantization=1e-5"],
+    ["control.delay=0.001", "control.noise={q: 2e-5}"],
+    ["control.period=0.002", "plant.actuator={time_constant: 0.004, rate_limit: 800.0}",
+     "plant.uncertainty={type: inertial, mass_scale: 0.9}"],
 ], ids=["ude-literal", "mu2-paper", "inertial-spread", "inertial-com", "log-every-step",
-        "log-every-3", "check-every-7", "friction-scaled", "friction-inertial"])
+        "log-every-3", "check-every-7", "friction-scaled", "friction-inertial",
+        "friction-smoothing-per-joint", "actuator", "actuator-rate-limit", "sampled",
+        "sampled-delay-noise-quantised", "delay-noise-every-step", "sampled-actuator-inertial"])
 def test_the_variants_of_the_paper_case_are_the_same_in_both_loops(overrides):
     assert_same(*both("twolink.yaml", "simulation.duration=1.5", *overrides))
 
@@ -104,11 +111,21 @@ def test_the_variants_of_the_paper_case_are_the_same_in_both_loops(overrides):
 def test_a_run_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch):
     # blocks of 300 steps: tables, quarter steps, log rows and the accuracy checks all cross
     # block boundaries that are not multiples of the log or check stride
-    from udetask.sim import loop
+    from udetask.sim import settings
 
-    monkeypatch.setattr(loop, "TABLE_BLOCK_STEPS", 301)
+    monkeypatch.setattr(settings, "TABLE_BLOCK_STEPS", 301)
     assert_same(*both("twolink.yaml", "simulation.duration=2", "simulation.log_interval=0.007",
                       "simulation.accuracy_check_every=13"))
+
+
+def test_sampled_control_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch):
+    # control instants, the delay's history and the noise stream across block boundaries
+    from udetask.sim import settings
+
+    monkeypatch.setattr(settings, "TABLE_BLOCK_STEPS", 301)
+    assert_same(*both("twolink.yaml", "simulation.duration=2", "control.period=0.007",
+                      "control.delay=0.003", "control.noise={q: 1e-5, dq: 1e-4}",
+                      "plant.actuator={time_constant: 0.005}"))
 
 
 @pytest.mark.parametrize("config, overrides", [
@@ -131,7 +148,7 @@ def test_the_posture_variants_are_the_same_in_both_loops(config, overrides):
     ("twolink.yaml", ["simulation.on_violation=continue"], "adaptive_nn", "constraint_violated"),
     ("z1.yaml", ["initial.position=[0.0, 0.0, 0.052]", "simulation.on_joint_limit=stop"], None,
      "joint_limit"),
-    ("z1.yaml", ["initial.position=[0.0, 0.0, 0.052]"], None, "ok"),
+    ("z1.yaml", ["initial.position=[0.0, 0.0, 0.052]"], None, "joint_limit_exceeded"),
     ("panda.yaml", ["simulation.check_step=false", "task.posture={stiffness: 400, "
                     "damping: 6000}"], None, "inaccurate"),
     ("twolink.yaml", ["simulation.check_step=false", "simulation.dt=0.0095",
@@ -157,13 +174,13 @@ def test_the_adaptive_nn_barrier_is_refused_by_both_laws():
 
     spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]),
                    "adaptive_nn")
-    z0, derivative = compiled.derivative_function(spec.simulation())
+    z0, p0, derivative = compiled.derivative_function(spec.simulation())
     row = spec.reference.table(np.array([0.0])).values[0]
-    a, _ = derivative(spec.q0, spec.v0, z0, row, np.zeros(2))
+    a, _, _ = derivative(spec.q0, spec.v0, z0, p0, row, np.zeros(2))
     assert np.all(np.isfinite(a))
     z = z0.copy()
     z[spec.controller.state_layout.slice("theta1")] = 1.0   # |z1| far beyond its bound k
-    a, _ = derivative(spec.q0, spec.v0, z, row, np.zeros(2))
+    a, _, _ = derivative(spec.q0, spec.v0, z, p0, row, np.zeros(2))
     assert np.isnan(a).all()
     terms = spec.robot.evaluate(spec.q0, spec.v0)
     with pytest.raises(BarrierBroken, match="BLF error z1_1"):
@@ -188,17 +205,58 @@ def test_an_interrupt_keeps_the_prefix_the_compiled_loop_computed():
     assert full.time[rows - 2] < cut.time[-1] <= full.time[rows - 1]
 
 
-def test_a_subclass_or_plugin_runs_in_the_python_loop():
+def test_a_subclass_that_changes_nothing_runs_the_compiled_law():
     from udetask.controllers.ude import UDEController
 
     spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
 
     class Tweaked(UDEController):
-        pass
+        label = "a new label"
 
     spec.controller.__class__ = Tweaked
-    assert spec.simulation().engine() == "python"
-    assert spec.run().engine == "python"
+    assert compiled.compiled_law(spec.controller) == "ude"
+    res = spec.run()
+    assert (res.engine, res.law) == ("compiled", "compiled")
+
+
+def test_a_subclass_that_changes_the_law_runs_it_inside_the_compiled_loop():
+    from udetask.controllers.ude import UDEController
+
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.5"]))
+    calls = []
+
+    class Softer(UDEController):            # the built-in law with half the torque
+        def compute(self, t, terms, ref, state, want_signals=False):
+            calls.append(t)
+            out = super().compute(t, terms, ref, state, want_signals)
+            return out._replace(torque=0.5 * out.torque)
+
+    spec.controller.__class__ = Softer
+    assert compiled.compiled_law(spec.controller) is None
+    sim = spec.simulation()
+    assert sim.engine() == "compiled"
+    fast, slow = sim.run(), sim.run_python()
+    assert (fast.engine, fast.law) == ("compiled", "python")
+    assert calls                          # the Python law ran, called by the engine
+    assert_same(fast, slow)
+
+
+def test_a_python_plant_runs_inside_the_compiled_loop():
+    from udetask.plant.scaled import ScaledPlant
+
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.5",
+                                                          "plant.actuator={time_constant: 0.005}"]))
+
+    class Windy(ScaledPlant):             # the paper's plant with a constant extra push
+        def respond(self, terms, tau, tau_d):
+            return super().respond(terms, tau, tau_d + 0.3)
+
+    spec.plant.__class__ = Windy
+    assert compiled.compiled_plant(spec.plant) is None
+    sim = spec.simulation()
+    fast, slow = sim.run(), sim.run_python()
+    assert (fast.engine, fast.law) == ("compiled", "compiled")
+    assert_same(fast, slow)
 
 
 def test_python_is_forced_by_the_setting_and_by_the_environment(monkeypatch):
@@ -227,14 +285,16 @@ def test_without_the_extension_runs_fall_back_to_python_with_one_notice(monkeypa
         resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]))
 
 
-def test_a_plugin_runs_in_python_and_compiled_is_refused_for_it():
+def test_the_example_plugin_runs_inside_the_compiled_loop():
     sys.path.insert(0, str(CONFIGS.parent / "examples"))
     try:
         import custom_controller  # noqa: F401  (registers task_pi)
     finally:
         sys.path.pop(0)
-    auto = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]), "task_pi")
-    assert auto.run().engine == "python"
-    with pytest.raises(ConfigError, match="no compiled law") as info:
-        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]), "task_pi")
-    assert info.value.field == "simulation.engine"
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.5",
+                                                          "simulation.engine=compiled"]),
+                   "task_pi")
+    sim = spec.simulation()
+    fast, slow = sim.run(), sim.run_python()
+    assert (fast.engine, fast.law) == ("compiled", "python")
+    assert_same(fast, slow)

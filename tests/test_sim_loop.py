@@ -178,11 +178,11 @@ def test_memory_stays_flat_with_the_duration(monkeypatch):
     metrics block bound it, whatever the duration (a 10 h run at dt = 1e-3 is 3.6 million log
     rows on disk and the same few MB in memory)."""
     from udetask.results import result as result_module
-    from udetask.sim import loop, recorder
+    from udetask.sim import recorder, settings
 
     monkeypatch.setattr(recorder, "SPOOL_BYTES", 0)
     monkeypatch.setattr(recorder, "CHUNK_ROWS", 128)
-    monkeypatch.setattr(loop, "TABLE_BLOCK_STEPS", 512)
+    monkeypatch.setattr(settings, "TABLE_BLOCK_STEPS", 512)
     monkeypatch.setattr(result_module, "METRICS_BLOCK", 128)
     short, _ = _peak_traced_memory(1.0)
     long, (res, m) = _peak_traced_memory(8.0)

@@ -26,7 +26,7 @@ def run(*overrides, controller=None):
 
 def test_the_torque_is_held_between_control_instants():
     res = run("simulation.duration=0.3", "control.period=0.005", *EVERY_STEP)
-    assert res.engine == "python" and res.status == "ok"
+    assert res.engine == "compiled" and res.status == "ok"   # the compiled loop serves it
     tau = res.series["tau_cmd"]
     k = np.arange(len(tau))
     changes = np.flatnonzero(np.any(np.diff(tau, axis=0) != 0, axis=1)) + 1
@@ -135,7 +135,6 @@ def test_friction_is_part_of_the_disturbance_the_ude_estimates():
     (["control.period=-1"], "control.period"),
     (["control.noise={q: -1}"], "control.noise.q"),
     (["plant.friction={viscous: [1, 2, 3]}"], "plant.friction.viscous"),
-    (["control.period=0.002", "simulation.engine=compiled"], "simulation.engine"),
 ])
 def test_bad_control_and_friction_settings_name_their_field(overrides, field):
     with pytest.raises(ConfigError) as info:
@@ -157,7 +156,7 @@ def test_a_run_with_actuators_lags_and_respects_the_rate_limit():
     R = 300.0
     res = run("simulation.duration=0.5", f"plant.actuator={{time_constant: 0.005, "
               f"rate_limit: {R}}}", *EVERY_STEP)
-    assert res.engine == "python"
+    assert res.engine == "compiled"
     applied, cmd = res.series["tau_applied"], res.series["tau_cmd"]
     limit = res.torque_limit
     np.testing.assert_allclose(applied[0], np.clip(cmd[0], -limit, limit))   # τ_a(0) = U(τ(0))
@@ -167,6 +166,3 @@ def test_a_run_with_actuators_lags_and_respects_the_rate_limit():
     with pytest.raises(ConfigError) as info:
         resolve(load_config(CONFIGS / "twolink.yaml", ["plant.actuator={time_constant: 1e-4}"]))
     assert info.value.field == "plant.actuator.time_constant"
-    with pytest.raises(ConfigError, match="actuator"):
-        resolve(load_config(CONFIGS / "twolink.yaml", ["plant.actuator={time_constant: 0.01}",
-                                                       "simulation.engine=compiled"]))

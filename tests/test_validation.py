@@ -76,6 +76,12 @@ CASES = [
      "mass_scale"),
     ("missing-section", {"reference": _DELETE}, "reference"),
     ("bad-axis", {"task.axes": ["x", "w"]}, "task.axes"),
+    ("reference-controller-typo", {"compare.reference_controller": "udee"},
+     "compare.reference_controller: 'udee' is not one of compare.controllers"),
+    ("reference-controller-not-compared", {"compare.controllers": ["adaptive_nn", "idcsmc"]},
+     "compare.reference_controller: 'ude'"),
+    ("compare-duplicate", {"compare.controllers": ["ude", "idcsmc", "ude"]},
+     "compare.controllers[2]: 'ude' is listed twice"),
 ]
 
 
@@ -228,3 +234,51 @@ def test_a_symbolic_link_is_never_replaced(tmp_path):
     res = CliRunner().invoke(main, [*RUN, "--out", str(link), "--force"])
     _check(res, "symbolic link")
     assert (real / "metrics.json").is_file() and link.is_symlink()
+
+
+def _adaptive_nn_beyond_rk4(dt: float) -> str:
+    """An adaptive NN gain K2 whose closed-loop mode (λ ≈ -K2 at the start, the D̂ estimate
+    of the second step) is twice as fast as RK4 is stable for at ``dt``: h |λ| <= 2.785."""
+    from udetask.sim.stability import max_stable_step
+
+    return f"compare.params.adaptive_nn.K2={2 * max_stable_step(-1.0) / dt:g}"
+
+
+def test_validate_judges_the_run_and_warns_about_the_other_compared_controllers(tmp_path):
+    """Only adaptive_nn (a controller of compare, not of run) needs a smaller dt: `validate`
+    exits 0, as `run` starts, with one warning line naming compare; `validate --compare`
+    refuses it, as `compare` does."""
+    cfg = str(CONFIGS / "twolink.yaml")
+    over = ["--set", _adaptive_nn_beyond_rk4(BASE["simulation"]["dt"])]
+    runner = CliRunner()
+    res = runner.invoke(main, ["validate", cfg, *over])
+    assert res.exit_code == 0, res.stderr
+    warnings = [line for line in res.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "warning: compare: adaptive_nn: simulation.dt: "), res.stderr
+    assert ": ok (" in res.output and "1 with a warning" in res.output
+    _check(runner.invoke(main, ["validate", cfg, "--compare", *over]),
+           "error: compare: adaptive_nn: simulation.dt: ")
+    from udetask.config import load_config
+    from udetask.spec import resolve
+
+    resolve(load_config(cfg, over[1:]))     # what `run` checks before it simulates: passes
+    _check(runner.invoke(main, ["compare", cfg, "--out", str(tmp_path / "cmp"), "--quiet",
+                                *over]), "simulation.dt")
+    assert not (tmp_path / "cmp").exists()
+
+
+def test_validate_refuses_what_run_refuses_with_or_without_compare():
+    """A problem of the run's own controller is an error either way."""
+    cfg = str(CONFIGS / "twolink.yaml")
+    over = ["--set", _adaptive_nn_beyond_rk4(BASE["simulation"]["dt"]).replace(
+        "compare.params.adaptive_nn.K2", "controller.c2")]
+    for extra in ([], ["--compare"]):
+        _check(CliRunner().invoke(main, ["validate", cfg, *extra, *over]),
+               "error: simulation.dt: ")
+
+
+def test_validate_compare_passes_a_config_every_controller_can_run():
+    res = CliRunner().invoke(main, ["validate", str(CONFIGS / "twolink.yaml"), "--compare"])
+    assert res.exit_code == 0 and not res.stderr, res.stderr
+    assert "compare: adaptive_nn, idcsmc)" in res.output

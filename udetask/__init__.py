@@ -13,6 +13,8 @@ The names below are imported on first use, so ``import udetask`` (and the comman
 
 import os as _os  # (already loaded by Python's start-up: this module imports nothing new)
 
+from udetask.version import __version__  # noqa: F401  (the one definition)
+
 # numba caches compiled kernels next to the sources; where the package folder is read-only
 # (a system install), use the user cache instead of recompiling in every process
 if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_os.path.dirname(__file__),
@@ -31,7 +33,6 @@ _PUBLIC = {
     "prepare": "udetask.api", "simulate": "udetask.api",
 }
 __all__ = sorted(_PUBLIC)
-__version__ = "0.1.0"
 
 
 def __getattr__(name: str):

@@ -233,45 +233,51 @@ def main() -> None:
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar and no table.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON on stdout.")
 @click.option("--viz", is_flag=True, help="Show the run in meshcat afterwards (browser).")
-@click.option("--open", "open_browser", is_flag=True, help="With --viz, open the browser.")
+@click.option("--open", "open_browser", is_flag=True,
+              help="Open the browser on --viz's viewer (or on the --html page).")
 @click.option("--html", type=click.Path(path_type=Path), default=None,
               help="Also write a standalone animated HTML page of the run.")
+@click.option("--host", default=None, metavar="ADDRESS",
+              help="Address --viz serves on (default 127.0.0.1: this machine only).")
 @_apply(common_options)
 @_guard
 def run(config: Path, out: Path | None, controller_name: str | None, force: bool, quiet: bool,
-        as_json: bool, viz: bool, open_browser: bool, html: Path | None,
+        as_json: bool, viz: bool, open_browser: bool, html: Path | None, host: str | None,
         overrides: tuple[str, ...], debug: bool) -> None:
     """Simulate CONFIG and write metrics.json, timeseries.csv and config.yaml."""
     from udetask.config import load_config
-    from udetask.results.folders import LAST_WRITTEN, check_out, write_run
+    from udetask.results.folders import check_out, write_run
     from udetask.spec import resolve
 
     cfg = load_config(config, overrides)
     name = controller_name or cfg.controller.name
     out = check_out(out if out is not None else _default_out(config, name), force)
+    html = _check_viewer(viz, open_browser, html, host, serve_option="--viz")
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
     with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
         result = spec.run(bar)
     clear()                             # the run has said whether it was interrupted
     with as_flag(reset=False):          # a Ctrl-C while writing waits for a whole folder
-        metrics = write_run(out, result, spec.config, force=force,
+        written = write_run(out, result, spec.config, force=force,
                             extra={"versions": _versions(), "config_file": str(config),
                                    "controller_label": result.label,
                                    "controller_color": result.controller_color})
-    _WRITTEN.append(LAST_WRITTEN[0] or out)
-    if LAST_WRITTEN[0] is not None and LAST_WRITTEN[0] != out:
+    metrics = written.metrics
+    _WRITTEN.append(written.folder)
+    if written.folder != out:
         click.echo(f"warning: {str(out)!r} appeared while the run went on; the results are in "
-                   f"{str(LAST_WRITTEN[0])!r}", err=True)
-        out = LAST_WRITTEN[0]
+                   f"{str(written.folder)!r}", err=True)
+        out = written.folder
     _echo_warnings(metrics.warnings)
     if as_json:
         click.echo(json.dumps(metrics.to_json(), indent=2))
     elif not quiet:
         print_summary(metrics, out)
     if html is not None or viz:
-        from udetask.viz import show_result
+        from udetask.viz import LOOPBACK, show_result
 
-        show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser)
+        show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser,
+                    host=host or LOOPBACK)
     if interrupted():
         click.echo(f"error: interrupted; the finished results are complete in {str(out)!r}",
                    err=True)
@@ -282,27 +288,48 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 
 @main.command()
 @click.argument("config", type=click.Path(path_type=Path))
+@click.option("--compare", "for_compare", is_flag=True,
+              help="Refuse (exit 2) a problem of any controller of compare.controllers too "
+              "(default: a warning line naming compare).")
 @_apply(common_options)
 @_guard
-def validate(config: Path, overrides: tuple[str, ...], debug: bool) -> None:
-    """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating."""
+def validate(config: Path, for_compare: bool, overrides: tuple[str, ...], debug: bool) -> None:
+    """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating: exit 0
+    when `udetask run CONFIG` would start."""
+    from udetask.compare import named_for_compare
     from udetask.config import load_config
-    from udetask.spec import resolve_many
+    from udetask.spec import resolve_each
 
     cfg = load_config(config, overrides)
-    names = [cfg.controller.name, *[c for c in cfg.compare.controllers
-                                    if c != cfg.controller.name]]
-    specs = resolve_many(cfg, names)
-    robot = specs[0].robot
-    _echo_warnings(specs[0].warnings)
+    name = cfg.controller.name
+    others = [c for c in cfg.compare.controllers if c != name]
+    outcome = resolve_each(cfg, [name, *others])
+    spec = outcome.pop(name)
+    if isinstance(spec, UdetaskError):
+        raise spec
+    problems = {n: named_for_compare(n, e) for n, e in outcome.items()
+                if isinstance(e, UdetaskError)}
+    if for_compare and problems:
+        raise next(iter(problems.values()))
+    campaign_runs = ""
+    if cfg.campaign is not None:          # the campaign's plan, checked as `campaign` checks it
+        from udetask.campaign import plan as campaign_plan
+
+        campaign_runs = f"; campaign: {campaign_plan(config, overrides).total} runs"
+    robot = spec.robot
+    _echo_warnings([*spec.warnings, *map(str, problems.values())])
+    checked = f"; compare: {', '.join(others)}" if others else ""
+    checked += f", {len(problems)} with a warning" if problems else ""
+    checked += campaign_runs
     click.echo(f"{config}: ok ({robot.name}, {robot.n} joints, {robot.m} task axes "
-               f"{robot.axis_names}; controllers {', '.join(names)})")
+               f"{robot.axis_names}; controller {name}{checked})")
 
 
 @main.command()
 @click.argument("config", type=click.Path(path_type=Path))
 @click.option("--controllers", default=None,
-              help="Comma-separated controller names (default: compare.controllers).")
+              help="Comma-separated controller names, each once and "
+              "compare.reference_controller among them (default: compare.controllers).")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="Results folder (default: results/<config>-compare-<time>).")
 @click.option("--force", is_flag=True, help="Replace an existing --out folder.")
@@ -349,49 +376,57 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
               help="Local worker processes (default: cores).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="A Dask scheduler, e.g. tcp://host:8786 (pip install udetask[cluster]).")
+@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True),
+              default=30.0, show_default=True, metavar="SECONDS",
+              help="How long the scheduler has to answer before the campaign gives up.")
 @click.option("--force", is_flag=True, help="Start over in an --out holding another campaign.")
+@click.option("--wait", is_flag=True,
+              help="If another campaign is running in --out, wait for it instead of refusing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 @_apply(common_options)
 @_guard
 def campaign(config: Path, runs: int | None, out: Path | None, workers: int | None,
-             scheduler: str | None, force: bool, quiet: bool, overrides: tuple[str, ...],
-             debug: bool) -> None:
+             scheduler: str | None, scheduler_timeout: float, force: bool, wait: bool,
+             quiet: bool, overrides: tuple[str, ...], debug: bool) -> None:
     """Run a Monte Carlo campaign or sweep (the config's campaign section), resumably."""
     from udetask.campaign import finish, plan, table
-    from udetask.campaign.execute import Store, execute
+    from udetask.campaign.cluster import connect
+    from udetask.campaign.execute import execute
+    from udetask.campaign.store import Store
 
     extra = [f"campaign.runs={runs}"] if runs else []
     plan_ = plan(config, [*overrides, *extra])
     out = out or Path("results") / f"{Path(config).stem}-campaign"
     executor, client = None, None
     if scheduler:             # reached before anything is written
-        try:
-            from dask.distributed import Client
-        except ImportError:
-            raise ConfigError("--scheduler", "needs Dask: pip install 'udetask[cluster]'"
-                              ) from None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError("--scheduler", f"cannot reach {scheduler!r} ({exc})") from None
+        client = connect(scheduler, scheduler_timeout)
         executor = client.get_executor()
+
+    def waiting(pid: str) -> None:
+        click.echo(f"{out}: waiting for the campaign of pid {pid} to finish", err=True)
+
     try:
-        store = Store(out, plan_, force)
+        store = Store(out, plan_, force, wait=wait, on_wait=waiting)
     except BaseException:
         if client is not None:
             client.close()
         raise
-    done = len(store.rows)
-    if done and not quiet:
-        click.echo(f"{out}: resuming, {done} of {plan_.total} runs already done", err=True)
     try:
-        outcome = _with_progress(lambda p: execute(plan_, executor, store=store,
-                                                   workers=workers, progress=p), quiet)
+        if store.note():
+            click.echo(f"warning: {store.note()}", err=True)
+        done = len(store.rows)
+        if done and not quiet:
+            click.echo(f"{out}: resuming, {done} of {plan_.total} runs already done", err=True)
+        try:
+            outcome = _with_progress(lambda p: execute(plan_, executor, store=store,
+                                                       workers=workers, progress=p), quiet)
+        finally:
+            if client is not None:
+                client.close()
+        df = table(outcome.rows)
+        finish(out, df, plan_, outcome)
     finally:
-        if client is not None:
-            client.close()
-    df = table(outcome.rows)
-    finish(out, df, plan_, outcome)
+        store.close()
     _WRITTEN.append(out)
     if not quiet:
         _print_campaign(df, plan_, out, outcome)
@@ -469,29 +504,58 @@ def robots() -> None:
     _console().print(table)
 
 
+def _check_viewer(serve: bool, open_browser: bool, html: Path | None, host: str | None,
+                  serve_option: str) -> Path | None:
+    """The viewer's options, checked before anything is simulated or written: ``--html``'s
+    path (:func:`udetask.viz.page.check_page`), ``--open`` and ``--host`` only where they act."""
+    from udetask.viz.page import check_page
+    from udetask.viz.server import check_host
+
+    if open_browser and not serve and html is None:
+        raise ConfigError("--open", f"opens the viewer: add {serve_option} (or --html FILE to "
+                          "open the page)")
+    if host is not None and not serve:
+        raise ConfigError("--host", f"is the address {serve_option} serves on: add "
+                          f"{serve_option}")
+    if host is not None:
+        check_host(host)
+    return check_page(html) if html is not None else None
+
+
 @main.command()
 @click.argument("results", type=click.Path(path_type=Path))
 @click.option("--html", type=click.Path(path_type=Path), default=None,
-              help="Write a standalone animated HTML page instead of (or as well as) serving.")
-@click.option("--open", "open_browser", is_flag=True, help="Open the browser.")
-@click.option("--no-serve", is_flag=True, help="Only write --html; do not start a server.")
+              help="Write a standalone animated HTML page and exit (add --serve to serve too).")
+@click.option("--serve/--no-serve", default=None,
+              help="Serve the scene until Ctrl-C (default: serve unless --html is given).")
+@click.option("--open", "open_browser", is_flag=True,
+              help="Open the browser on the served scene (or on the --html page).")
+@click.option("--host", default=None, metavar="ADDRESS",
+              help="Address to serve on (default 127.0.0.1: this machine only).")
 @click.option("--debug", is_flag=True, help="Show tracebacks.")
 @_guard
-def view(results: Path, html: Path | None, open_browser: bool, no_serve: bool,
-         debug: bool) -> None:
-    """Show a finished run (a results folder) in meshcat."""
+def view(results: Path, html: Path | None, serve: bool | None, open_browser: bool,
+         host: str | None, debug: bool) -> None:
+    """Show a finished run (a results folder) in meshcat: serve it, or write --html."""
     from udetask.config import config_from_dict, read_yaml
     from udetask.results.folders import load_run
     from udetask.spec import load_robot
-    from udetask.viz import show_result
+    from udetask.viz import LOOPBACK, show_result
 
     result = load_run(results)
+    if serve is None:
+        serve = html is None
+    if not serve and html is None:
+        raise ConfigError("--no-serve", "leaves nothing to do: add --html FILE or drop "
+                          "--no-serve")
+    html = _check_viewer(serve, open_browser, html, host, serve_option="--serve")
     data = read_yaml(results / "config.yaml")
     config_file = json.loads((results / "metrics.json").read_text()).get("config_file")
     base = Path(config_file).resolve().parent if config_file else results.resolve()
     cfg = config_from_dict(data, base_dir=base)
     robot = load_robot(cfg, load_visuals=True)
-    show_result(robot, result, html=html, serve=not no_serve, open_browser=open_browser)
+    show_result(robot, result, html=html, serve=serve, open_browser=open_browser,
+                host=host or LOOPBACK)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -21,12 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from udetask.config import Config
+from udetask.config import Config, check_controller_names
+from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError
 from udetask.interrupts import as_flag, clear, die_with_parent, request_interrupt
 from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
-from udetask.results.metrics import RunMetrics, plain_json
+from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
 from udetask.results.plots import comparison_figures
 from udetask.results.result import SimResult
 from udetask.spec import RunSpec, resolve_many
@@ -56,7 +57,9 @@ class Comparison:
 
     @property
     def axes(self) -> list[str]:
-        """Task axis names."""
+        """Task axis names (of the tabulated runs)."""
+        if self.metrics:
+            return list(next(iter(self.metrics.values())).axes)
         return next(iter(self.results.values())).axis_names if self.results else []
 
     @property
@@ -90,9 +93,10 @@ class Comparison:
     @property
     def failed(self) -> bool:
         """True when a run diverged, went singular, was interrupted or did not start (a
-        baseline leaving its box is a result, counted in the table, not a failure)."""
+        baseline leaving its box or a joint limit is a result, counted in the table, not a
+        failure)."""
         return bool(self.not_started) or any(
-            m.status not in ("ok", "constraint_violated") for m in self.metrics.values())
+            m.status not in RAN_TO_THE_END for m in self.metrics.values())
 
     def to_json(self) -> dict[str, Any]:
         """``comparison.json``."""
@@ -165,18 +169,44 @@ def _run_all(specs: list[RunSpec], workers: int
     return results, failed
 
 
+def compared_controllers(cfg: Config, names: list[str] | None,
+                         option: str = "--controllers") -> list[str]:
+    """The controllers to compare: ``names`` as given with ``option`` (each registered,
+    none twice, ``compare.reference_controller`` among them, errors naming ``option``), or
+    ``compare.controllers`` (checked with the config) when ``names`` is None."""
+    if names is None:
+        return list(cfg.compare.controllers)
+    check_controller_names(names, option, indexed=False)
+    for name in names:
+        get_controller(name, option)
+    ref = cfg.compare.reference_controller
+    if ref not in names:
+        others = [n for n in names if n in cfg.compare.controllers]
+        alt = f" or --set compare.reference_controller={others[0]}" if others else ""
+        raise ConfigError(option, f"leaves out compare.reference_controller {ref!r}, which "
+                          f"the improvement rows of Table III compare against; add it to "
+                          f"{option}{alt}")
+    return list(names)
+
+
+def named_for_compare(name: str, exc: ConfigError) -> ConfigError:
+    """``exc``, which refuses controller ``name`` of a comparison, as the same type of error
+    naming ``compare`` and the controller first (``compare: adaptive_nn: simulation.dt: ...``):
+    what ``udetask validate`` warns about, or refuses with ``--compare``."""
+    return type(exc)(f"compare: {name}: {exc.field}", exc.detail)
+
+
 def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None,
                    out: str | Path, *, overrides: list[str] | tuple[str, ...] = (),
                    force: bool = False, jobs: int | None = None,
                    versions: dict[str, str] | None = None) -> Comparison:
-    """Run every controller of ``names`` (default ``compare.controllers``) and write the set.
+    """Run every controller of ``names`` (the ``--controllers`` option; default
+    ``compare.controllers``) and write the set.
 
     Raises KeyboardInterrupt (nothing written) when Ctrl-C came before any run finished.
     """
+    names = compared_controllers(cfg, names)
     out = check_out(out, force)       # fail before running anything
-    names = names or list(cfg.compare.controllers)
-    if len(set(names)) != len(names):
-        raise ConfigError("--controllers", "names a controller twice")
     settings = cfg.simulation.model_copy(update={"on_violation": cfg.compare.on_violation})
     cfg = cfg.model_copy(update={"simulation": settings})
     specs = resolve_many(cfg, names)   # every run checked before any starts
@@ -206,27 +236,54 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     return cmp
 
 
+def comparison_tables(cmp: Comparison) -> list[Any]:
+    """Table III with the improvement rows, and the constraint and saturation checks, as
+    rich tables readable on an 80-column terminal: the names (controllers, improvement rows,
+    statuses) and counts never wrap nor truncate, each column wide at least as its longest
+    entry; the other columns wrap, a number folding rather than losing digits.  Drawn with a
+    header rule only and collapsed padding, so Table III of a three-axis task fits."""
+    from rich import box
+    from rich.table import Table
+
+    def table(title: str, whole: dict[str, list[str]]) -> Table:
+        t = Table(title=title, box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
+                  collapse_padding=True)
+        for col, cells in whole.items():
+            t.add_column(col, no_wrap=True, min_width=max(map(len, [col, *cells])))
+        return t
+
+    improvements = cmp.improvements()
+    ref = cmp.reference_controller
+    vs = [f"{ref} vs {name}" for name in improvements]
+    m = len(cmp.axes)
+    table3 = table(f"Table III (RMS from t = 0, MAX over t > {cmp.max_error_after:g} s)",
+                   {"controller": [*cmp.metrics, *vs]})
+    for col in [f"RMS(e3{i + 1})" for i in range(m)] + [f"MAX(e3{i + 1})" for i in range(m)]:
+        table3.add_column(col, justify="right", overflow="fold")
+    for name in cmp.metrics:
+        table3.add_row(name, *[number(v) for v in cmp.row(name)])
+    if improvements:
+        table3.add_section()
+    for label, pct in zip(vs, improvements.values(), strict=True):
+        table3.add_row(label, *[number(p, "{:.0f}%") for p in pct])
+    rows = cmp.checks_rows()
+    checks = table("Constraints and saturation",
+                   {col: [r[i] for r in rows] for i, col in
+                    enumerate(["controller", "status", HEADER_TAIL[0]])})
+    for col in HEADER_TAIL[1:]:
+        checks.add_column(col, overflow="fold")
+    for row in rows:
+        checks.add_row(*row)
+    return [table3, checks]
+
+
 def print_comparison(cmp: Comparison, out: Path) -> None:
     """Table III with the improvement rows, then the constraint and saturation checks."""
     from rich.console import Console
-    from rich.table import Table
 
     console = Console(highlight=False)
-    table = Table(title="Table III (RMS from t = 0, MAX after the transient)")
-    for col in ["controller", *cmp.columns]:
-        table.add_column(col, justify="right")
-    for name in cmp.metrics:
-        table.add_row(name, *[number(v) for v in cmp.row(name)])
-    for name, pct in cmp.improvements().items():
-        table.add_row(f"{cmp.reference_controller} vs {name}",
-                      *[number(p, "{:.0f}%") for p in pct])
-    console.print(table)
-    checks = Table(title="Constraints and saturation")
-    for col in ["controller", "status", *HEADER_TAIL]:
-        checks.add_column(col)
-    for row in cmp.checks_rows():
-        checks.add_row(*row)
-    console.print(checks)
+    for table in comparison_tables(cmp):
+        console.print(table)
     for name, why in cmp.not_started.items():
         console.print(f"[red]{name}: did not run ({why})[/red]")
     console.print(f"results: {out}")

@@ -10,6 +10,7 @@ run specification (robot loaded, vectors at their lengths, assumptions checked).
 from __future__ import annotations
 
 import difflib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -21,13 +22,12 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
 
-from udetask.controllers.base import ControllerParams
-from udetask.controllers.registry import get_controller
-from udetask.errors import ConfigError, ControllerError
+from udetask.errors import ConfigError, ControllerError, UnknownKeyError, UnknownParameterError
 from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
 
@@ -35,6 +35,18 @@ Expr = str | float
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+#: how validation finds a controller: ``controllers(name, field)`` is the class registered as
+#: ``name`` (its ``Params`` a pydantic model of the controller's parameters), or raises a
+#: :class:`ControllerError` naming ``field``.  The caller of :func:`load_config` or
+#: :func:`config_from_dict` passes it (default :func:`registered_controllers`); the schema
+#: itself imports no controller.
+ControllerLookup = Callable[[str, str], Any]
+
+
+def _controllers_of(info: ValidationInfo) -> ControllerLookup:
+    """The lookup the caller passed to validation (pydantic's validation context)."""
+    return (info.context or {}).get("controllers") or registered_controllers
 
 
 class _Strict(BaseModel):
@@ -97,12 +109,89 @@ class TaskConfig(_Strict):
     orientation_gains: OrientationGains = OrientationGains()
 
 
-class ReferenceConfig(_Strict):
-    """y_d(t) and the constraint functions: -lower_i(t) <= y_i <= upper_i(t)."""
+class WaypointsConfig(_Strict):
+    """Waypoints of a data reference: ``values[k]`` (one per task axis) at ``time[k]``."""
 
-    desired: list[Expr] = Field(min_length=1)
-    lower: list[Expr] = Field(min_length=1, description="F_i1(t) > 0")
-    upper: list[Expr] = Field(min_length=1, description="F_i2(t) > 0")
+    time: list[FiniteFloat] = Field(min_length=2, description="s, strictly increasing")
+    values: list[list[FiniteFloat]] = Field(min_length=2)
+
+
+class DataReferenceConfig(_Strict):
+    """y_d or a constraint function from data (:mod:`udetask.data_reference`): the columns of
+    a CSV, npz or parquet ``file`` against its ``time`` column, or ``waypoints``, interpolated
+    by a spline (quintic or cubic) whose exact derivatives feed the controller.  The run sees
+    S(t / time_scale) + offset."""
+
+    file: str | None = Field(None, description="relative to the config file's folder")
+    columns: list[str] | None = Field(None, min_length=1, description="one per task axis")
+    time: str = "t"
+    waypoints: WaypointsConfig | None = None
+    interpolation: Literal["quintic", "cubic"] = "quintic"
+    extrapolate: Literal["hold", "error"] = "error"
+    time_scale: PositiveFloat = Field(1.0, description="s in τ = t / s: 2 plays the data at "
+                                      "half speed")
+    offset: FiniteFloat | list[FiniteFloat] = Field(0.0, description="added to the values "
+                                                    "(one number or one per column)")
+    sha256: Annotated[str, Field(pattern=r"^[0-9a-fA-F]{64}$")] | None = Field(
+        None, description="the file's sha256: when given, the file must have it")
+    _read_sha256: str | None = PrivateAttr(default=None)   # what the run read (spec sets it)
+
+    @model_validator(mode="after")
+    def _one_source(self, info: ValidationInfo) -> DataReferenceConfig:
+        field = (info.context or {}).get("field", "reference")
+        if (self.file is None) == (self.waypoints is None):
+            raise ConfigError(field, "give exactly one of file (with columns) or waypoints")
+        if self.file is not None and self.columns is None:
+            raise ConfigError(f"{field}.columns", f"is required with {field}.file: name the "
+                              "file's column of each task axis")
+        for name in ("columns", "sha256"):
+            if self.file is None and getattr(self, name) is not None:
+                raise ConfigError(f"{field}.{name}", "belongs to a file, not to waypoints")
+        return self
+
+
+class ReferenceConfig(_Strict):
+    """y_d(t) and the constraint functions: -lower_i(t) <= y_i <= upper_i(t); each a list of
+    expressions of t or a data reference (:class:`DataReferenceConfig`)."""
+
+    desired: Annotated[list[Expr], Field(min_length=1)] | DataReferenceConfig
+    lower: Annotated[list[Expr], Field(min_length=1)] | DataReferenceConfig = Field(
+        description="F_i1(t) > 0")
+    upper: Annotated[list[Expr], Field(min_length=1)] | DataReferenceConfig = Field(
+        description="F_i2(t) > 0")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _data_references(cls, data: Any) -> Any:
+        """A mapping is a data reference, validated on its own so an error names
+        ``reference.NAME.KEY`` (not the branches of the union)."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for name in ("desired", "lower", "upper"):
+            if isinstance(data.get(name), dict):
+                try:
+                    data[name] = DataReferenceConfig.model_validate(
+                        data[name], context={"field": f"reference.{name}"})
+                except ValidationError as exc:
+                    raise format_validation_error(exc, DataReferenceConfig,
+                                                  f"reference.{name}") from None
+        return data
+
+    def data_parts(self) -> dict[str, DataReferenceConfig]:
+        """The parts given as data references, by name."""
+        return {name: part for name in ("desired", "lower", "upper")
+                if isinstance(part := getattr(self, name), DataReferenceConfig)}
+
+
+def _sha256_or_none(path: Path) -> str | None:
+    """The sha256 of a data reference's file, None when it cannot be read now."""
+    from udetask.data_reference import file_sha256
+
+    try:
+        return file_sha256(path)
+    except OSError:
+        return None
 
 
 class InitialConfig(_Strict):
@@ -150,7 +239,8 @@ class FrictionConfig(_Strict):
 
     viscous: NonNegative | list[NonNegative] = 0.0
     coulomb: NonNegative | list[NonNegative] = 0.0
-    smoothing: PositiveFloat = Field(0.01, description="v_s of tanh(q̇/v_s), rad/s")
+    smoothing: PositiveFloat | list[PositiveFloat] = Field(
+        0.01, description="v_s of tanh(q̇/v_s), rad/s (one for every joint, or one per joint)")
     from_urdf: bool = False
 
 
@@ -212,6 +302,37 @@ class CompareConfig(_Strict):
     on_violation: Literal["stop", "continue"] = "continue"
     reference_controller: str = "ude"   # the "improvement of the proposed controller" rows
 
+    @model_validator(mode="after")
+    def _compared_once_with_the_reference(self, info: ValidationInfo) -> CompareConfig:
+        """Each controller is compared once, and the controller of the improvement rows,
+        (other - reference) / other, is one of them."""
+        check_controller_names(self.controllers, "compare.controllers", indexed=True)
+        if info.context is not None:  # a config's section (the defaults are checked as one)
+            controllers = _controllers_of(info)
+            for i, name in enumerate(self.controllers):   # a typo is named before the ref.
+                controllers(name, f"compare.controllers[{i}]")
+        ref = self.reference_controller
+        if ref not in self.controllers:
+            close = difflib.get_close_matches(ref, self.controllers, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ConfigError("compare.reference_controller", f"{ref!r} is not one of "
+                              f"compare.controllers ({', '.join(self.controllers)}); {hint}"
+                              "the improvement rows of Table III compare against it")
+        return self
+
+
+def check_controller_names(names: list[str], field: str, *, indexed: bool) -> None:
+    """Refuse an empty or repeated controller name in ``names``, naming ``field`` (the
+    config's ``compare.controllers[i]`` when ``indexed``, else an option such as
+    ``--controllers``)."""
+    for i, name in enumerate(names):
+        where = f"{field}[{i}]" if indexed else field
+        if not name.strip():
+            raise ConfigError(where, "an empty controller name; give names such as ude, "
+                              "adaptive_nn, idcsmc")
+        if name in names[:i]:
+            raise ConfigError(where, f"{name!r} is listed twice; compare each controller once")
+
 
 class NormalDraw(_Strict):
     """A normal distribution: each of mean and std one number or one per element."""
@@ -272,7 +393,8 @@ class CampaignConfig(_Strict):
     """A Monte Carlo campaign or a parameter sweep (``udetask campaign``)."""
 
     runs: Annotated[int, Field(ge=1, le=1_000_000)] = 1
-    seed: int = Field(0, description="run i's draws and seed derive from this and i alone")
+    seed: Annotated[int, Field(ge=0)] = Field(
+        0, description="run i's draws and seed derive from this and i alone (>= 0)")
     controllers: list[str] | None = Field(None, min_length=1, description="every sample is run "
                                           "with each of these (default: controller.name)")
     vary: dict[str, Variation] = {}
@@ -331,16 +453,21 @@ class Config(_Strict):
 
     # set by load_config, not part of the file
     _base_dir: Path = PrivateAttr(default=Path("."))
-    _params: dict[str, ControllerParams] = PrivateAttr(default_factory=dict)
+    _params: dict[str, BaseModel] = PrivateAttr(default_factory=dict)
+    _controllers: ControllerLookup | None = PrivateAttr(default=None)
 
     @model_validator(mode="after")
     def _control_grid(self) -> Config:
         """control.period and control.delay are whole multiples of simulation.dt."""
         dt = self.simulation.dt
+        duration = self.simulation.duration
         for name in ("period", "delay"):
             value = getattr(self.control, name)
             if value is None or value == 0:
                 continue
+            if value > duration:     # a bound before any buffer is sized by value / dt
+                raise ConfigError(f"control.{name}", f"{value:g} s is longer than "
+                                  f"simulation.duration ({duration:g} s); give a shorter one")
             ratio = value / dt
             if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
                 raise ConfigError(f"control.{name}", f"{value:g} s must be a whole multiple "
@@ -348,12 +475,15 @@ class Config(_Strict):
         return self
 
     @model_validator(mode="after")
-    def _controller_params(self) -> Config:
-        """Every controller named anywhere, with its parameters, validated by its own model:
-        errors name ``controller.X`` or ``compare.params.NAME.X``."""
-        params: dict[str, ControllerParams] = {}
+    def _controller_params(self, info: ValidationInfo) -> Config:
+        """Every controller named anywhere, with its parameters, validated by its own model
+        (found by the lookup the caller passed): errors name ``controller.X`` or
+        ``compare.params.NAME.X``."""
+        self._controllers = controllers = _controllers_of(info)
+        params: dict[str, BaseModel] = {}
         main = self.controller.name
-        params[main] = _validate_params(main, dict(self.controller.model_extra or {}),
+        params[main] = _validate_params(controllers, main,
+                                        dict(self.controller.model_extra or {}),
                                         "controller", "controller.name")
         for name, values in self.compare.params.items():
             field = f"compare.params.{name}"
@@ -363,19 +493,22 @@ class Config(_Strict):
             if name != main:
                 if not isinstance(values, dict):
                     raise ConfigError(field, "must be a mapping of parameter names to values")
-                params[name] = _validate_params(name, values, field, field)
+                params[name] = _validate_params(controllers, name, values, field, field)
         for i, name in enumerate(self.compare.controllers):
             if name not in params:
-                params[name] = _validate_params(name, {}, f"compare.params.{name}",
+                params[name] = _validate_params(controllers, name, {},
+                                                f"compare.params.{name}",
                                                 f"compare.controllers[{i}]")
         self._params = params
         return self
 
-    def params_for(self, name: str) -> ControllerParams:
-        """The validated parameters of controller ``name``: the ``controller`` section when
-        it names it, else ``compare.params[name]``, else its defaults (Table II)."""
+    def params_for(self, name: str) -> Any:
+        """The validated parameters of controller ``name`` (its ``Params`` model): the
+        ``controller`` section when it names it, else ``compare.params[name]``, else its
+        defaults (Table II)."""
         if name not in self._params:
-            self._params[name] = _validate_params(name, {}, f"compare.params.{name}",
+            self._params[name] = _validate_params(self._controllers or registered_controllers,
+                                                  name, {}, f"compare.params.{name}",
                                                   "--controller")
         return self._params[name]
 
@@ -397,6 +530,13 @@ class Config(_Strict):
         if robot.get("urdf"):
             robot["urdf"] = str(self.resolve(robot["urdf"]).resolve())
         robot["package_dirs"] = [str(self.resolve(d).resolve()) for d in robot["package_dirs"]]
+        for name, part in self.reference.data_parts().items():   # which data the run used
+            if part.file is not None:
+                path = self.resolve(part.file).resolve()
+                data["reference"][name]["file"] = str(path)
+                given = part.sha256.lower() if part.sha256 else None
+                data["reference"][name]["sha256"] = (given or part._read_sha256
+                                                     or _sha256_or_none(path))
         return data
 
     def dump_for(self, controller: str) -> dict[str, Any]:
@@ -458,10 +598,13 @@ def _loc_name(loc: tuple[Any, ...]) -> str:
 
 
 def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseModel,
-                            prefix: str = "", error: type[ConfigError] = ConfigError
-                            ) -> ConfigError:
+                            prefix: str = "", error: type[ConfigError] = ConfigError, *,
+                            unknown: type[UnknownKeyError] = UnknownKeyError,
+                            unknown_key: str = "unknown key") -> ConfigError:
     """The first pydantic error as a one-line :class:`ConfigError` with a fix; ``prefix`` is
-    the dotted path of ``root`` in the config (``controller``, ``compare.params.idcsmc``)."""
+    the dotted path of ``root`` in the config (``controller``, ``compare.params.idcsmc``).
+    A key ``root`` does not have is an ``unknown`` (an :class:`UnknownKeyError`) saying
+    ``unknown_key`` and the closest valid key; any other error is an ``error``."""
     errors = exc.errors()
     head = tuple(errors[0].get("loc", ()))[:1]
     # the branches of a union (a number or a list) fail together: the deepest error is the
@@ -477,7 +620,7 @@ def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseMo
         valid = sorted(owner.model_fields) if owner else []
         close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.5)
         hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(valid)}"
-        return error(name, f"unknown key; {hint}")
+        return unknown(name, f"{unknown_key}; {hint}")
     if kind == "missing":
         return error(name, "is required but missing; add it to the config")
     msg = err.get("msg", "invalid value").replace("Value error, ", "")
@@ -489,16 +632,25 @@ def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseMo
     return error(name, msg)
 
 
-def _validate_params(name: str, values: dict[str, Any], prefix: str, name_field: str
-                     ) -> ControllerParams:
+def registered_controllers(name: str, field: str) -> Any:
+    """The default :data:`ControllerLookup`: udetask's controller registry (the built-in
+    controllers, those registered in this process and the entry-point plugins), imported on
+    the first lookup only."""
+    from udetask.controllers.registry import get_controller
+
+    return get_controller(name, field)
+
+
+def _validate_params(controllers: ControllerLookup, name: str, values: dict[str, Any],
+                     prefix: str, name_field: str) -> Any:
     """``values`` validated by controller ``name``'s Params (errors under ``prefix``)."""
-    cls = get_controller(name, name_field)
+    cls = controllers(name, name_field)
     try:
         return cls.Params.model_validate(values)
     except ValidationError as exc:
-        err = format_validation_error(exc, cls.Params, prefix, ControllerError)
-        detail = err.detail.replace("unknown key;", f"not a parameter of {name!r};", 1)
-        raise ControllerError(err.field, detail) from None
+        raise format_validation_error(exc, cls.Params, prefix, ControllerError,
+                                      unknown=UnknownParameterError,
+                                      unknown_key=f"not a parameter of {name!r}") from None
 
 
 def set_value(data: dict[str, Any], key: str, value: Any, field: str = "--set") -> None:
@@ -512,7 +664,7 @@ def set_value(data: dict[str, Any], key: str, value: Any, field: str = "--set") 
         if nxt is None:
             nxt = node[p] = {}
         if not isinstance(nxt, dict):
-            raise ConfigError(field, f"{'.'.join(parts[:-1])} is not a section")
+            raise UnknownKeyError(field, f"{'.'.join(parts[:-1])} is not a section")
         node = nxt
     node[parts[-1]] = value
 
@@ -557,18 +709,23 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Read, override and validate a config file."""
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
+                controllers: ControllerLookup | None = None) -> Config:
+    """Read, override and validate a config file (controllers found by ``controllers``,
+    default :func:`registered_controllers`)."""
     data = read_yaml(path)
     for item in overrides:
         set_dotted(data, item)
-    return config_from_dict(data, base_dir=Path(path).resolve().parent)
+    return config_from_dict(data, base_dir=Path(path).resolve().parent, controllers=controllers)
 
 
-def config_from_dict(data: dict[str, Any], base_dir: Path = Path(".")) -> Config:
-    """Validate plain data as a :class:`Config` (relative paths against ``base_dir``)."""
+def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
+                     controllers: ControllerLookup | None = None) -> Config:
+    """Validate plain data as a :class:`Config` (relative paths against ``base_dir``;
+    controllers found by ``controllers``, default :func:`registered_controllers`)."""
     try:
-        cfg = Config.model_validate(data)
+        cfg = Config.model_validate(
+            data, context={"controllers": controllers or registered_controllers})
     except ValidationError as exc:
         raise format_validation_error(exc, Config) from None
     cfg._base_dir = Path(base_dir)

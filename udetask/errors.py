@@ -31,6 +31,12 @@ class ConfigError(UdetaskError):
         super().__init__(f"{field}: {detail}" if field else detail)
 
 
+class UnknownKeyError(ConfigError):
+    """A key the schema does not have: a typo, a section that does not exist, or a key set
+    under something that is not a section.  Callers that must tell "no such key" from "a bad
+    value" (a campaign's varied keys) catch this type."""
+
+
 class RobotError(ConfigError):
     """The robot description cannot be used (missing file or mesh, unknown frame or joint)."""
 
@@ -43,6 +49,12 @@ class ControllerError(ConfigError):
     """Unknown controller, a plugin that failed to load, or bad controller parameters."""
 
 
+class UnknownParameterError(ControllerError):
+    """A key that is not a parameter of the controller it is given to.  Not an
+    :class:`UnknownKeyError`: which parameters exist depends on the controller, which a
+    campaign may vary with them (``controller.name`` and ``controller.Kp`` together)."""
+
+
 class ResultsError(ConfigError):
     """A results folder cannot be read (missing, truncated or corrupt files)."""
 
@@ -50,3 +62,29 @@ class ResultsError(ConfigError):
 class ContractError(UdetaskError):
     """A controller broke the contract of :class:`udetask.controllers.Controller` (a bug in
     that controller: an undeclared signal, a state derivative of the wrong length, ...)."""
+
+
+class StepInputError(UdetaskError, ValueError):
+    """A call of :meth:`udetask.controller.SampledController.step` (or ``reset``) got an input
+    it cannot use: an array of the wrong size, a NaN or inf, a time before the previous
+    instant, a step before ``reset``.  ``field`` names the argument (``q``, ``dq``, ``t``,
+    ``tau_applied``; ``q[2]`` for one entry), ``detail`` says what is wrong; the controller's
+    state is unchanged."""
+
+    exit_code = 2
+
+    def __init__(self, field: str, detail: str) -> None:
+        self.field = field
+        self.detail = detail
+        super().__init__(f"{field}: {detail}")
+
+
+class ControlLawError(UdetaskError):
+    """The control law is undefined at a measured state (a barrier crossed, a singular
+    task-space inertia): what ends a simulated run ``constraint_violated`` or ``singular``
+    ends a user's loop with this, ``status`` saying which; the state is unchanged."""
+
+    def __init__(self, status: str, detail: str) -> None:
+        self.status = status
+        self.detail = detail
+        super().__init__(detail)

@@ -15,9 +15,13 @@ Grammar::
     call   := FUNCTION "(" expr ["," expr] ")"     positional arguments only
 
 ``FUNCTION`` is one of :data:`FUNCTIONS` (atan2 takes two arguments, the others one).  Numbers
-are finite reals.  Names other than those above, attributes, subscripts, strings, lambdas,
-comprehensions, comparisons and keyword arguments are refused, as are texts longer than
-:data:`MAX_LENGTH` characters or nested deeper than :data:`MAX_DEPTH`.
+are finite reals, and so must be every constant part of an expression, computed in float64
+while parsing: a tower of powers such as ``2**2**2**2**2**2`` (whose exact value has 2**65536
+bits, which sympy would try to compute), ``exp(exp(exp(100)))`` or ``10**400`` overflows and is
+refused, naming the field; the tree itself keeps the exact numbers for sympy.  Names other
+than those above, attributes, subscripts, strings, lambdas, comprehensions, comparisons and
+keyword arguments are refused, as are texts longer than :data:`MAX_LENGTH` characters or
+nested deeper than :data:`MAX_DEPTH`.
 
 The controller needs y_d and F twice differentiable (α̇1 of eq. 20 uses their second
 derivatives), so functions that are not (abs, sign, min, max, floor, ceiling, Heaviside, ...)
@@ -107,7 +111,68 @@ def _power_of_numbers(left: Node, right: Node) -> Node:
     return ("num", value)
 
 
-def _build(node: ast.AST, depth: int, names: frozenset[str] = frozenset()) -> Node:
+#: math's functions for the value of a constant sub-expression (exp(exp(100)) is refused)
+_MATH = {"sin": math.sin, "cos": math.cos, "tan": math.tan, "asin": math.asin,
+         "acos": math.acos, "atan": math.atan, "atan2": math.atan2, "sinh": math.sinh,
+         "cosh": math.cosh, "tanh": math.tanh, "exp": math.exp, "log": math.log,
+         "sqrt": math.sqrt}
+#: log2 of the smallest positive float64 (a subnormal): an exact power below it underflows
+_LOG2_TINY = -1074.0
+
+
+def _refuse_overflow(node: ast.AST) -> _Refused:
+    return _Refused(f"has the constant {ast.unparse(node)!r}, which overflows floating point "
+                    "(|value| > 1.8e308: a tower of powers or a huge exponent); write a "
+                    "smaller constant")
+
+
+def _constant_power(a: float, b: float, node: ast.AST) -> float:
+    """a**b of two constants that stay an exact ``pow`` for sympy: the value must fit a
+    float64 at both ends, because sympy would compute it exactly (2**-(2**1000) has 2**1000
+    bits, which no machine holds).  The magnitude is bounded through log2|a**b| = b*log2|a|,
+    which is never large to compute."""
+    if a not in (0.0, 1.0, -1.0) and b * math.log2(abs(a)) < _LOG2_TINY:
+        raise _Refused(f"has the constant {ast.unparse(node)!r}, which underflows floating "
+                       "point (|value| < 5e-324); write 0 or a larger constant")
+    return math.pow(a, b)
+
+
+def _constant_value(tree: Node, values: list[float | None], node: ast.AST) -> float | None:
+    """The float64 value of a constant ``tree`` built from ``node`` whose operands have
+    ``values`` (None: depends on t or a parameter, or undefined).  The tree itself is kept
+    as it is (sympy differentiates it exactly); only its magnitude is bounded, so that sympy
+    is never asked to compute a number that overflows (``2**2**2**2**2**2``, whose exact
+    value has 2**65536 bits) and numpy never gets an infinity from a constant."""
+    if any(v is None for v in values):
+        return None
+    tag = tree[0]
+    try:
+        if tag == "add":
+            out = values[0] + values[1]  # type: ignore[operator]
+        elif tag == "sub":
+            out = values[0] - values[1]  # type: ignore[operator]
+        elif tag == "mul":
+            out = values[0] * values[1]  # type: ignore[operator]
+        elif tag == "div":
+            out = values[0] / values[1]  # type: ignore[operator]
+        elif tag == "pow":
+            out = _constant_power(values[0], values[1], node)  # type: ignore[arg-type]
+        elif tag == "neg":
+            out = -values[0]  # type: ignore[operator]
+        else:
+            out = _MATH[tree[1]](*values)
+    except OverflowError:
+        raise _refuse_overflow(node) from None
+    except (ValueError, ZeroDivisionError):
+        return None             # undefined: numpy's NaN is then refused where it is used
+    if math.isinf(out):
+        raise _refuse_overflow(node)
+    return None if math.isnan(out) else out
+
+
+def _build(node: ast.AST, depth: int, names: frozenset[str] = frozenset()
+           ) -> tuple[Node, float | None]:
+    """The tree of ``node`` and, when it is a constant, its float64 value (else None)."""
     if depth > MAX_DEPTH:
         raise _Refused(f"is nested deeper than {MAX_DEPTH} levels")
     if isinstance(node, ast.Constant):
@@ -117,25 +182,34 @@ def _build(node: ast.AST, depth: int, names: frozenset[str] = frozenset()) -> No
         if not math.isfinite(float(v)):
             raise _Refused(f"contains the non-finite number {v!r}")
         if isinstance(v, int) and abs(v) <= EXACT_INT:
-            return ("int", v)
-        return ("num", float(v))
+            return ("int", v), float(v)
+        return ("num", float(v)), float(v)
     if isinstance(node, ast.Name):
         if node.id in NAMES:
-            return NAMES[node.id]
+            tree = NAMES[node.id]
+            return tree, None if tree[0] == "t" else float(_CONSTANTS[tree[0]])
         if node.id in names:
-            return ("param", node.id)
+            return ("param", node.id), None
         known = ", ".join(["t", "pi", "e", *sorted(names)])
         raise _Refused(f"uses the unknown name {node.id!r}; the names defined are {known} "
                        "(add a number to the config's parameters section to define one)")
     if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-        left, right = _build(node.left, depth + 1, names), _build(node.right, depth + 1, names)
+        (left, lv), (right, rv) = (_build(node.left, depth + 1, names),
+                                   _build(node.right, depth + 1, names))
         op = _OPS[type(node.op)]
         if op == "pow" and is_number(left) and is_number(right):
-            return _power_of_numbers(left, right)
-        return (op, left, right)
+            tree = _power_of_numbers(left, right)
+            if is_number(tree):
+                return tree, float(tree[1])
+        else:
+            tree = (op, left, right)
+        return tree, _constant_value(tree, [lv, rv], node)
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-        arg = _build(node.operand, depth + 1, names)
-        return ("neg", arg) if isinstance(node.op, ast.USub) else arg
+        arg, value = _build(node.operand, depth + 1, names)
+        if isinstance(node.op, ast.UAdd):
+            return arg, value
+        tree = ("neg", arg)
+        return tree, _constant_value(tree, [value], node)
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name):
             raise _Refused("calls something that is not a plain function name")
@@ -151,7 +225,9 @@ def _build(node: ast.AST, depth: int, names: frozenset[str] = frozenset()) -> No
         arity = FUNCTIONS[name][0]
         if len(node.args) != arity:
             raise _Refused(f"gives {name}() {len(node.args)} arguments; it takes {arity}")
-        return ("fn", name, *[_build(a, depth + 1, names) for a in node.args])
+        built = [_build(a, depth + 1, names) for a in node.args]
+        tree = ("fn", name, *[b[0] for b in built])
+        return tree, _constant_value(tree, [b[1] for b in built], node)
     what = type(node).__name__
     if isinstance(node, ast.BinOp):
         what = f"the operator {type(node.op).__name__}"
@@ -182,7 +258,7 @@ def parse_tree(text: str | float | int, field: str, parameters: Any = ()) -> Nod
         raise ConfigError(field, f"cannot parse {text!r}; write an expression of t such as "
                           "'0.2*sin(pi*t)'") from None
     try:
-        return _build(tree.body, 0, frozenset(parameters))
+        return _build(tree.body, 0, frozenset(parameters))[0]
     except _Refused as exc:
         raise ConfigError(field, f"{text!r} {exc}") from None
     except (OverflowError, ValueError, TypeError, ZeroDivisionError, RecursionError) as exc:

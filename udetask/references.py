@@ -8,12 +8,17 @@ text, so sympy is imported only for a text it has not seen) and computed by walk
 with numpy.  Because the integrator's step is fixed, every time at
 which a stage is evaluated is known in advance: :meth:`Reference.table` evaluates all of them in
 one vectorised call, and the simulation then only indexes arrays.
+
+Each of y_d, F_i1 and F_i2 may instead be a family of functions built elsewhere with the same
+``fill``/``evaluate``/``check_finite`` interface (:class:`FunctionFamily`): a reference from
+data (:class:`udetask.data_reference.SampledFunctions`, a spline through samples with its exact
+derivatives) is one.  :class:`Reference` tabulates either kind the same way.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -22,6 +27,7 @@ from udetask.errors import ConfigError
 from udetask.expressions import evaluate, parse_time_expression, parse_tree
 
 __all__ = [
+    "FunctionFamily",
     "Reference",
     "ReferenceSample",
     "ReferenceTable",
@@ -132,26 +138,71 @@ class TimeFunctions:
         return np.ascontiguousarray(buf.transpose(2, 0, 1))
 
 
-class Reference:
-    """y_d(t), F_i1(t) and F_i2(t) for m task axes, with derivatives to the second order."""
+@runtime_checkable
+class FunctionFamily(Protocol):
+    """``count`` functions of t with ``orders`` - 1 derivatives, computed together (what
+    :class:`TimeFunctions` and a reference from data both are)."""
 
-    def __init__(self, desired: Sequence[str], lower: Sequence[str], upper: Sequence[str],
+    field: str
+    count: int
+    orders: int
+
+    def fill(self, times: np.ndarray, out: np.ndarray) -> None: ...
+
+    def evaluate(self, times: np.ndarray) -> np.ndarray: ...
+
+    def check_finite(self, times: np.ndarray, vals: np.ndarray | None = None) -> None: ...
+
+
+#: one of y_d, F_i1, F_i2: expressions of t (texts or numbers), or a family built elsewhere
+Source = Sequence[str | float] | FunctionFamily
+
+
+def _count(source: Source) -> int:
+    return source.count if isinstance(source, FunctionFamily) else len(source)
+
+
+def _family(source: Source, field: str, parameters: Mapping[str, float] | None
+            ) -> FunctionFamily:
+    """``source`` itself when it is a family, else its expressions as :class:`TimeFunctions`."""
+    if isinstance(source, FunctionFamily):
+        if source.orders != 3:
+            raise ConfigError(field, f"needs the value and two derivatives (orders 3, got "
+                              f"{source.orders})")
+        return source
+    return TimeFunctions(source, field, parameters=parameters)
+
+
+class Reference:
+    """y_d(t), F_i1(t) and F_i2(t) for m task axes, with derivatives to the second order.
+
+    Each is a list of expressions of t or a :class:`FunctionFamily` of derivative order 3
+    (value, first and second derivative)."""
+
+    def __init__(self, desired: Source, lower: Source, upper: Source,
                  field: str = "reference", parameters: Mapping[str, float] | None = None
                  ) -> None:
-        m = len(desired)
+        m = _count(desired)
         for name, seq in (("lower", lower), ("upper", upper)):
-            if len(seq) != m:
-                raise ConfigError(f"{field}.{name}", f"has {len(seq)} entries but "
+            if _count(seq) != m:
+                raise ConfigError(f"{field}.{name}", f"has {_count(seq)} entries but "
                                   f"{field}.desired has {m}; give one per task axis")
         self.m = m
-        self._args = (list(desired), list(lower), list(upper), field, dict(parameters or {}))
-        self._desired = TimeFunctions(desired, f"{field}.desired", parameters=parameters)
-        self._lower = TimeFunctions(lower, f"{field}.lower", parameters=parameters)
-        self._upper = TimeFunctions(upper, f"{field}.upper", parameters=parameters)
+        parts = [s if isinstance(s, FunctionFamily) else list(s) for s in (desired, lower, upper)]
+        self._args = (*parts, field, dict(parameters or {}))
+        self._desired, self._lower, self._upper = (
+            _family(source, f"{field}.{name}", parameters)
+            for source, name in zip(parts, ("desired", "lower", "upper")))
 
     def __reduce__(self) -> tuple:
-        """Pickled as its expression texts."""
+        """Pickled as its expression texts and its families (a reference from data as its
+        samples and settings)."""
         return (Reference, self._args)
+
+    @property
+    def families(self) -> tuple[FunctionFamily, FunctionFamily, FunctionFamily]:
+        """The functions of y_d, F_i1 and F_i2."""
+        return self._desired, self._lower, self._upper
 
     def table(self, times: np.ndarray) -> ReferenceTable:
         """Every quantity at every time in ``times`` in one vectorised evaluation."""
@@ -172,9 +223,15 @@ class Reference:
 
         Raises :class:`InfeasibleStartError` with the first time and axis where one fails.
         """
+        self.check_table(self.table(times), axis_names, field)
+
+    def check_table(self, table: ReferenceTable, axis_names: Sequence[str],
+                    field: str = "reference") -> None:
+        """:meth:`check_assumptions` on rows already tabulated (the loop checks each block it
+        tabulates beyond what validation checked)."""
         from udetask.errors import InfeasibleStartError
 
-        tab = self.table(times).values
+        times, tab = table.times, table.values
         for functions, rows in ((self._desired, slice(YD, YD_DDOT + 1)),
                                 (self._lower, slice(LOWER, LOWER_DDOT + 1)),
                                 (self._upper, slice(UPPER, UPPER_DDOT + 1))):

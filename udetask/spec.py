@@ -50,6 +50,7 @@ class RunSpec:
     warnings: tuple[str, ...] = ()   # found while checking; they become the run's warnings
     control: ControlSettings = field(default_factory=ControlSettings)   # sampled-data control
     seed: int = 0                                     # the config's seed (measurement noise)
+    checked_until: float = float("inf")   # Assumptions 2-3 and τ_d checked up to this time
 
     @property
     def controller_name(self) -> str:
@@ -60,7 +61,7 @@ class RunSpec:
         """The closed loop of this specification."""
         return Simulation(self.robot, self.plant, self.controller, self.reference, self.q0,
                           self.v0, self.settings, self.max_error_after, self.warnings,
-                          self.control, self.seed)
+                          self.control, self.seed, self.checked_until)
 
     def run(self, progress: Any = None) -> SimResult:
         """Simulate and return the result."""
@@ -113,13 +114,25 @@ def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
 
 
 GRID_BLOCK = 1 << 20
+#: the half-step grid points that validation checks (Assumptions 2-3, finite τ_d): about
+#: 35 min of simulated time at dt = 1e-3, a few seconds of checking; a longer run checks the
+#: rest block by block as its loop tabulates it (:class:`~udetask.sim.loop.Simulation`)
+VALIDATED_POINTS = 4 * GRID_BLOCK
 
 
 def grid_blocks(settings: SimulationSettings):
-    """The run's half-step grid (every time a stage is evaluated) in bounded blocks."""
-    total = 2 * settings.steps + 1
+    """The run's half-step grid (every time a stage is evaluated) in bounded blocks, its
+    first :data:`VALIDATED_POINTS` points (what validation checks)."""
+    total = min(2 * settings.steps + 1, VALIDATED_POINTS)
     for first in range(0, total, GRID_BLOCK):
         yield np.arange(first, min(first + GRID_BLOCK, total)) * (0.5 * settings.dt)
+
+
+def validated_until(settings: SimulationSettings) -> float:
+    """The last time that validation checks (inf when it checks the whole run)."""
+    if 2 * settings.steps + 1 <= VALIDATED_POINTS:
+        return float("inf")
+    return (VALIDATED_POINTS - 1) * 0.5 * settings.dt
 
 
 def _plant(cfg: Config, robot: Robot, limit: np.ndarray) -> Plant:
@@ -176,9 +189,6 @@ def _mujoco_plant(cfg: Config, robot: Robot, limit: np.ndarray,
         raise ConfigError("plant.uncertainty", "with plant.engine: mujoco give {type: inertial, "
                           "mass_scale: ...} (MuJoCo computes the true dynamics itself; scaled "
                           "terms, com_shift and mass_spread are Pinocchio plants' options)")
-    if cfg.robot.locked_joints or (cfg.robot.base is not None and any(cfg.robot.base.rpy)):
-        raise ConfigError("plant.engine", "mujoco loads the URDF as it is: robot.locked_joints "
-                          "and a rotated robot.base are not supported with it")
     n = robot.n
     mc = cfg.plant.mujoco
     scale = unc.mass_scale
@@ -233,7 +243,7 @@ def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.
             hold = OrientationHold(robot.frame_rotation(q0), og.stiffness, og.damping)
         posture = PostureTask(pc.stiffness, pc.damping, ref_q, robot.joint_angles,
                               robot.position_lower, robot.position_upper, pc.limit_band,
-                              pc.limit_avoidance, hold)
+                              pc.limit_avoidance, hold, robot.continuous)
     elif cfg.task.orientation == "hold":
         raise ConfigError("task.orientation", f"'hold' needs joints beyond the {m} task axes "
                           f"(the arm has {n}); use 'free'")
@@ -270,17 +280,38 @@ def _near_bound(reference: Reference, grid: np.ndarray, closest: list) -> None:
             closest[:] = [float(share[k, i]), float(grid[k]), int(i), side, float(dist[k, i])]
 
 
+def _reference(cfg: Config, robot: Robot) -> tuple[Reference, list[str]]:
+    """The reference of ``cfg.reference``: expressions of t, or data read and interpolated
+    (:mod:`udetask.data_reference`), whose span is checked against the run's (the warnings of
+    ``extrapolate: hold`` returned)."""
+    from udetask.data_reference import data_functions
+
+    m = robot.m
+    ref_cfg = cfg.reference
+    if isinstance(ref_cfg.desired, list) and len(ref_cfg.desired) != m:
+        raise ConfigError("reference.desired", f"has {len(ref_cfg.desired)} entries but "
+                          f"task.axes has {m}; give one per task axis")
+    parts: dict[str, Any] = {name: getattr(ref_cfg, name) for name in ("desired", "lower",
+                                                                          "upper")}
+    warnings = []
+    run_end = cfg.simulation.steps * cfg.simulation.dt
+    for name, part in ref_cfg.data_parts().items():
+        functions = data_functions(part, f"reference.{name}", cfg.resolve, robot.axis_names)
+        part._read_sha256 = functions.sha256     # config.yaml records the data the run read
+        warning = functions.check_span(run_end)
+        if warning:
+            warnings.append(warning)
+        parts[name] = functions
+    return Reference(parts["desired"], parts["lower"], parts["upper"],
+                     parameters=cfg.parameters), warnings
+
+
 def _check(cfg: Config, load_visuals: bool) -> _Checked:
     """Everything of a run but its controller, checked (the expensive part: the whole time
     grid is checked for Assumptions 2-3, in bounded blocks)."""
     robot = load_robot(cfg, load_visuals=load_visuals)
     m = robot.m
-    ref_cfg = cfg.reference
-    if len(ref_cfg.desired) != m:
-        raise ConfigError("reference.desired", f"has {len(ref_cfg.desired)} entries but "
-                          f"task.axes has {m}; give one per task axis")
-    reference = Reference(ref_cfg.desired, ref_cfg.lower, ref_cfg.upper,
-                          parameters=cfg.parameters)
+    reference, data_warnings = _reference(cfg, robot)
     settings = cfg.simulation
     limit = _torque_limit(cfg, robot)
     plant = _plant(cfg, robot, limit)
@@ -289,7 +320,12 @@ def _check(cfg: Config, load_visuals: bool) -> _Checked:
     for grid in grid_blocks(settings):
         reference.check_assumptions(grid, robot.axis_names)
         _near_bound(reference, grid, closest)
-    warnings = []
+    warnings = list(data_warnings)
+    checked = validated_until(settings)
+    if np.isfinite(checked):
+        warnings.append(f"reference: Assumptions 2-3 were checked before the run up to "
+                        f"t={checked:.6g} s of {settings.duration:.6g} s; the run checks the "
+                        "rest as it goes and stops 'infeasible' where one fails")
     if closest[0] < NEAR_BOUND:
         share, t, i, side, dist = closest
         warnings.append(f"reference.desired[{i}]: y_d comes within {dist * 1000:.3g} mm of its "
@@ -332,16 +368,34 @@ def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = Fa
     """One :class:`RunSpec` per controller, on exactly the same checked robot, plant,
     reference and start (the checks are made once)."""
     c = _check(cfg, load_visuals)
-    specs = []
+    return [_resolve_controller(cfg, name, c) for name in controllers]
+
+
+def resolve_each(cfg: Config, controllers: list[str], *, load_visuals: bool = False
+                 ) -> dict[str, RunSpec | ConfigError]:
+    """:func:`resolve_many` that does not stop at one controller's problem: each controller
+    maps to its :class:`RunSpec` or to the :class:`ConfigError` that refuses it (its gains'
+    lengths, the step size with it, ...).  A problem of what the controllers share (robot,
+    plant, reference, start) is raised, as by :func:`resolve_many`."""
+    c = _check(cfg, load_visuals)
+    outcome: dict[str, RunSpec | ConfigError] = {}
     for name in controllers:
-        ctrl = _controller(cfg, name, c.robot, c.limit, c.q0)
-        spec = RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
-                       cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings,
-                       cfg.control, cfg.seed)
-        engine = spec.simulation().engine()   # refuses simulation.engine=compiled it can't do
-        _check_step(cfg, name, c, ctrl, spec if engine == "compiled" else None)
-        specs.append(spec)
-    return specs
+        try:
+            outcome[name] = _resolve_controller(cfg, name, c)
+        except ConfigError as exc:
+            outcome[name] = exc
+    return outcome
+
+
+def _resolve_controller(cfg: Config, name: str, c: _Checked) -> RunSpec:
+    """The run of controller ``name`` on the checked shared parts ``c``."""
+    ctrl = _controller(cfg, name, c.robot, c.limit, c.q0)
+    spec = RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
+                   cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings,
+                   cfg.control, cfg.seed, validated_until(cfg.simulation))
+    engine = spec.simulation().engine()   # refuses simulation.engine=compiled it can't do
+    _check_step(cfg, name, c, ctrl, spec if engine == "compiled" else None)
+    return spec
 
 
 def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller,
@@ -363,8 +417,12 @@ def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller,
     if mode is None or dt <= mode.max_stable_dt:
         return
     lam = mode.eigenvalue
-    hint = ("task.posture (its damping and stiffness)" if "velocity" in mode.dominant_state
-            and c.robot.n > c.robot.m else f"the gains of {name}")
+    if "actuator" in mode.dominant_state:
+        hint = "plant.actuator.time_constant"
+    elif "velocity" in mode.dominant_state and c.robot.n > c.robot.m:
+        hint = "task.posture (its damping and stiffness)"
+    else:
+        hint = f"the gains of {name}"
     raise ConfigError("simulation.dt", f"{dt:g} s is beyond RK4's stability limit with "
                       f"{name}: the fastest closed-loop mode at the start (λ = {lam.real:.4g}"
                       f"{lam.imag:+.4g}j 1/s, mostly the {mode.dominant_state}) needs dt <= "

@@ -2,10 +2,16 @@
 // joint-limit counts, the accuracy monitor (one step against two half steps every
 // ``check_every`` steps) and the log rows, over one block of steps per call.  The reference
 // and τ_d come tabulated from Python on the half-step grid (and at the quarter steps of the
-// accuracy checks); the messages of a stop are composed in Python from what is returned.
+// accuracy checks), and so does the measurement noise of sampled-data control (one row per
+// control instant); the messages of a stop are composed in Python from what is returned.
+// The state is (q, q̇, z) and, with actuator dynamics, the actuators' torque τ_a.
+// Sampled-data control (udetask.sim.sampled): the law runs every ``period`` steps on the
+// state ``delay`` steps old, with noise and encoder quantisation; its torque is held and its
+// states advance by forward Euler over the period.
 #pragma once
 
 #include <chrono>
+#include <deque>
 #include <limits>
 #include <memory>
 
@@ -19,7 +25,7 @@ namespace udetask {
 
 enum Code {
   CONTINUE = 0, FINISHED, NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE, SINGULAR, OUTSIDE_BOX,
-  JOINT_LIMIT, INACCURATE, BARRIER, LINALG, INTERRUPTED
+  JOINT_LIMIT, INACCURATE, BARRIER, LINALG, INTERRUPTED, PLUGIN_BARRIER, PLUGIN_LINALG
 };
 
 struct Settings {
@@ -28,20 +34,27 @@ struct Settings {
   long steps = 0, log_stride = 1, check_every = 100;
   bool strict = true;
   int on_joint_limit = 1;  // 0 ignore, 1 warn, 2 stop
+  // sampled-data control (udetask.sim.settings.ControlSettings), in plant steps
+  bool sampled = false;
+  long period = 1, delay = 0;
+  bool noise_q = false, noise_dq = false;
+  double quantization = 0.0;  // encoder resolution (0: none)
 };
 
 struct Stats {
   VectorXd peak_commanded, peak_applied;
   std::vector<long> saturated_steps;
   long steps = 0;
-  double limit_worst[4] = {0, 0, 0, 0};
+  // the worst excess beyond a position, then a velocity limit: (excess, joint, value, time)
+  // each (udetask.sim.stops.WORST_*)
+  double limit_worst[8] = {0, 0, 0, 0, 0, 0, 0, 0};
   long limit_steps[2] = {0, 0};
   double max_local_error = 0.0, max_local_error_time = 0.0;
-  // first occurrences (time < 0: none): damped inverse (t, σ); position and velocity limit
-  // (t, joint, value); a non-stopping box violation (t, axis, y, -lower, upper)
+  // the smallest margin to the box over the steps: (margin, time, axis)
+  double margin[3] = {std::numeric_limits<double>::infinity(), 0, 0};
+  // first occurrences (time < 0: none): damped inverse (t, σ); a non-stopping box violation
+  // (t, axis, y, -lower, upper)
   double damped[2] = {-1, 0};
-  double position_limit[3] = {-1, 0, 0};
-  double velocity_limit[3] = {-1, 0, 0};
   double violation[5] = {-1, 0, 0, 0, 0};
 };
 
@@ -70,6 +83,13 @@ class ClosedLoop {
     stats.peak_applied.setZero(n);
     stats.saturated_steps.assign(n, 0);
     a1.setZero(n); a.setZero(n); applied.setZero(n); lumped.setZero(n); Dx.setZero(m);
+    command.setZero(n);
+    measured.resize(n, m);
+    law->resize(held);
+    const int np = plant.actuator ? n : 0;
+    p.setZero(np); ps.setZero(np); p_new.setZero(np); p_mid.setZero(np); p_half.setZero(np);
+    prate.setZero(np);
+    for (auto& k : kp) k.setZero(np);
     const int nq = arm.model.nq;
     q.setZero(nq); qs.setZero(nq); q_new.setZero(nq); q_mid.setZero(nq); q_half.setZero(nq);
     dq.setZero(n); dv.setZero(n); v_mid.setZero(n);
@@ -84,7 +104,7 @@ class ClosedLoop {
 
   int n, m, width;
   Stats stats;
-  VectorXd q, v, z;
+  VectorXd q, v, z, p;   // p: the actuators' torque τ_a (empty without actuator dynamics)
 
   // z(0) given the arm's state and the reference at t = 0.
   VectorXd initial_state(const VectorXd& q0, const VectorXd& v0) {
@@ -94,13 +114,31 @@ class ClosedLoop {
     return z0;
   }
 
-  // (q̈, ż) of the closed loop at one state (the step-size check's derivative).
-  std::pair<VectorXd, VectorXd> derivative(const VectorXd& q_, const VectorXd& v_,
-                                           const VectorXd& z_, const double* ref,
-                                           const double* dist) {
-    VectorXd acc(n);
-    stage(q_, v_, z_, ref, dist, 0.0, acc, stage_out);
-    return {acc, stage_out.zdot};
+  // (q̈, ż, τ̇_a) of the continuous closed loop at one state (the step-size check's
+  // derivative; τ̇_a empty without actuators).
+  std::tuple<VectorXd, VectorXd, VectorXd> derivative(const VectorXd& q_, const VectorXd& v_,
+                                                      const VectorXd& z_, const VectorXd& p_,
+                                                      const double* ref, const double* dist) {
+    VectorXd acc(n), rate(p_.size());
+    arm.evaluate(q_, v_, terms);
+    law->time = 0.0;
+    law->want_signals = false;
+    law->compute(terms, ref, z_, posture_torque(terms), stage_out);
+    plant.respond_with(terms, stage_out.tau, dist, p_, acc, applied, rate);
+    return {acc, stage_out.zdot, rate};
+  }
+
+  // τ_a(0) = U(τ(0)): the law at the initial state (empty without actuator dynamics).
+  VectorXd initial_actuator(const VectorXd& q0, const VectorXd& v0, const VectorXd& z0,
+                            const double* ref) {
+    if (!plant.actuator) return VectorXd();
+    arm.evaluate(q0, v0, terms);
+    law->time = 0.0;
+    law->want_signals = false;
+    law->compute(terms, ref, z0, posture_torque(terms), stage_out);
+    VectorXd tau_a(n);
+    saturate(stage_out.tau, plant.limit, tau_a);
+    return tau_a;
   }
 
   // Where a stage's time goes, in µs per call, each part repeated at one state: Pinocchio's
@@ -119,25 +157,31 @@ class ClosedLoop {
     std::vector<double> out;
     out.push_back(us([&] { arm.dynamics(q_, v_, terms); }));
     out.push_back(us([&] { arm.evaluate(q_, v_, terms); }));
-    out.push_back(us([&] { law->compute(terms, ref, z_, posture_torque(), stage_out); }));
+    out.push_back(us([&] { law->compute(terms, ref, z_, posture_torque(terms), stage_out); }));
     out.push_back(us([&] { plant.respond(terms, stage_out.tau, dist, acc, applied); }));
-    out.push_back(us([&] { stage(q_, v_, z_, ref, dist, 0.0, acc, stage_out); }));
+    out.push_back(us([&] { stage(q_, v_, z_, p, ref, dist, 0.0, acc, stage_out, prate); }));
     return out;
   }
 
   // Steps k_begin..k_last (inclusive) of the run; ``base`` is the step of the half-step
-  // table's first row; ``quarter`` holds 5 rows per accuracy check in the range.  Log rows go
-  // to ``log`` (width columns).  Returns the stop code and its details; ``rows`` the rows
-  // written and ``k_end`` the last step handled.
+  // table's first row; ``quarter`` holds 5 rows per accuracy check in the range; ``noise``
+  // holds one row of 2n numbers (q then q̇) per control instant in the range (sampled-data
+  // control with noise).  Log rows go to ``log`` (width columns).  Returns the stop code and
+  // its details; ``rows`` the rows written and ``k_end`` the last step handled.
   Stop advance(long k_begin, long k_last, long base, const double* ref_half,
                const double* dist_half, const double* ref_quarter, const double* dist_quarter,
-               double* log, long rows_before, long interrupt_at, long& rows, long& k_end) {
+               const double* noise, double* log, long rows_before, long interrupt_at,
+               long& rows, long& k_end) {
     const double h = opt.dt, half = 0.5 * h;
     const int rs = 9 * m;
     rows = 0;
-    long check = 0;
+    long check = 0, instant = 0;
     long k = k_begin;
     try {
+      if (plant.actuator && !p_ready) {   // τ_a(0) = U(τ(0)), on the true state
+        p = initial_actuator(q, v, z, ref_half + 2 * (k - base) * rs);
+        p_ready = true;
+      }
       for (; k <= k_last; ++k) {
         k_end = k;
         const bool logged = k % opt.log_stride == 0;
@@ -147,19 +191,37 @@ class ClosedLoop {
         const double* d0 = dist_half + i0 * n;
         stage_time = t;
         arm.evaluate(q, v, terms);
-        law->compute(terms, ref0, z, posture_torque(), out);
-        plant.respond(terms, out.tau, d0, a1, applied);
+        if (opt.sampled) {             // a control instant, or the held output
+          history.emplace_back(q, v);
+          while (static_cast<long>(history.size()) > opt.delay + 1) history.pop_front();
+          if (k % opt.period == 0) {
+            measure(noise + 2 * n * instant);
+            ++instant;
+            arm.evaluate(qm, vm, measured);
+            law->time = t;
+            law->want_signals = true;
+            law->compute(measured, ref0, z, posture_torque(measured), held);
+            z_next = z + (static_cast<double>(opt.period) * h) * held.zdot;
+            have_held = true;
+          }
+        } else {
+          law->time = t;
+          law->want_signals = true;
+          law->compute(terms, ref0, z, posture_torque(terms), out);
+        }
+        const Output& cur = opt.sampled ? held : out;
+        plant.respond_with(terms, cur.tau, d0, p, a1, applied, prate);
         int idx = 0;
-        const int code = step_checks(ref0, idx);
+        const int code = step_checks(cur, ref0, t, idx);
         if (code == NON_FINITE) {
           if (rows_before + rows == 0 && terms.x.allFinite())
-            record(t, ref0, log, rows);
+            record(cur, t, ref0, log, rows);
           k_end = k;
           return {NON_FINITE, {t, double(idx), 0.0}};
         }
         if (code == TOO_FAST || code == TOO_MUCH_TORQUE) {
-          record(t, ref0, log, rows);
-          return {code, {t, double(idx), code == TOO_FAST ? terms.v[idx] : out.tau[idx]}};
+          record(cur, t, ref0, log, rows);
+          return {code, {t, double(idx), code == TOO_FAST ? terms.v[idx] : cur.tau[idx]}};
         }
         stats.steps += 1;
         if (terms.damped && stats.damped[0] < 0) {
@@ -180,36 +242,32 @@ class ClosedLoop {
           }
         }
         if (stop.code == CONTINUE && k == interrupt_at) stop = {INTERRUPTED, {t}};
-        if (logged || stop.code != CONTINUE) record(t, ref0, log, rows);
+        if (logged || stop.code != CONTINUE) record(cur, t, ref0, log, rows);
         if (stop.code != CONTINUE) return stop;
         if (k == opt.steps) return {FINISHED, {t}};
-        // k1 = (q̇, q̈, ż) at the step's start
-        kv[0] = v;
-        ka[0] = a1;
-        kz[0] = out.zdot;
+        // k1 = (q̇, q̈, ż, τ̇_a) at the step's start (ż = 0 under a held torque)
+        set_k1(cur);
         const bool checked = k % opt.check_every == 0;
         if (checked) {  // two half steps from the same state (Richardson estimate)
           const double* rq = ref_quarter + 5 * check * rs;
           const double* dq_ = dist_quarter + 5 * check * n;
           const double hq = 0.25 * h;
-          rk4(q, v, z, 0.5 * h, true, [&](int c) {
+          rk4(q, v, z, p, 0.5 * h, true, [&](int c) {
             return std::tuple<const double*, const double*, double>{
                 rq + c * rs, dq_ + c * n, t + double(c) * hq};
-          }, q_mid, v_mid, z_mid);
-          rk4(q_mid, v_mid, z_mid, 0.5 * h, false, [&](int c) {
+          }, q_mid, v_mid, z_mid, p_mid);
+          rk4(q_mid, v_mid, z_mid, p_mid, 0.5 * h, false, [&](int c) {
             return std::tuple<const double*, const double*, double>{
                 rq + (2 + c) * rs, dq_ + (2 + c) * n, t + double(2 + c) * hq};
-          }, q_half, v_half, z_half);
+          }, q_half, v_half, z_half, p_half);
           ++check;
-          kv[0] = v;  // restore k1 (the half steps used the buffers)
-          ka[0] = a1;
-          kz[0] = out.zdot;
+          set_k1(cur);  // restore k1 (the half steps used the buffers)
         }
-        rk4(q, v, z, h, true, [&](int c) {
+        rk4(q, v, z, p, h, true, [&](int c) {
           return std::tuple<const double*, const double*, double>{
               ref_half + (i0 + c) * rs, dist_half + (i0 + c) * n,
               static_cast<double>(2 * k + c) * half};
-        }, q_new, v_new, z_new);
+        }, q_new, v_new, z_new, p_new);
         if (checked) {
           pinocchio::difference(arm.model, q_half, q_new, dq);
           // NaN propagates, as numpy's max does in the Python loop
@@ -229,12 +287,16 @@ class ClosedLoop {
         }
         q.swap(q_new);
         v.swap(v_new);
-        z.swap(z_new);
+        if (opt.sampled) z = z_next;
+        else z.swap(z_new);
+        p.swap(p_new);
       }
     } catch (const BarrierCrossed& b) {
       return {BARRIER, {stage_time, double(b.axis), b.value}};
     } catch (const SingularMatrix&) {
       return {LINALG, {static_cast<double>(k) * h}};
+    } catch (const PluginStopped& s) {   // the Python plugin's bridge holds the message
+      return {s.code == 1 ? PLUGIN_BARRIER : PLUGIN_LINALG, {static_cast<double>(k) * h}};
     }
     k_end = k_last;
     return {CONTINUE, {}};
@@ -248,41 +310,87 @@ class ClosedLoop {
   Settings opt;
   VectorXd lower, upper, vlimit;
   bool position_limited = false, limited = false;
-  Terms terms;
-  Output out, stage_out;
-  VectorXd angles, a1, a, applied, lumped, Dx;
+  Terms terms, measured;   // the true state's terms; the sampled controller's measurement
+  Output out, stage_out, held;
+  VectorXd angles, a1, a, applied, lumped, Dx, command;
   VectorXd qs, q_new, q_mid, q_half, dq, vs, v_new, v_mid, v_half, zs, z_new, z_mid, z_half, dv;
-  VectorXd kv[4], ka[4], kz[4];
+  VectorXd ps, p_new, p_mid, p_half, prate;
+  VectorXd kv[4], ka[4], kz[4], kp[4];
   double stage_time = 0.0;
+  bool p_ready = false;
+  // sampled-data control: the true states of the last delay + 1 steps, the measurement, the
+  // controller's state after this instant
+  std::deque<std::pair<VectorXd, VectorXd>> history;
+  VectorXd qm, vm, z_next;
+  bool have_held = false;
 
-  const VectorXd* posture_torque() {
+  const VectorXd* posture_torque(const Terms& t) {
     if (!posture.active || n == m) return nullptr;
-    return &posture.torque(arm, terms);
+    return &posture.torque(arm, t);
   }
 
-  // One evaluation of the closed loop's derivative at a stage state.
-  void stage(const VectorXd& q_, const VectorXd& v_, const VectorXd& z_, const double* ref,
-             const double* dist, double t, VectorXd& acc, Output& o) {
+  // The sampled controller's measurement (udetask.sim.sampled.Measurement.measure): the
+  // state ``delay`` steps old, plus noise (``row``: n for q, in the tangent space, n for q̇),
+  // rounded to the encoder resolution.
+  void measure(const double* row) {
+    qm = history.front().first;
+    vm = history.front().second;
+    if (opt.noise_q) {
+      dv = Eigen::Map<const VectorXd>(row, n);
+      const VectorXd q_true = qm;
+      pinocchio::integrate(arm.model, q_true, dv, qm);
+    }
+    if (opt.noise_dq) vm += Eigen::Map<const VectorXd>(row + n, n);
+    if (opt.quantization > 0.0) {
+      arm.angles(qm, angles);
+      for (int i = 0; i < n; ++i)
+        angles[i] = std::nearbyint(angles[i] / opt.quantization) * opt.quantization;
+      pinocchio::integrate(arm.model, arm.q_neutral, angles, qm);
+    }
+  }
+
+  // k1 at the step's start, from the step's evaluation.
+  void set_k1(const Output& cur) {
+    kv[0] = v;
+    ka[0] = a1;
+    if (opt.sampled) kz[0].setZero();
+    else kz[0] = cur.zdot;
+    kp[0] = prate;
+  }
+
+  // One evaluation of the closed loop's derivative at a stage state (under sampled-data
+  // control the held torque drives the plant and z does not move).
+  void stage(const VectorXd& q_, const VectorXd& v_, const VectorXd& z_, const VectorXd& p_,
+             const double* ref, const double* dist, double t, VectorXd& acc, Output& o,
+             VectorXd& rate) {
     stage_time = t;
     arm.evaluate(q_, v_, terms);
-    law->compute(terms, ref, z_, posture_torque(), o);
-    plant.respond(terms, o.tau, dist, acc, applied);
+    if (opt.sampled && have_held) {
+      plant.respond_with(terms, held.tau, dist, p_, acc, applied, rate);
+      o.zdot.setZero();
+      return;
+    }
+    law->time = t;
+    law->want_signals = false;
+    law->compute(terms, ref, z_, posture_torque(terms), o);
+    plant.respond_with(terms, o.tau, dist, p_, acc, applied, rate);
   }
 
-  // x⁺ of one RK4 step of size hh from (q0, v0, z0); with ``have_k1`` the first stage is
-  // kv[0], ka[0], kz[0], else it is evaluated.  at(c) gives the stage's reference row, τ_d
-  // row and time for c = 0, 1, 2 half steps of hh.
+  // x⁺ of one RK4 step of size hh from (q0, v0, z0, p0); with ``have_k1`` the first stage is
+  // kv[0], ka[0], kz[0], kp[0], else it is evaluated.  at(c) gives the stage's reference row,
+  // τ_d row and time for c = 0, 1, 2 half steps of hh.
   template <class At>
-  void rk4(const VectorXd& q0, const VectorXd& v0, const VectorXd& z0, double hh, bool have_k1,
-           At at, VectorXd& qo, VectorXd& vo, VectorXd& zo) {
-    auto derivative_at = [&](int c, int slot) {   // stage c's (q̇, q̈, ż) into slot
+  void rk4(const VectorXd& q0, const VectorXd& v0, const VectorXd& z0, const VectorXd& p0,
+           double hh, bool have_k1, At at, VectorXd& qo, VectorXd& vo, VectorXd& zo,
+           VectorXd& po) {
+    auto derivative_at = [&](int c, int slot) {   // stage c's (q̇, q̈, ż, τ̇_a) into slot
       auto [r, d, ts] = at(c);
-      stage(qs, vs, zs, r, d, ts, ka[slot], stage_out);
+      stage(qs, vs, zs, ps, r, d, ts, ka[slot], stage_out, kp[slot]);
       kv[slot] = vs;
       kz[slot] = stage_out.zdot;
     };
     if (!have_k1) {
-      qs = q0; vs = v0; zs = z0;
+      qs = q0; vs = v0; zs = z0; ps = p0;
       derivative_at(0, 0);
     }
     const double hh2 = 0.5 * hh;
@@ -290,42 +398,56 @@ class ClosedLoop {
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[0];
     zs = z0 + hh2 * kz[0];
+    ps = p0 + hh2 * kp[0];
     derivative_at(1, 1);
     dv = kv[1] * hh2;
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh2 * ka[1];
     zs = z0 + hh2 * kz[1];
+    ps = p0 + hh2 * kp[1];
     derivative_at(1, 2);
     dv = kv[2] * hh;
     pinocchio::integrate(arm.model, q0, dv, qs);
     vs = v0 + hh * ka[2];
     zs = z0 + hh * kz[2];
+    ps = p0 + hh * kp[2];
     derivative_at(2, 3);
     const double h6 = hh / 6.0;
     dv = (kv[0] + 2.0 * (kv[1] + kv[2]) + kv[3]) * h6;
     pinocchio::integrate(arm.model, q0, dv, qo);
     vo = v0 + h6 * (ka[0] + 2.0 * (ka[1] + ka[2]) + ka[3]);
     zo = z0 + h6 * (kz[0] + 2.0 * (kz[1] + kz[2]) + kz[3]);
+    po = p0 + h6 * (kp[0] + 2.0 * (kp[1] + kp[2]) + kp[3]);
   }
 
-  // udetask.sim.stops.step_checks: codes and the exact per-step peaks.
-  int step_checks(const double* ref, int& idx) {
+  // udetask.sim.stops.step_checks: codes and the exact per-step peaks and margin (taken
+  // before a divergence stop too).
+  int step_checks(const Output& out, const double* ref, double t, int& idx) {
     for (int i = 0; i < q.size(); ++i)
       if (!std::isfinite(terms.q[i])) { idx = i; return NON_FINITE; }
-    for (int i = 0; i < n; ++i) {
+    for (int i = 0; i < n; ++i)
       if (!std::isfinite(terms.v[i])) { idx = i; return NON_FINITE; }
-      if (std::abs(terms.v[i]) > opt.max_velocity) { idx = i; return TOO_FAST; }
-    }
-    for (int i = 0; i < n; ++i) {
+    for (int i = 0; i < n; ++i)
       if (!std::isfinite(out.tau[i])) { idx = i; return NON_FINITE; }
-      if (std::abs(out.tau[i]) > opt.max_torque) { idx = i; return TOO_MUCH_TORQUE; }
-    }
     for (int i = 0; i < n; ++i) {
       const double c = std::abs(out.tau[i]), p = std::abs(applied[i]);
       if (c > stats.peak_commanded[i]) stats.peak_commanded[i] = c;
       if (p > stats.peak_applied[i]) stats.peak_applied[i] = p;
-      if (c >= plant.limit[i]) stats.saturated_steps[i] += 1;
     }
+    for (int i = 0; i < m; ++i) {
+      const double d = std::min(terms.x[i] + ref[LOWER * m + i], ref[UPPER * m + i] - terms.x[i]);
+      if (d < stats.margin[0]) {
+        stats.margin[0] = d;
+        stats.margin[1] = t;
+        stats.margin[2] = i;
+      }
+    }
+    for (int i = 0; i < n; ++i)
+      if (std::abs(terms.v[i]) > opt.max_velocity) { idx = i; return TOO_FAST; }
+    for (int i = 0; i < n; ++i)
+      if (std::abs(out.tau[i]) > opt.max_torque) { idx = i; return TOO_MUCH_TORQUE; }
+    for (int i = 0; i < n; ++i)
+      if (std::abs(out.tau[i]) >= plant.limit[i]) stats.saturated_steps[i] += 1;
     for (int i = 0; i < m; ++i)
       if (terms.x[i] < -ref[LOWER * m + i] || terms.x[i] > ref[UPPER * m + i]) {
         idx = i;
@@ -335,7 +457,8 @@ class ClosedLoop {
     return CONTINUE;
   }
 
-  // Count, and report the first of, the steps beyond the URDF's joint limits.
+  // Count the steps beyond the URDF's joint limits and keep the worst excess of each kind
+  // (udetask.sim.loop.Simulation._joint_limits); stop at the first with on_joint_limit=stop.
   Stop joint_limits(double t) {
     if (position_limited) arm.angles(terms.q, angles);
     else angles.setZero();
@@ -347,25 +470,21 @@ class ClosedLoop {
       const double speed = std::abs(terms.v[i]) - vlimit[i];
       if (speed > vw) { vw = speed; vj = i; }
     }
-    if (pw > stats.limit_worst[0]) { stats.limit_worst[0] = pw; stats.limit_worst[1] = pj; }
-    if (vw > stats.limit_worst[2]) { stats.limit_worst[2] = vw; stats.limit_worst[3] = vj; }
+    double* w = stats.limit_worst;
+    if (pw > w[0]) { w[0] = pw; w[1] = pj; w[2] = angles[pj]; w[3] = t; }
+    if (vw > w[4]) { w[4] = vw; w[5] = vj; w[6] = terms.v[vj]; w[7] = t; }
     if (pj < 0 && vj < 0) return {CONTINUE, {}};
     stats.limit_steps[0] += pj >= 0;
     stats.limit_steps[1] += vj >= 0;
+    if (opt.on_joint_limit != 2) return {CONTINUE, {}};
     const bool pos = pj >= 0;
     const int j = pos ? pj : vj;
     const double value = pos ? angles[j] : terms.v[j];
-    std::vector<double> info{t, double(j), value, pos ? 1.0 : 0.0};
-    if (opt.on_joint_limit == 2) return {JOINT_LIMIT, info};
-    if (opt.on_joint_limit == 1) {
-      double* first = pos ? stats.position_limit : stats.velocity_limit;
-      if (first[0] < 0) { first[0] = t; first[1] = j; first[2] = value; }
-    }
-    return {CONTINUE, {}};
+    return {JOINT_LIMIT, {t, double(j), value, pos ? 1.0 : 0.0}};
   }
 
   // One log row at the step's start (udetask.sim.recorder.Recorder.record, raw angles).
-  void record(double t, const double* ref, double* log, long& rows) {
+  void record(const Output& out, double t, const double* ref, double* log, long& rows) {
     double* r = log + rows * width;
     int c = 0;
     r[c++] = t;
@@ -378,8 +497,10 @@ class ClosedLoop {
     for (int i = 0; i < m; ++i) r[c++] = ref[UPPER * m + i];
     for (int i = 0; i < n; ++i) r[c++] = out.tau[i];
     for (int i = 0; i < n; ++i) r[c++] = applied[i];
-    lumped.noalias() = terms.M * a1;                      // D of eq. (3)
-    lumped += terms.Cv + terms.g - applied;
+    // D of eq. (3) from U(τ), the input the UDE works from (udetask.sim.recorder)
+    saturate(out.tau, plant.limit, command);
+    lumped.noalias() = terms.M * a1;
+    lumped += terms.Cv + terms.g - command;
     Dx.noalias() = terms.force_map * lumped;              // D_x of eq. (5)
     for (int i = 0; i < m; ++i) r[c++] = Dx[i];
     r[c++] = terms.sigma;

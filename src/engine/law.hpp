@@ -63,9 +63,22 @@ class Law {
   }
 
   int n, m, state_size = 0, signal_size = 0;
+  // set by the loop before each compute(): the stage's time, and whether the signals are
+  // wanted (at a step's start; Python laws compute them only then)
+  double time = 0.0;
+  bool want_signals = true;
+  // what the drive really applied over the interval a control instant's forward-Euler step
+  // covers (udetask.controller, tau_applied), or null: U(τ) of eq. (2).  Only the laws that
+  // read the applied torque (the auxiliary systems' Δu, the UDE's input) use it.
+  const VectorXd* applied_override = nullptr;
 
  protected:
   double R(const double* ref, int row, int i) const { return ref[row * m + i]; }
+  // U(τ) of eq. (2), or the applied torque the caller gave (applied_override)
+  void applied_torque(const VectorXd& tau, VectorXd& applied) const {
+    if (applied_override != nullptr) applied = *applied_override;
+    else saturate(tau, limit, applied);
+  }
   std::vector<int> so, go;
   VectorXd limit;
 };

@@ -12,16 +12,20 @@
 #include <pinocchio/serialization.hpp>
 
 #include "closed_loop.hpp"
+#include "control_instant.hpp"
 
 namespace nb = nanobind;
 using namespace udetask;
 
 using Table = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
 using Buffer = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
+using Vec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 namespace {
 
-std::unique_ptr<Law> make_law(const std::string& name, const Params& p, int n, int m) {
+std::unique_ptr<Law> make_law(const std::string& name, const Params& p, int n, int m,
+                              nb::object plugin) {
+  if (name == "python") return std::make_unique<PythonLaw>(p, n, m, std::move(plugin));
   if (name == "ude") return std::make_unique<UDELaw>(p, n, m);
   if (name == "adaptive_nn") return std::make_unique<AdaptiveNNLaw>(p, n, m);
   if (name == "idcsmc") return std::make_unique<IDCSMCLaw>(p, n, m);
@@ -35,6 +39,7 @@ Posture make_posture(const Params& p) {
   post.stiffness = num(p, "stiffness");
   post.damping = num(p, "damping");
   post.reference = vec(p, "reference");
+  post.continuous = vec(p, "continuous");
   post.limit_gain = num(p, "limit_gain");
   post.has_edges = num(p, "has_edges") != 0.0;
   if (post.has_edges) {
@@ -58,7 +63,7 @@ ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<i
                       const Params& posture_params, const std::string& plant_kind,
                       const Params& plant_params, const std::string& plant_model_text,
                       const Params& settings, VectorXd lower, VectorXd upper,
-                      VectorXd velocity) {
+                      VectorXd velocity, nb::object law_plugin, nb::object plant_plugin) {
   Arm arm(model_text, frame_id, std::move(axes), std::move(origin), damping_threshold,
           damping);
   const int n = arm.n(), m = arm.m();
@@ -73,6 +78,8 @@ ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<i
     plant.kind = Plant::INERTIAL;
     plant.model.loadFromString(plant_model_text);
     plant.data = pinocchio::Data(plant.model);
+  } else if (plant_kind == "python") {
+    plant.attach(std::move(plant_plugin));
   } else {
     throw std::invalid_argument("no compiled plant named " + plant_kind);
   }
@@ -80,7 +87,16 @@ ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<i
     plant.friction = true;
     plant.viscous = vec(plant_params, "viscous");
     plant.coulomb = vec(plant_params, "coulomb");
-    plant.smoothing = num(plant_params, "smoothing");
+    plant.smoothing = vec(plant_params, "smoothing");
+    if (plant.smoothing.size() == 1) plant.smoothing = VectorXd::Constant(n, plant.smoothing[0]);
+  }
+  if (plant_params.count("time_constant")) {
+    plant.actuator = true;
+    plant.time_constant = num(plant_params, "time_constant");
+    if (plant_params.count("rate_limit")) {
+      plant.rate_limited = true;
+      plant.rate_limit = vec(plant_params, "rate_limit");
+    }
   }
   Settings opt;
   opt.dt = num(settings, "dt");
@@ -93,7 +109,16 @@ ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<i
   opt.check_every = static_cast<long>(num(settings, "check_every"));
   opt.strict = num(settings, "strict") != 0.0;
   opt.on_joint_limit = static_cast<int>(num(settings, "on_joint_limit"));
-  return new ClosedLoop(std::move(arm), make_law(law_name, law_params, n, m),
+  if (settings.count("period")) {  // sampled-data control
+    opt.sampled = true;
+    opt.period = static_cast<long>(num(settings, "period"));
+    opt.delay = static_cast<long>(num(settings, "delay"));
+    opt.noise_q = num(settings, "noise_q") != 0.0;
+    opt.noise_dq = num(settings, "noise_dq") != 0.0;
+    opt.quantization = num(settings, "quantization");
+  }
+  return new ClosedLoop(std::move(arm), make_law(law_name, law_params, n, m,
+                                                std::move(law_plugin)),
                         make_posture(posture_params), std::move(plant), opt, std::move(lower),
                         std::move(upper), std::move(velocity));
 }
@@ -104,6 +129,22 @@ NB_MODULE(_engine, mod) {
   mod.doc() = "udetask's compiled closed loop (RK4, task-space terms, built-in control laws) on "
               "Pinocchio's C++ API";
   mod.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  // how an advance() ends (udetask.sim.compiled composes the words): one enum for both sides
+  nb::enum_<Code>(mod, "Stop")
+      .value("CONTINUE", CONTINUE)
+      .value("FINISHED", FINISHED)
+      .value("NON_FINITE", NON_FINITE)
+      .value("TOO_FAST", TOO_FAST)
+      .value("TOO_MUCH_TORQUE", TOO_MUCH_TORQUE)
+      .value("SINGULAR", SINGULAR)
+      .value("OUTSIDE_BOX", OUTSIDE_BOX)
+      .value("JOINT_LIMIT", JOINT_LIMIT)
+      .value("INACCURATE", INACCURATE)
+      .value("BARRIER", BARRIER)
+      .value("LINALG", LINALG)
+      .value("INTERRUPTED", INTERRUPTED)
+      .value("PLUGIN_BARRIER", PLUGIN_BARRIER)
+      .value("PLUGIN_LINALG", PLUGIN_LINALG);
   nb::class_<ClosedLoop>(mod, "ClosedLoop")
       .def("__init__",
            [](ClosedLoop* self, const std::string& model_text, int frame_id,
@@ -111,13 +152,15 @@ NB_MODULE(_engine, mod) {
               const std::string& law_name, const Params& law_params,
               const Params& posture_params, const std::string& plant_kind,
               const Params& plant_params, const std::string& plant_model_text,
-              const Params& settings, VectorXd lower, VectorXd upper, VectorXd velocity) {
+              const Params& settings, VectorXd lower, VectorXd upper, VectorXd velocity,
+              nb::object law_plugin, nb::object plant_plugin) {
              ClosedLoop* made = make_loop(model_text, frame_id, std::move(axes),
                                           std::move(origin), damping_threshold, damping,
                                           law_name, law_params, posture_params, plant_kind,
                                           plant_params, plant_model_text, settings,
                                           std::move(lower), std::move(upper),
-                                          std::move(velocity));
+                                          std::move(velocity), std::move(law_plugin),
+                                          std::move(plant_plugin));
              new (self) ClosedLoop(std::move(*made));
              delete made;
            })
@@ -132,13 +175,32 @@ NB_MODULE(_engine, mod) {
            })
       .def("derivative",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
-              Table ref, Table dist) {
+              const VectorXd& p, Table ref, Table dist) {
              try {
-               return c.derivative(q, v, z, ref.data(), dist.data());
+               return c.derivative(q, v, z, p, ref.data(), dist.data());
              } catch (const SingularMatrix& e) {
                throw nb::value_error(e.what());
              } catch (const BarrierCrossed&) {
                throw nb::value_error("a barrier of the control law is crossed");
+             } catch (const PluginStopped&) {
+               throw nb::value_error("the Python plugin stopped the run here");
+             } catch (const PluginFailed&) {
+               throw nb::python_error();
+             }
+           })
+      .def("initial_actuator",
+           [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
+              Table ref) {
+             try {
+               return c.initial_actuator(q, v, z, ref.data());
+             } catch (const SingularMatrix& e) {
+               throw nb::value_error(e.what());
+             } catch (const BarrierCrossed&) {
+               throw nb::value_error("a barrier of the control law is crossed");
+             } catch (const PluginStopped&) {
+               throw nb::value_error("the Python plugin stopped the run here");
+             } catch (const PluginFailed&) {
+               throw nb::python_error();
              }
            })
       .def("time_parts",
@@ -155,17 +217,19 @@ NB_MODULE(_engine, mod) {
       .def("state", [](ClosedLoop& c) { return std::make_tuple(c.q, c.v, c.z); })
       .def("advance",
            [](ClosedLoop& c, long k_begin, long k_last, long base, Table ref_half,
-              Table dist_half, Table ref_quarter, Table dist_quarter, Buffer log,
+              Table dist_half, Table ref_quarter, Table dist_quarter, Table noise, Buffer log,
               long rows_before, long interrupt_at) {
              long rows = 0, k_end = k_begin;
              Stop s;
-             {
+             try {
                nb::gil_scoped_release release;
                s = c.advance(k_begin, k_last, base, ref_half.data(), dist_half.data(),
-                             ref_quarter.data(), dist_quarter.data(), log.data(), rows_before,
-                             interrupt_at, rows, k_end);
+                             ref_quarter.data(), dist_quarter.data(), noise.data(), log.data(),
+                             rows_before, interrupt_at, rows, k_end);
+             } catch (const PluginFailed&) {   // a plugin's exception: raised here, GIL held
+               throw nb::python_error();
              }
-             return std::make_tuple(s.code, s.info, rows, k_end);
+             return std::make_tuple(static_cast<Code>(s.code), s.info, rows, k_end);
            })
       .def("stats", [](ClosedLoop& c) {
         const Stats& s = c.stats;
@@ -174,14 +238,131 @@ NB_MODULE(_engine, mod) {
         d["peak_applied"] = VectorXd(s.peak_applied);
         d["saturated_steps"] = s.saturated_steps;
         d["steps"] = s.steps;
-        d["limit_worst"] = std::vector<double>(s.limit_worst, s.limit_worst + 4);
+        d["limit_worst"] = std::vector<double>(s.limit_worst, s.limit_worst + 8);
+        d["margin"] = std::vector<double>(s.margin, s.margin + 3);
         d["limit_steps"] = std::vector<long>(s.limit_steps, s.limit_steps + 2);
         d["max_local_error"] = s.max_local_error;
         d["max_local_error_time"] = s.max_local_error_time;
         d["damped"] = std::vector<double>(s.damped, s.damped + 2);
-        d["position_limit"] = std::vector<double>(s.position_limit, s.position_limit + 3);
-        d["velocity_limit"] = std::vector<double>(s.velocity_limit, s.velocity_limit + 3);
         d["violation"] = std::vector<double>(s.violation, s.violation + 5);
         return d;
       });
+  // One control instant for a user's own loop (udetask.controller; control_instant.hpp).
+  // step() and reset() answer a StepCode (0: ok); the laws' stops are codes too:
+  // STEP_SINGULAR, STEP_BARRIER (bad_index: the axis), STEP_PLUGIN_* (the bridge's message).
+  nb::enum_<StepCode>(mod, "StepCode")
+      .value("OK", STEP_OK)
+      .value("NOT_RESET", STEP_NOT_RESET)
+      .value("TIME_NOT_FINITE", STEP_TIME_NOT_FINITE)
+      .value("TIME_BACKWARDS", STEP_TIME_BACKWARDS)
+      .value("Q_NOT_FINITE", STEP_Q_NOT_FINITE)
+      .value("DQ_NOT_FINITE", STEP_DQ_NOT_FINITE)
+      .value("APPLIED_NOT_FINITE", STEP_APPLIED_NOT_FINITE)
+      .value("Q_SIZE", STEP_Q_SIZE)
+      .value("DQ_SIZE", STEP_DQ_SIZE)
+      .value("APPLIED_SIZE", STEP_APPLIED_SIZE)
+      .value("OUT_SIZE", STEP_OUT_SIZE)
+      .value("SINGULAR", STEP_SINGULAR)
+      .value("BARRIER", STEP_BARRIER)
+      .value("PLUGIN_BARRIER", STEP_PLUGIN_BARRIER)
+      .value("PLUGIN_LINALG", STEP_PLUGIN_LINALG);
+  nb::class_<ControlInstant>(mod, "ControlInstant")
+      .def("__init__",
+           [](ControlInstant* self, const std::string& model_text, int frame_id,
+              std::vector<int> axes, VectorXd origin, double damping_threshold, double damping,
+              const std::string& law_name, const Params& law_params,
+              const Params& posture_params, double period, nb::object law_plugin) {
+             Arm arm(model_text, frame_id, std::move(axes), std::move(origin),
+                     damping_threshold, damping);
+             const int n = arm.n(), m = arm.m();
+             new (self) ControlInstant(std::move(arm),
+                                       make_law(law_name, law_params, n, m,
+                                                std::move(law_plugin)),
+                                       make_posture(posture_params), period);
+           })
+      .def_ro("n", &ControlInstant::n)
+      .def_ro("m", &ControlInstant::m)
+      .def_ro("state_size", &ControlInstant::nz)
+      .def_ro("signal_size", &ControlInstant::ns)
+      .def_ro("period", &ControlInstant::period)
+      .def_ro("bad_index", &ControlInstant::bad_index)
+      .def("reset",
+           [](ControlInstant& c, double t0, Vec q, Vec v) -> int {
+             if (q.shape(0) != static_cast<size_t>(c.n)) return STEP_Q_SIZE;
+             if (v.shape(0) != static_cast<size_t>(c.n)) return STEP_DQ_SIZE;
+             if (!std::isfinite(t0)) return STEP_TIME_NOT_FINITE;
+             for (int i = 0; i < c.n; ++i)
+               if (!std::isfinite(q.data()[i])) { c.bad_index = i; return STEP_Q_NOT_FINITE; }
+             for (int i = 0; i < c.n; ++i)
+               if (!std::isfinite(v.data()[i])) { c.bad_index = i; return STEP_DQ_NOT_FINITE; }
+             try {
+               c.reset(t0, q.data(), v.data());
+             } catch (const SingularMatrix&) {
+               return STEP_SINGULAR;
+             }
+             return STEP_OK;
+           })
+      .def("reset_with",
+           [](ControlInstant& c, double t0, const VectorXd& z0) { c.reset_with(t0, z0); })
+      .def("step",
+           [](ControlInstant& c, double t, Vec q, Vec v, Table ref, long row, Vec tau_applied,
+              bool has_applied, Buffer tau) -> int {
+             const size_t n = static_cast<size_t>(c.n);
+             if (q.shape(0) != n) return STEP_Q_SIZE;
+             if (v.shape(0) != n) return STEP_DQ_SIZE;
+             if (has_applied && tau_applied.shape(0) != n) return STEP_APPLIED_SIZE;
+             if (tau.ndim() != 1 || tau.shape(0) != n) return STEP_OUT_SIZE;
+             if (row < 0 || static_cast<size_t>(row) * 9 * c.m >= ref.size())
+               throw nb::index_error("reference row outside the table");
+             int code = STEP_OK;
+             try {
+               nb::gil_scoped_release release;
+               try {
+                 code = c.step(t, q.data(), v.data(), ref.data() + row * 9 * c.m,
+                               has_applied ? tau_applied.data() : nullptr, tau.data());
+               } catch (const SingularMatrix&) {
+                 code = STEP_SINGULAR;
+               } catch (const BarrierCrossed& b) {
+                 c.bad_index = b.axis;
+                 code = STEP_BARRIER;
+               } catch (const PluginStopped& s) {
+                 code = s.code == 1 ? STEP_PLUGIN_BARRIER : STEP_PLUGIN_LINALG;
+               }
+             } catch (const PluginFailed&) {   // a plugin's exception: raised here, GIL held
+               throw nb::python_error();
+             }
+             return code;
+           })
+      .def("signals", [](ControlInstant& c) { return VectorXd(c.output().sig); })
+      .def("applied", [](ControlInstant& c) { return VectorXd(c.output().applied); })
+      .def("get_state",
+           [](ControlInstant& c) {
+             nb::dict d;
+             d["z"] = VectorXd(c.z);
+             d["z_last"] = VectorXd(c.z_last);
+             d["q_last"] = VectorXd(c.q_last);
+             d["v_last"] = VectorXd(c.v_last);
+             d["ref_last"] = c.ref_last;
+             d["t_last"] = c.t_last;
+             d["started"] = c.started;
+             d["have_last"] = c.have_last;
+             return d;
+           })
+      .def("set_state",
+           [](ControlInstant& c, const VectorXd& z, const VectorXd& z_last,
+              const VectorXd& q_last, const VectorXd& v_last, std::vector<double> ref_last,
+              double t_last, bool started, bool have_last) {
+             if (z.size() != c.nz || z_last.size() != c.nz || q_last.size() != c.n ||
+                 v_last.size() != c.n || ref_last.size() != 9 * static_cast<size_t>(c.m))
+               throw nb::value_error("a controller state of other sizes");
+             c.z = z;
+             c.z_last = z_last;
+             c.q_last = q_last;
+             c.v_last = v_last;
+             c.ref_last = std::move(ref_last);
+             c.t_last = t_last;
+             c.started = started;
+             c.have_last = have_last;
+             c.restored();
+           });
 }

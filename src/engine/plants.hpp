@@ -1,38 +1,85 @@
 // The true arm (udetask/plant): the paper's scaled terms (section 4.1) or a copy of the model
-// with perturbed inertias integrated by Pinocchio's ABA; both saturate by eq. (2) and add τ_d.
+// with perturbed inertias integrated by Pinocchio's ABA; both saturate by eq. (2) and add τ_d,
+// with optional joint friction and first-order actuators (their torque τ_a is a state).
 #pragma once
 
 #include <pinocchio/algorithm/aba.hpp>
 
+#include "python_plugins.hpp"
 #include "terms.hpp"
 
 namespace udetask {
 
 struct Plant {
-  enum Kind { SCALED, INERTIAL } kind = SCALED;
+  enum Kind { SCALED, INERTIAL, PYTHON } kind = SCALED;
+  // PYTHON: a Python plant (udetask.sim.plugins.PlantBridge; the MuJoCo plant), which
+  // saturates, adds τ_d and its own friction itself
+  nb::object bridge, call;
+  TermsMirror mirror;
+  double *tau_in = nullptr, *tau_d_in = nullptr;
+
+  void attach(nb::object plant_bridge) {
+    nb::gil_scoped_acquire gil;
+    kind = PYTHON;
+    bridge = std::move(plant_bridge);
+    mirror = TermsMirror(bridge.attr("terms"));
+    tau_in = nb::cast<PyArray>(bridge.attr("torque")).data();
+    tau_d_in = nb::cast<PyArray>(bridge.attr("disturbance")).data();
+    call = bridge.attr("respond");
+  }
   VectorXd limit;
   double s_inertia = 1.0, s_coriolis = 1.0, s_gravity = 1.0;
   pinocchio::Model model;  // INERTIAL: the perturbed copy
   pinocchio::Data data;
   // joint friction τ_f = b q̇ + f_c tanh(q̇ / v_s) (udetask.plant.base.Friction)
   bool friction = false;
-  VectorXd viscous, coulomb;
-  double smoothing = 0.01;
-  VectorXd rhs, ext;
+  VectorXd viscous, coulomb, smoothing;  // v_s per joint
+  // first-order actuators (udetask.plant.base.Actuator):
+  //   τ̇_a = clip((U(τ) - τ_a) / T_a, -R, R),  τ_a(0) = U(τ(0))
+  bool actuator = false;
+  double time_constant = 0.0;
+  bool rate_limited = false;
+  VectorXd rate_limit;
+  VectorXd rhs, ext, command;
 
   // τ_d - τ_f(q̇)
   const double* external(const VectorXd& v, const double* tau_d) {
     if (!friction) return tau_d;
     ext.resize(v.size());
     for (int i = 0; i < v.size(); ++i)
-      ext[i] = tau_d[i] - (viscous[i] * v[i] + coulomb[i] * std::tanh(v[i] / smoothing));
+      ext[i] = tau_d[i] - (viscous[i] * v[i] + coulomb[i] * std::tanh(v[i] / smoothing[i]));
     return ext.data();
+  }
+
+  // (q̈, the torque on the joints, τ̇_a) (udetask.plant.base.Plant.respond_with): without
+  // actuators, respond() (``rate`` untouched); with them the arm is driven by τ_a =
+  // ``torque``, which follows U(τ).
+  void respond_with(const Terms& t, const VectorXd& tau, const double* tau_d,
+                    const VectorXd& torque, VectorXd& a, VectorXd& applied, VectorXd& rate) {
+    if (!actuator) {
+      respond(t, tau, tau_d, a, applied);
+      return;
+    }
+    saturate(tau, limit, command);
+    respond(t, torque, tau_d, a, applied);
+    rate = (command - torque) / time_constant;
+    if (rate_limited) rate = rate.cwiseMax(-rate_limit).cwiseMin(rate_limit);
   }
 
   // q̈ and U(τ) for the state of ``t``: eq. (1) with τ saturated by eq. (2) plus τ_d.
   void respond(const Terms& t, const VectorXd& tau, const double* tau_d, VectorXd& a,
                VectorXd& applied) {
     const int n = t.n;
+    if (kind == PYTHON) {
+      nb::gil_scoped_acquire gil;
+      mirror.fill(t);
+      std::copy(tau.data(), tau.data() + n, tau_in);
+      std::copy(tau_d, tau_d + n, tau_d_in);
+      nb::tuple answer = nb::cast<nb::tuple>(call_plugin(call));
+      copy_out(answer[0], a);
+      copy_out(answer[1], applied);
+      return;
+    }
     saturate(tau, limit, applied);
     rhs.resize(n);
     tau_d = external(t.v, tau_d);

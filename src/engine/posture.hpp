@@ -1,5 +1,6 @@
 // The null-space posture task at the acceleration level (udetask.controllers.base.PostureTask):
-//   a0 = K_p (q_ref - q) - K_d q̇ + a_limits,   τ0 = M a0 + C q̇ + G,   applied as Nᵀ τ0;
+//   a0 = K_p (q_ref - q) - K_d q̇ + a_limits,   τ0 = M a0 + C q̇ + G,   applied as Nᵀ τ0
+// (q_ref - q wrapped to (-π, π] on continuous joints);
 // with an orientation hold, a0 = (J_ω N)⁺ (K_o e_R - D_o ω) + (I - (J_ω N)⁺ J_ω N) a_posture.
 #pragma once
 
@@ -13,6 +14,7 @@ struct Posture {
   bool active = false;
   double stiffness = 0.0, damping = 0.0, limit_gain = 0.0;
   VectorXd reference;
+  VectorXd continuous;  // 1 for a continuous joint: its posture error is wrapped to (-π, π]
   bool has_edges = false;
   VectorXd low, high;  // the limit bands' inner edges
   bool hold = false;
@@ -34,7 +36,10 @@ struct Posture {
   // τ0 at the state of ``t`` (the nominal model's terms).
   const VectorXd& torque(const Arm& arm, const Terms& t) {
     arm.angles(t.q, angles);
-    a = stiffness * (reference - angles) - damping * t.v;
+    a = reference - angles;  // the posture error, modulo 2π on continuous joints
+    for (int i = 0; i < t.n; ++i)
+      if (continuous[i] != 0.0) a[i] -= 2.0 * M_PI * std::ceil((a[i] - M_PI) / (2.0 * M_PI));
+    a = stiffness * a - damping * t.v;
     if (has_edges) {
       for (int i = 0; i < t.n; ++i)
         a[i] += limit_gain * (std::max(low[i] - angles[i], 0.0) -

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Cholesky>
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
@@ -30,38 +31,15 @@ struct SingularMatrix : std::runtime_error {
                            "(singular Jacobian)") {}
 };
 
-// out = A⁻¹ by Cholesky for a small SPD A; false when A is not numerically positive definite
-// (NaN included), exactly as udetask.linalg.spd_inverse.
-inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& L, MatrixXd& Li) {
-  const int n = static_cast<int>(A.rows());
-  L.setZero(n, n);
-  for (int j = 0; j < n; ++j) {
-    double d = A(j, j);
-    for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
-    if (!(d > 0.0)) return false;
-    L(j, j) = std::sqrt(d);
-    for (int i = j + 1; i < n; ++i) {
-      double s = A(i, j);
-      for (int k = 0; k < j; ++k) s -= L(i, k) * L(j, k);
-      L(i, j) = s / L(j, j);
-    }
-  }
-  Li.setZero(n, n);
-  for (int j = 0; j < n; ++j) {
-    Li(j, j) = 1.0 / L(j, j);
-    for (int i = j + 1; i < n; ++i) {
-      double s = 0.0;
-      for (int k = j; k < i; ++k) s -= L(i, k) * Li(k, j);
-      Li(i, j) = s / L(i, i);
-    }
-  }
-  for (int i = 0; i < n; ++i)
-    for (int j = i; j < n; ++j) {
-      double s = 0.0;
-      for (int k = j; k < n; ++k) s += Li(k, i) * Li(k, j);
-      out(i, j) = s;
-      out(j, i) = s;
-    }
+// out = A⁻¹ of a small SPD A by Eigen's Cholesky (LLT, into ``llt``'s preallocated storage);
+// false when A is not numerically positive definite, NaN or inf included (the Python loop's
+// udetask.linalg.spd_inverse refuses the same matrices).
+inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, Eigen::LLT<MatrixXd>& llt) {
+  if (!A.allFinite()) return false;
+  llt.compute(A);
+  if (llt.info() != Eigen::Success) return false;
+  out.setIdentity(A.rows(), A.cols());
+  llt.solveInPlace(out);
   return true;
 }
 
@@ -106,7 +84,7 @@ struct Terms {
   bool damped = false;
   VectorXd p;   // the task momentum Λ ẋ (the UDE filters it)
   // scratch
-  MatrixXd L, Li;
+  Eigen::LLT<MatrixXd> llt_n, llt_m;   // M's and Λ⁻¹'s factorisations (sized once)
   VectorXd u, tn, tn2, tm;
 
   void resize(int n_, int m_) {
@@ -120,6 +98,8 @@ struct Terms {
     Cv.setZero(n); g.setZero(n); x.setZero(m); J_dot_v.setZero(m); x_dot.setZero(m);
     mu.setZero(m); g_x.setZero(m); lamdot_xdot.setZero(m);
     p.setZero(m); u.setZero(n); tn.setZero(n); tn2.setZero(n); tm.setZero(m);
+    llt_n = Eigen::LLT<MatrixXd>(n);
+    llt_m = Eigen::LLT<MatrixXd>(m);
   }
 };
 
@@ -187,7 +167,7 @@ struct Arm {
     }
     t.sigma = 0.0;
     t.damped = false;
-    if (!spd_inverse(t.M, t.M_inv, t.L, t.Li)) throw SingularMatrix();
+    if (!spd_inverse(t.M, t.M_inv, t.llt_n)) throw SingularMatrix();
     for (int r = 0; r < m; ++r)
       for (int j = 0; j < n; ++j) {
         double s = 0.0;
@@ -210,7 +190,7 @@ struct Arm {
       const double rho2 = (1.0 - ratio * ratio) * damping * tr;
       for (int i = 0; i < m; ++i) t.Lam_inv(i, i) += rho2;
     }
-    if (!spd_inverse(t.Lam_inv, t.Lam, t.L, t.Li)) throw SingularMatrix();
+    if (!spd_inverse(t.Lam_inv, t.Lam, t.llt_m)) throw SingularMatrix();
     t.force_map.noalias() = t.Lam * t.JMinv;
     t.Cv.noalias() = t.C * v;
     t.J_dot_v.noalias() = t.J_dot * v;

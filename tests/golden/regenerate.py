@@ -48,7 +48,7 @@ CASES = {
 
 #: the metrics pinned (every number a run's answer depends on; not wall time or versions)
 KEYS = ("status", "t_end", "samples", "rms_error", "max_error", "constraint_violations",
-        "min_constraint_margin", "tau_commanded_max", "tau_applied_max", "saturated_fraction",
+        "min_constraint_margin", "min_constraint_margin_time", "tau_commanded_max", "tau_applied_max", "saturated_fraction",
         "disturbance_estimate_rms_error", "disturbance_rms")
 
 

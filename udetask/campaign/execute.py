@@ -8,39 +8,37 @@ run (:func:`row_of`).  A run whose config a sample makes invalid becomes a row w
 are grouped into chunks of at least :data:`CHUNK_SECONDS` of estimated work, so a scheduler's
 per-task overhead (1-4 ms for Dask here) stays small.
 
-``DIR/runs.jsonl`` receives each chunk's rows as it finishes (one JSON object per line,
-flushed and synced); ``DIR/campaign.yaml`` holds the plan and its fingerprint.  Running the
-same command again reads both and runs only what is missing; a different campaign in the same
-folder is refused unless ``--force``.  Ctrl-C, a killed worker or a lost scheduler stop the
-campaign with every finished run kept.
+The folder (:mod:`udetask.campaign.store`) receives each chunk's rows as it finishes; running
+the same command again runs only what is missing.  Ctrl-C, a killed worker or a lost scheduler
+stop the campaign with every finished run kept.  Samples are drawn as chunks are submitted,
+never all at once, so memory holds the finished rows and a few chunks in flight.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
-import hashlib
-import json
+import itertools
 import math
 import os
 import signal
-import tempfile
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from udetask.campaign.sampling import Sample, columns_of, count, samples
-from udetask.config import CampaignConfig, config_from_dict, read_yaml, set_dotted, set_value
-from udetask.errors import ConfigError, UdetaskError
+from udetask.campaign.planning import CampaignPlan, configured, identity
+from udetask.campaign.sampling import Sample, iter_samples, sample_at
+from udetask.config import config_from_dict, read_yaml, set_dotted, set_value
+from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
 from udetask.interrupts import as_flag, die_with_parent, interrupted
-from udetask.results.folders import MARKER, check_out
-from udetask.results.metrics import RunMetrics, plain_json
+from udetask.results.metrics import RunMetrics
 
-ROWS_FILE = "runs.jsonl"
-PLAN_FILE = "campaign.yaml"
+if TYPE_CHECKING:
+    from udetask.campaign.store import Store
+
 #: the least estimated work per chunk, seconds
 CHUNK_SECONDS = 0.1
 #: an estimate of one RK4 step's cost with the compiled engine, for chunking (s)
@@ -49,49 +47,11 @@ STEP_SECONDS = 2e-5
 DRAIN_SECONDS = 60.0
 
 
-@dataclass(frozen=True)
-class CampaignPlan:
-    """A resolved campaign: the config's data (campaign section removed), the campaign, the
-    controllers each sample runs with, and the arm's sizes (for ``size: joints | axes``)."""
-
-    config_file: str
-    overrides: tuple[str, ...]
-    data: dict[str, Any]
-    base_dir: str
-    campaign: CampaignConfig
-    controllers: tuple[str, ...]
-    joints: int
-    axes: int
-    steps: int
-
-    @property
-    def samples(self) -> int:
-        """Number of samples (grid points x runs)."""
-        return count(self.campaign)
-
-    @property
-    def total(self) -> int:
-        """Number of runs: samples x controllers."""
-        return self.samples * len(self.controllers)
-
-    def fingerprint(self) -> str:
-        """What makes two campaigns the same: the config data, the campaign, the controllers."""
-        text = json.dumps({"data": self.data, "campaign": self.campaign.model_dump(mode="json"),
-                           "controllers": self.controllers}, sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()
-
-    def describe(self) -> dict[str, Any]:
-        """``campaign.yaml``'s content."""
-        return {"config": self.config_file, "overrides": list(self.overrides),
-                "fingerprint": self.fingerprint(), "samples": self.samples,
-                "controllers": list(self.controllers), "runs_total": self.total,
-                "campaign": self.campaign.model_dump(mode="json")}
-
-
 def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> CampaignPlan:
     """Read, validate and resolve the campaign of ``config_file`` (its ``campaign:`` section,
     with ``overrides`` applied as ``--set`` would).  Every varied key is checked against the
     schema with a drawn value, so a typo is one error before anything runs."""
+    from udetask.campaign.checks import check_plan
     from udetask.controllers.registry import get_controller
     from udetask.spec import resolve
 
@@ -112,18 +72,19 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> CampaignPlan
     plain = {k: v for k, v in data.items() if k != "campaign"}
     nominal = resolve(config_from_dict(plain, Path(base_dir)), controllers[0])
     joints, axes = nominal.robot.n, nominal.robot.m
-    first = samples(campaign, joints, axes, [0])[0]
+    check_plan(plain, campaign, controllers, joints, axes)
+    first = sample_at(campaign, joints, axes, 0)
     for key, value in first.values.items():       # each key alone: errors name the key
         trial = copy.deepcopy(plain)
         set_value(trial, key, value, f"campaign.vary.{key}")
         try:
             config_from_dict(trial, Path(base_dir))
-        except ConfigError as exc:   # a key that does not exist (a drawn value out of range
-            # is the run's to report, as an invalid row)
-            if "unknown key" in exc.detail or "not a section" in exc.detail \
-                    or exc.field == f"campaign.vary.{key}":
-                raise ConfigError(f"campaign.vary.{key}", f"cannot be set ({exc.field}: "
-                                  f"{exc.detail})") from None
+        except ConfigError as exc:   # a key that does not exist (a drawn value out of range,
+            # or a parameter foreign to the controller a draw names, is the run's to report,
+            # as an invalid row)
+            if isinstance(exc, UnknownKeyError) or exc.field == f"campaign.vary.{key}":
+                raise UnknownKeyError(f"campaign.vary.{key}", f"cannot be set ({exc.field}: "
+                                      f"{exc.detail})") from None
     return CampaignPlan(str(path), tuple(overrides), plain, base_dir, campaign, controllers,
                         joints, axes, nominal.settings.steps)
 
@@ -157,24 +118,13 @@ def row_of(metrics: RunMetrics) -> dict[str, Any]:
     return row
 
 
-def configured(data: dict[str, Any], sample: Sample) -> dict[str, Any]:
-    """The config data of one sample: its values set, and its seed unless ``seed`` varies."""
-    out = copy.deepcopy(data)
-    if "seed" not in sample.values:
-        out["seed"] = sample.seed
-    for key, value in sample.values.items():
-        set_value(out, key, value, f"campaign.vary.{key}")
-    return out
-
-
 def run_one(data: dict[str, Any], base_dir: str, sample: Sample, controller: str
             ) -> dict[str, Any]:
     """One run's row; never raises (an invalid sample or an exception becomes the row)."""
     from udetask.spec import resolve
 
     t0 = time.perf_counter()
-    row: dict[str, Any] = {"run": sample.index, "controller": controller, "seed": sample.seed,
-                           **columns_of(sample.values)}
+    row: dict[str, Any] = identity(sample, controller)
     try:
         spec = resolve(config_from_dict(configured(data, sample), Path(base_dir)), controller)
         row.update(row_of(spec.run().metrics()))
@@ -202,71 +152,6 @@ def _init_local_worker(parent: int) -> None:
     die_with_parent(parent)
 
 
-# ----------------------------------------------------------------------------- the folder
-class Store:
-    """A campaign's folder: the plan, the rows appended as they finish, resuming."""
-
-    def __init__(self, folder: str | Path, plan_: CampaignPlan, force: bool = False) -> None:
-        self.folder = Path(folder)
-        plan_file = self.folder / PLAN_FILE
-        previous = None
-        if (self.folder / MARKER).is_file() and plan_file.is_file():
-            import yaml
-
-            with contextlib.suppress(Exception):
-                previous = yaml.safe_load(plan_file.read_text()).get("fingerprint")
-        if previous is not None and previous != plan_.fingerprint() and not force:
-            raise ConfigError("--out", f"{str(self.folder)!r} holds another campaign (its "
-                              "config, campaign section or controllers differ); choose another "
-                              "--out, or pass --force to start this one over there")
-        if previous is None or previous != plan_.fingerprint():
-            check_out(self.folder, force)          # refuses what udetask must not replace
-            if self.folder.exists():                # ours (check_out said so): start over
-                import shutil
-
-                shutil.rmtree(self.folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        (self.folder / MARKER).write_text("written by udetask; --force may replace this "
-                                          "folder\n")
-        import yaml
-
-        atomic_text(plan_file, yaml.safe_dump(plain_json(plan_.describe()), sort_keys=False))
-        self.rows = self._read()
-
-    def _read(self) -> list[dict[str, Any]]:
-        path = self.folder / ROWS_FILE
-        rows: list[dict[str, Any]] = []
-        if not path.is_file():
-            return rows
-        for line in path.read_text().splitlines():
-            with contextlib.suppress(ValueError):     # a line cut by a crash is run again
-                row = json.loads(line)
-                if isinstance(row, dict) and "run" in row and "controller" in row:
-                    rows.append(row)
-        return rows
-
-    def append(self, rows: list[dict[str, Any]]) -> None:
-        """Add finished rows durably."""
-        with open(self.folder / ROWS_FILE, "a") as f:
-            for row in rows:
-                f.write(json.dumps(plain_json(row)) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-
-
-def atomic_text(path: Path, text: str) -> None:
-    """Write ``path`` whole or not at all."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 # ----------------------------------------------------------------------------- the loop
 @dataclass
 class Outcome:
@@ -283,13 +168,24 @@ class Outcome:
 
     @property
     def missing(self) -> int:
-        """Runs not done yet."""
+        """Runs not done yet (rows are those of the plan, each run once)."""
         return self.total - len({(r["run"], r["controller"]) for r in self.rows})
 
 
 def chunk_size(plan_: CampaignPlan) -> int:
     """Runs per chunk: at least :data:`CHUNK_SECONDS` of estimated work."""
     return max(1, math.ceil(CHUNK_SECONDS / max(plan_.steps * STEP_SECONDS, 1e-9)))
+
+
+def _chunks(plan_: CampaignPlan, done: set[tuple[int, str]], size: int
+            ) -> Iterator[list[tuple[Sample, str]]]:
+    """The runs not in ``done``, ``size`` at a time, each sample drawn when its chunk is."""
+    todo = (i for i in range(plan_.samples)
+            if any((i, c) not in done for c in plan_.controllers))
+    items = ((s, c) for s in iter_samples(plan_.campaign, plan_.joints, plan_.axes, todo)
+             for c in plan_.controllers if (s.index, c) not in done)
+    while chunk := list(itertools.islice(items, size)):
+        yield chunk
 
 
 def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
@@ -300,30 +196,26 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
     t0 = time.perf_counter()
     rows = list(store.rows) if store is not None else []
     done = {(r["run"], r["controller"]) for r in rows}
-    todo_samples = [i for i in range(plan_.samples)
-                    if any((i, c) not in done for c in plan_.controllers)]
-    items: list[tuple[Sample, str]] = []
-    for s in samples(plan_.campaign, plan_.joints, plan_.axes, todo_samples):
-        items += [(s, c) for c in plan_.controllers if (s.index, c) not in done]
-    size = chunk_size(plan_)
-    chunks = [items[i: i + size] for i in range(0, len(items), size)]
     outcome = Outcome(rows, plan_.total)
     failed = sum(r.get("status") != "ok" for r in rows)
     if progress is not None:
         progress(len(rows), failed, plan_.total)
-    if not chunks:
+    todo = outcome.missing
+    if not todo:
         outcome.failed = failed
         return outcome
+    size = chunk_size(plan_)
+    queue = _chunks(plan_, done, size)
     own = executor is None
     if own:
         workers = workers or os.cpu_count() or 1
-        executor = ProcessPoolExecutor(max_workers=min(workers, len(chunks)),
+        executor = ProcessPoolExecutor(max_workers=min(workers, math.ceil(todo / size)),
                                        initializer=_init_local_worker,
                                        initargs=(os.getpid(),))
     outcome.workers = workers or 0
     pending: dict[Future, list[tuple[Sample, str]]] = {}
-    queue = list(reversed(chunks))
     limit = 2 * (workers or 4) + 2            # chunks in flight: enough to keep every worker busy
+    chunk = next(queue, None)
 
     def take(fut: Future) -> None:
         nonlocal failed
@@ -338,10 +230,10 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
 
     try:
         with as_flag():
-            while queue or pending:
-                while queue and len(pending) < limit and not interrupted():
-                    chunk = queue.pop()
+            while chunk is not None or pending:
+                while chunk is not None and len(pending) < limit and not interrupted():
                     pending[executor.submit(run_chunk, plan_.data, plan_.base_dir, chunk)] = chunk
+                    chunk = next(queue, None)
                 if interrupted():
                     outcome.stopped = "interrupted"
                     break

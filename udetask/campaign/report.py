@@ -7,17 +7,27 @@ metric, and the figures: each metric's distribution per controller, the chosen m
 each varied value, and for two grid entries the region where runs end ok.  ``runs/`` holds the
 whole results folder of the worst runs and of runs that did not end ok (``campaign.keep``),
 each computed again (the runs are deterministic, so it is the same run).
+
+Columns are typed from their values, not from the first row: integers stay integers (nullable
+``Int64``), a column of numbers is float, of booleans ``boolean``, of strings text, and a column
+mixing types (a choice of a number and a string) is text; a row that lacks the value (an
+invalid sample has no metrics) holds null.  Every figure axis carries its unit
+(:data:`~udetask.campaign.planning.METRICS` for the metrics, :data:`VALUE_UNITS` for varied
+values) and every controller the colour its class declares, as in the compare figures.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from udetask.campaign.execute import CampaignPlan, atomic_text, configured
+from udetask.campaign.planning import METRICS, CampaignPlan, configured
 from udetask.campaign.sampling import samples
+from udetask.results.folders import atomic_text
+from udetask.results.metrics import STATUSES
 
 FIRST = ["run", "controller", "seed"]
 #: the metrics the report tabulates (prefixes of summary columns)
@@ -26,11 +36,51 @@ REPORTED = ("rms_error", "max_error", "min_constraint_margin", "constraint_viola
             "joint_limit_position_samples", "max_local_error")
 
 
-def table(rows: list[dict[str, Any]]) -> Any:
-    """The rows as a pandas DataFrame in a stable column and row order."""
+#: units of the varied config values the figures label (the longest matching prefix wins;
+#: others are labelled as the config gives them)
+VALUE_UNITS = {"initial.position": "m", "initial.q": "rad", "initial.seed": "rad",
+               "initial.velocity": "rad/s", "plant.torque_limit": "N m",
+               "plant.uncertainty": "scale factor", "plant.uncertainty.com_shift": "m",
+               "control.period": "s", "control.delay": "s", "control.noise.q": "rad",
+               "control.noise.dq": "rad/s", "control.quantization": "rad",
+               "simulation.dt": "s", "simulation.duration": "s",
+               "metrics.max_error_after": "s"}
+
+
+def _null(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and value != value)
+
+
+def typed(values: list[Any]) -> Any:
+    """A column of plain values as a typed pandas Series (nulls where a value is missing):
+    Int64, float64, boolean, str, or str of every value when the types are mixed."""
     import pandas as pd
 
-    df = pd.DataFrame(rows)
+    present = [v for v in values if not _null(v)]
+    if all(isinstance(v, bool) for v in present) and present:
+        return pd.Series(values, dtype="boolean")
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in present) and present:
+        return pd.Series([None if _null(v) else v for v in values], dtype="Int64")
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+        return pd.Series([np.nan if _null(v) else float(v) for v in values], dtype="float64")
+    return pd.Series([None if _null(v) else v if isinstance(v, str) else json.dumps(v)
+                      for v in values], dtype="str")
+
+
+def floats(values: Any) -> np.ndarray:
+    """A numeric column as a float array (NaN for nulls)."""
+    import pandas as pd
+
+    return pd.to_numeric(values, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+
+
+def table(rows: list[dict[str, Any]]) -> Any:
+    """The rows as a pandas DataFrame in a stable column and row order, typed by
+    :func:`typed` column by column."""
+    import pandas as pd
+
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    df = pd.DataFrame({name: typed([row.get(name) for row in rows]) for name in names})
     if df.empty:
         return df
     varied = [c for c in df.columns if c not in FIRST and c not in _metric_columns(df)
@@ -62,8 +112,8 @@ def ranking(df: Any, metric: str) -> Any:
     cols = [c for c in df.columns if c == metric or c.startswith(metric + "_")]
     if not cols:
         return None
-    values = df[cols].astype(float).max(axis=1)
-    return -df[cols].astype(float).min(axis=1) if metric == "min_constraint_margin" else values
+    values = df[cols].astype(float)
+    return -values.min(axis=1) if metric == "min_constraint_margin" else values.max(axis=1)
 
 
 def kept_runs(df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
@@ -71,8 +121,7 @@ def kept_runs(df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
     keep = plan.campaign.keep
     out: dict[tuple[int, str], str] = {}
     score = ranking(df, keep.metric)
-    ran = df[df["status"].isin(["ok", "constraint_violated", "diverged", "singular",
-                                "joint_limit", "inaccurate"])]
+    ran = df[df["status"].isin(STATUSES)]        # simulated (not invalid, not an error)
     if score is not None and keep.worst:
         for ctrl, group in ran.groupby("controller"):
             worst = score.loc[group.index].sort_values(ascending=False, kind="stable")
@@ -110,7 +159,7 @@ def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str
 
 
 def _quantiles(values: Any) -> list[float]:
-    v = np.asarray(values, float)
+    v = floats(values)
     v = v[np.isfinite(v)]
     if not v.size:
         return [np.nan] * 5
@@ -188,16 +237,29 @@ def _num(x: Any) -> str:
 
 
 def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
-    """Distributions per controller, the chosen metric against each varied value, and the
-    success region of a 2-D grid."""
+    """The figures of :func:`figures` written to ``folder``."""
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, fig in figures(df, plan).items():
+        fig.savefig(folder / name, dpi=110)
+        plt.close(fig)
+        paths.append(folder / name)
+    return paths
+
+
+def figures(df: Any, plan: CampaignPlan) -> dict[str, Any]:
+    """{file name: matplotlib figure}: distributions per controller, the chosen metric against
+    each varied value, and the success region of a 2-D grid."""
     if not len(df):
-        return []
+        return {}
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = []
+    out: dict[str, Any] = {}
+    colours = controller_colours(plan.controllers)
     ran = df[df["status"] != "invalid"]
     metrics = [c for c in df.columns if c.startswith(("rms_error_", "max_error_"))]
     metrics += [c for c in ("min_constraint_margin",) if c in df.columns]
@@ -205,24 +267,25 @@ def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
         fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.4),
                                  squeeze=False)
         for ax, col in zip(axes[0], metrics):
-            data = [np.asarray(ran[ran["controller"] == c][col], float) for c in plan.controllers]
+            data = [floats(ran[ran["controller"] == c][col]) for c in plan.controllers]
             data = [d[np.isfinite(d)] for d in data]
-            ax.boxplot([d if d.size else [np.nan] for d in data],
-                       tick_labels=list(plan.controllers))
+            boxes = ax.boxplot([d if d.size else [np.nan] for d in data],
+                               tick_labels=list(plan.controllers), patch_artist=True)
+            for box, ctrl in zip(boxes["boxes"], plan.controllers):
+                box.set(facecolor=colours[ctrl], alpha=0.6, edgecolor=colours[ctrl])
             ax.set_title(col, fontsize=9)
+            ax.set_xlabel("controller", fontsize=8)
+            ax.set_ylabel(f"{col} [{metric_unit(col)}]", fontsize=8)
             ax.tick_params(axis="x", labelrotation=30, labelsize=8)
             if col != "min_constraint_margin" and all(d.size and d.min() > 0 for d in data):
                 ax.set_yscale("log")
         fig.tight_layout()
-        path = folder / "fig_distributions.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        out.append(path)
+        out["fig_distributions.png"] = fig
     metric = plan.campaign.keep.metric
     score = ranking(df, metric)
     varied = [c for c in df.columns if any(c == k or c.startswith(k + "[")
                                            for k in plan.campaign.vary)]
-    numeric = [c for c in varied if np.issubdtype(np.asarray(df[c]).dtype, np.number)]
+    numeric = [c for c in varied if _numeric(df[c])]
     if score is not None and numeric:
         cols = min(3, len(numeric))
         rows_ = int(np.ceil(len(numeric) / cols))
@@ -230,19 +293,18 @@ def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
         for ax, col in zip(axes.ravel(), numeric):
             for ctrl in plan.controllers:
                 g = ran[ran["controller"] == ctrl]
-                ax.scatter(g[col], score[g.index], s=8, label=ctrl)
-            ax.set_xlabel(col, fontsize=8)
-            ax.set_ylabel(metric, fontsize=8)
+                ax.scatter(floats(g[col]), floats(score[g.index]), s=8, label=ctrl,
+                           color=colours[ctrl])
+            ax.set_xlabel(f"{col} [{value_unit(col)}]", fontsize=8)
+            largest = " (largest over axes or joints)" if _vector(df, metric) else ""
+            ax.set_ylabel(f"{metric}{largest} [{METRICS[metric]}]", fontsize=8)
             if np.all(score[ran.index] > 0):
                 ax.set_yscale("log")
         for ax in axes.ravel()[len(numeric):]:
             ax.axis("off")
         axes.ravel()[0].legend(fontsize=7)
         fig.tight_layout()
-        path = folder / "fig_metric_vs_values.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        out.append(path)
+        out["fig_metric_vs_values.png"] = fig
     grids = [k for k, v in plan.campaign.vary.items() if v.kind == "grid"]
     if len(grids) == 2 and all(k in df.columns for k in grids):
         a, b = grids
@@ -262,12 +324,46 @@ def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
                                            for x in xs], fontsize=7, rotation=45)
             ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, float) else str(y)
                                            for y in ys], fontsize=7)
-            ax.set_xlabel(a, fontsize=8)
-            ax.set_ylabel(b, fontsize=8)
-            ax.set_title(f"{ctrl}: share ok", fontsize=9)
-        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8)
-        path = folder / "fig_success_region.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        out.append(path)
+            ax.set_xlabel(f"{a} [{value_unit(a)}]", fontsize=8)
+            ax.set_ylabel(f"{b} [{value_unit(b)}]", fontsize=8)
+            ax.set_title(f"{ctrl}: share ok", fontsize=9, color=colours[ctrl])
+        bar = fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8)
+        bar.set_label("share of runs ended ok [fraction]", fontsize=8)
+        out["fig_success_region.png"] = fig
     return out
+
+
+def controller_colours(names: Any) -> dict[str, str]:
+    """Each controller's colour as its class declares it (the compare figures' colours), the
+    matplotlib cycle's ``Ck`` for a controller that declares none."""
+    from udetask.controllers.registry import get_controller
+
+    return {name: get_controller(name, "campaign.controllers").color or f"C{k}"
+            for k, name in enumerate(names)}
+
+
+def metric_unit(column: str) -> str:
+    """The unit of a metric column (``max_error_x`` is a ``max_error``)."""
+    for name in sorted(METRICS, key=len, reverse=True):
+        if column == name or column.startswith(name + "_"):
+            return METRICS[name]
+    return "as configured"
+
+
+def value_unit(column: str) -> str:
+    """The unit of a varied value's column (``initial.position[0]`` is an initial.position)."""
+    key = column.split("[")[0]
+    for prefix in sorted(VALUE_UNITS, key=len, reverse=True):
+        if key == prefix or key.startswith(prefix + "."):
+            return VALUE_UNITS[prefix]
+    return "as in the config"
+
+
+def _vector(df: Any, metric: str) -> bool:
+    return any(c.startswith(metric + "_") for c in df.columns)
+
+
+def _numeric(column: Any) -> bool:
+    import pandas as pd
+
+    return pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_bool_dtype(column)

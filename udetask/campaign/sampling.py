@@ -5,12 +5,16 @@ entries (uniform, normal, choice) are drawn ``runs`` times at every grid point. 
 ``i = g * runs + r`` is grid point ``g``'s ``r``-th draw; its random values and its run seed
 come from ``numpy.random.SeedSequence([campaign.seed, i])`` alone, so a sample is the same
 whichever worker, chunk or scheduler computes it, and resuming recomputes nothing else.
+
+Nothing here materialises the product: grid point ``g`` is decoded from ``g`` as a number in
+the mixed radix of the grid lengths (the last grid entry varies fastest), so a sample costs
+the same in a campaign of ten runs and of a million.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,24 +33,67 @@ class Sample:
     values: dict[str, Any]
 
 
+def _grids(campaign: CampaignConfig) -> list[tuple[str, list[Any]]]:
+    return [(k, list(v.grid)) for k, v in campaign.vary.items() if v.kind == "grid"]
+
+
+def grid_count(campaign: CampaignConfig) -> int:
+    """Number of grid points: the product of the grid lengths (1 without grids)."""
+    return math.prod(len(g) for _, g in _grids(campaign))
+
+
+def grid_point(campaign: CampaignConfig, g: int) -> dict[str, Any]:
+    """Grid point ``g`` (0 <= g < :func:`grid_count`) without forming the product:
+    ``g = sum_k d_k prod_{j>k} n_j`` with digit ``d_k`` the index into grid ``k`` of length
+    ``n_k`` (itertools.product's order)."""
+    point: dict[str, Any] = {}
+    for key, values in reversed(_grids(campaign)):
+        g, digit = divmod(g, len(values))
+        point[key] = values[digit]
+    return dict(reversed(point.items()))
+
+
 def grid_points(campaign: CampaignConfig) -> list[dict[str, Any]]:
-    """Every combination of the grid entries (one empty combination without grids)."""
-    grids = [(k, v.grid) for k, v in campaign.vary.items() if v.kind == "grid"]
-    if not grids:
-        return [{}]
-    keys = [k for k, _ in grids]
-    return [dict(zip(keys, combo)) for combo in itertools.product(*[g for _, g in grids])]
+    """Every combination of the grid entries (one empty combination without grids); for
+    small grids only, :func:`grid_point` decodes one point of any grid."""
+    return [grid_point(campaign, g) for g in range(grid_count(campaign))]
 
 
 def count(campaign: CampaignConfig) -> int:
     """Number of samples: grid points times runs."""
-    grids = [len(v.grid) for v in campaign.vary.values() if v.kind == "grid"]
-    return math.prod(grids) * campaign.runs
+    return grid_count(campaign) * campaign.runs
 
 
 def _size(variation: Variation, joints: int, axes: int) -> int | None:
     size = variation.size
     return joints if size == "joints" else axes if size == "axes" else size
+
+
+def _shape_of(key: str, arrays: dict[str, Any], size: int | None) -> tuple[int, ...]:
+    """The shape a draw of ``arrays`` (bounds, or mean and std) has: each array one number or
+    one per element, all of one length, and that length ``size`` when ``size`` is given."""
+    lengths = {name: int(np.asarray(a, float).size) for name, a in arrays.items()
+               if np.ndim(a) > 0 and np.asarray(a).size != 1}
+    wanted = size if size is not None else (max(lengths.values()) if lengths else None)
+    for name, length in lengths.items():
+        if length != wanted:
+            because = f"size {size}" if size is not None else "the other parameter"
+            raise ConfigError(f"campaign.vary.{key}.{name}", f"has {length} elements but "
+                              f"{because} needs {wanted}; give one number or {wanted}")
+    return () if wanted is None else (wanted,)
+
+
+def check_shapes(campaign: CampaignConfig, joints: int, axes: int) -> None:
+    """Every distribution's parameters against its ``size`` (``joints`` and ``axes`` of the
+    arm): raises :class:`ConfigError` naming the parameter before anything is drawn."""
+    for key, variation in campaign.vary.items():
+        size = _size(variation, joints, axes)
+        if variation.kind == "uniform":
+            low, high = variation.uniform
+            _shape_of(key, {"uniform[0]": low, "uniform[1]": high}, size)
+        elif variation.kind == "normal":
+            _shape_of(key, {"normal.mean": variation.normal.mean,
+                            "normal.std": variation.normal.std}, size)
 
 
 def _draw(variation: Variation, rng: np.random.Generator, size: int | None, key: str) -> Any:
@@ -55,41 +102,43 @@ def _draw(variation: Variation, rng: np.random.Generator, size: int | None, key:
         return variation.choice[int(rng.integers(len(variation.choice)))]
     if kind == "uniform":
         low, high = (np.asarray(b, float) for b in variation.uniform)
-        shape = np.broadcast_shapes(low.shape, high.shape)
-        shape = (size,) if size is not None else shape
-        if shape and np.broadcast_shapes(low.shape, high.shape) not in ((), (1,), shape):
-            raise ConfigError(f"campaign.vary.{key}", f"bounds of length {low.size} or "
-                              f"{high.size} do not match size {size}")
-        value = rng.uniform(low, high, shape if shape else None)
+        shape = _shape_of(key, {"uniform[0]": low, "uniform[1]": high}, size)
+        value = rng.uniform(low, high, shape or None)
     else:
-        mean, std = np.asarray(variation.normal.mean, float), np.asarray(variation.normal.std,
-                                                                        float)
-        shape = np.broadcast_shapes(mean.shape, std.shape)
-        shape = (size,) if size is not None else shape
-        value = rng.normal(mean, std, shape if shape else None)
+        mean = np.asarray(variation.normal.mean, float)
+        std = np.asarray(variation.normal.std, float)
+        shape = _shape_of(key, {"normal.mean": mean, "normal.std": std}, size)
+        value = rng.normal(mean, std, shape or None)
     return value.tolist() if isinstance(value, np.ndarray) else float(value)
 
 
+def sample_at(campaign: CampaignConfig, joints: int, axes: int, i: int) -> Sample:
+    """Sample ``i`` of ``campaign`` for an arm of ``joints`` joints and ``axes`` task axes."""
+    point = grid_point(campaign, i // campaign.runs)
+    sequence = np.random.SeedSequence([campaign.seed, i])
+    rng = np.random.default_rng(sequence)
+    seed = int(sequence.generate_state(1, dtype=np.uint32)[0])
+    values: dict[str, Any] = {}
+    for key, variation in campaign.vary.items():
+        if variation.kind == "grid":
+            values[key] = point[key]
+        else:
+            values[key] = _draw(variation, rng, _size(variation, joints, axes), key)
+    return Sample(i, seed, values)
+
+
+def iter_samples(campaign: CampaignConfig, joints: int, axes: int,
+                 indices: Iterable[int] | None = None) -> Iterator[Sample]:
+    """The samples ``indices`` (default all), one at a time."""
+    for i in (range(count(campaign)) if indices is None else indices):
+        yield sample_at(campaign, joints, axes, i)
+
+
 def samples(campaign: CampaignConfig, joints: int, axes: int,
-            indices: range | list[int] | None = None) -> list[Sample]:
-    """The samples ``indices`` (default all) of ``campaign`` for an arm of ``joints`` joints
-    and ``axes`` task axes (for ``size: joints | axes``)."""
-    points = grid_points(campaign)
-    total = len(points) * campaign.runs
-    out = []
-    for i in (range(total) if indices is None else indices):
-        point = points[i // campaign.runs]
-        sequence = np.random.SeedSequence([campaign.seed, i])
-        rng = np.random.default_rng(sequence)
-        seed = int(sequence.generate_state(1, dtype=np.uint32)[0])
-        values: dict[str, Any] = {}
-        for key, variation in campaign.vary.items():
-            if variation.kind == "grid":
-                values[key] = point[key]
-            else:
-                values[key] = _draw(variation, rng, _size(variation, joints, axes), key)
-        out.append(Sample(i, seed, values))
-    return out
+            indices: Iterable[int] | None = None) -> list[Sample]:
+    """The samples ``indices`` (default all) of ``campaign`` as a list (for ``size: joints
+    | axes`` the arm has ``joints`` joints and ``axes`` task axes)."""
+    return list(iter_samples(campaign, joints, axes, indices))
 
 
 def columns_of(values: dict[str, Any]) -> dict[str, Any]:

@@ -57,6 +57,8 @@ class PostureTask:
 
         a0 = K_p (q_ref - q) - K_d q̇ + a_limits,   τ0 = M(q) a0 + C q̇ + G,   applied as Nᵀ τ0,
 
+    (q_ref - q taken modulo 2π on continuous joints: :meth:`error`),
+
     so the posture's closed-loop modes, s² + K_d s + K_p, do not depend on link inertia (a
     torque-level K_d on a light wrist is stiff enough to break explicit RK4 at dt = 1e-3).
     ``a_limits`` pushes joints back when they come within ``limit_band`` (a fraction of their
@@ -75,6 +77,16 @@ class PostureTask:
     limit_band: float = 0.1
     limit_gain: float = 0.0
     orientation: OrientationHold | None = None
+    continuous: np.ndarray | None = None      # (n,) True for continuous joints
+
+    def error(self, angles: np.ndarray) -> np.ndarray:
+        """q_ref - q, wrapped to (-π, π] on continuous joints (whose angles are equal modulo
+        2π: a plain difference would jump by 2π where the angle crosses ±π)."""
+        difference = self.reference - angles
+        if self.continuous is None or not self.continuous.any():
+            return difference
+        wrapped = difference - 2 * np.pi * np.ceil((difference - np.pi) / (2 * np.pi))
+        return np.where(self.continuous, wrapped, difference)
 
     def __post_init__(self) -> None:
         edges = None
@@ -89,6 +101,9 @@ class PostureTask:
         edges = self._edges  # type: ignore[attr-defined]
         out: dict[str, Any] = {"stiffness": self.stiffness, "damping": self.damping,
                                "reference": self.reference, "limit_gain": self.limit_gain,
+                               "continuous": (np.zeros(self.reference.size)
+                                              if self.continuous is None
+                                              else self.continuous.astype(float)),
                                "has_edges": float(edges is not None), "hold": 0.0}
         if edges is not None:
             out["low"], out["high"] = edges
@@ -101,7 +116,7 @@ class PostureTask:
     def acceleration(self, terms: TaskTerms) -> np.ndarray:
         """a0 at the state of ``terms``."""
         angles = self.angles(terms.q)
-        a = self.stiffness * (self.reference - angles) - self.damping * terms.v
+        a = self.stiffness * self.error(angles) - self.damping * terms.v
         edges = self._edges  # type: ignore[attr-defined]
         if edges is not None:    # push back from the band next to each position limit
             low, high = edges
@@ -224,8 +239,9 @@ class Controller(ABC, Generic[P]):
     needs_feasible_output: ClassVar[bool] = False
 
     #: the name of this class's law in the compiled engine (src/engine/controllers), set only
-    #: by a class whose compute() the engine reproduces; a subclass that does not set it
-    #: again runs in the Python loop, since it may change the law
+    #: by a class whose compute() the engine reproduces; a subclass that overrides compute,
+    #: initial_state or compiled_parameters runs its own Python law inside the compiled loop
+    #: (udetask.sim.plugins), one that overrides none of them runs this compiled law
     compiled_law: ClassVar[str | None] = None
 
     def __init__(self, setup: ControlSetup, params: P | None = None) -> None:

@@ -11,19 +11,32 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from udetask.errors import ConfigError
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
+from udetask.vectors import as_vector
 
 
 @dataclass(frozen=True)
 class Friction:
-    """Joint friction of the true arm: τ_f = b q̇ + f_c tanh(q̇ / v_s), viscous ``b`` and
-    Coulomb ``f_c`` per joint, smoothed over ``smoothing`` = v_s (rad/s) so the plant stays
-    smooth for RK4.  The controller does not know it: it is part of the lumped uncertainty."""
+    """Joint friction of the true arm, per joint i:
+
+        τ_f,i = b_i q̇_i + f_c,i tanh(q̇_i / v_s,i),
+
+    viscous ``b``, Coulomb ``f_c`` and the smoothing ``smoothing`` = v_s (rad/s, so the plant
+    stays smooth for RK4) per joint; ``smoothing`` may be given as one number for every joint.
+    The controller does not know the friction: it is part of the lumped uncertainty."""
 
     viscous: np.ndarray
     coulomb: np.ndarray
-    smoothing: float = 0.01
+    smoothing: float | np.ndarray = 0.01
+
+    def __post_init__(self) -> None:
+        v_s = as_vector(self.smoothing, np.asarray(self.viscous).size,
+                        "plant.friction.smoothing", "v_s in rad/s, one per joint")
+        if not np.all(v_s > 0):
+            raise ConfigError("plant.friction.smoothing", "must be positive (rad/s)")
+        object.__setattr__(self, "smoothing", v_s)
 
     def torque(self, v: np.ndarray) -> np.ndarray:
         """τ_f at the joint velocities ``v``."""

@@ -15,7 +15,7 @@ import shutil
 import tempfile
 import time
 import warnings
-from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,25 +80,91 @@ def _clear_stale_partials(folder: Path) -> None:
             continue
 
 
-@contextlib.contextmanager
-def atomic_folder(folder: str | Path, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary sibling of ``folder`` to fill; on success it becomes ``folder``.
+def _umask() -> int:
+    """The process's umask (read from /proc on Linux, where reading it changes nothing)."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    mask = os.umask(0o022)          # elsewhere: the only portable way is to set it and back
+    os.umask(mask)
+    return mask
+
+
+def folder_mode() -> int:
+    """The permissions of a new results folder: what ``mkdir`` gives, 0o777 less the umask
+    (a temporary folder is created 0o700, unreadable to a group that shares the results)."""
+    return 0o777 & ~_umask()
+
+
+def atomic_text(path: Path, text: str) -> None:
+    """Write the file ``path`` whole or not at all (a temporary sibling renamed into place)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+#: the errors of a full, read-only or forbidden disk: one line for the user, not a traceback
+_DISK_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES)
+
+
+class AtomicFolder:
+    """``with AtomicFolder(folder) as tmp:`` fills a temporary sibling ``tmp`` of ``folder``;
+    on success it becomes ``folder`` and :attr:`written` says where the results are.
 
     A reader sees either no ``folder`` or a complete one; on an error (or Ctrl-C) the temporary
     folder is removed.  An existing ``folder`` is replaced only with ``force`` and only when
     udetask wrote it (:func:`check_out`).  If another process created ``folder`` meanwhile,
-    nothing of its is touched: the results go beside it, under ``folder-<time>``, and
-    :attr:`Path.name` of the yielded path's ``final`` attribute says where.
+    nothing of its is touched: the results go beside it, under ``folder-<time>-<pid>``, and
+    :attr:`written` names that folder.  The caller holds the answer: nothing module-wide is
+    set.
     """
-    folder = check_out(folder, force)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    _clear_stale_partials(folder)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-{os.getpid()}-",
-                                dir=folder.parent))
-    try:
-        (tmp / MARKER).write_text("written by udetask; --force may replace this folder\n")
-        yield tmp
-        if force and (folder / MARKER).is_file():
+
+    def __init__(self, folder: str | Path, force: bool = False) -> None:
+        self.requested = folder
+        self.force = force
+        #: where the results are once the ``with`` block ended without an error
+        self.written: Path | None = None
+        self._folder = Path(folder)
+        self._tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        folder = self._folder = check_out(self.requested, self.force)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        _clear_stale_partials(folder)
+        tmp = self._tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-{os.getpid()}-",
+                                                dir=folder.parent))
+        try:
+            os.chmod(tmp, folder_mode())
+            (tmp / MARKER).write_text("written by udetask; --force may replace this folder\n")
+        except BaseException as exc:
+            self._fail(exc)
+            raise
+        return tmp
+
+    def __exit__(self, kind: Any, exc: BaseException | None, tb: Any) -> bool:
+        if exc is None:
+            try:
+                self.written = self._place()
+            except BaseException as failed:
+                self._fail(failed)
+                raise
+            return False
+        self._fail(exc)
+        return False
+
+    def _place(self) -> Path:
+        """Rename the filled temporary folder into place (or beside it); returns where."""
+        folder, tmp = self._folder, self._tmp
+        assert tmp is not None
+        if self.force and (folder / MARKER).is_file():
             shutil.rmtree(folder)
         try:
             os.rename(tmp, folder)          # refuses to replace a folder with content
@@ -106,22 +172,32 @@ def atomic_folder(folder: str | Path, force: bool = False) -> Iterator[Path]:
             beside = folder.with_name(f"{folder.name}-{time.strftime('%Y%m%d-%H%M%S')}-"
                                       f"{os.getpid()}")
             os.rename(tmp, beside)
-            LAST_WRITTEN[0] = beside
-            return
-        LAST_WRITTEN[0] = folder
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES):
-            raise ConfigError(str(folder), f"could not be written ({exc.strerror}); nothing "
-                              "was kept there: free space or choose another --out") from None
-        raise
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            return beside
+        return folder
+
+    def _fail(self, exc: BaseException) -> None:
+        """Remove the temporary folder; a full or read-only disk becomes one
+        :class:`ConfigError` naming the folder (anything else propagates as it is)."""
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+        if isinstance(exc, OSError) and exc.errno in _DISK_ERRNOS:
+            raise ConfigError(str(self._folder), f"could not be written ({exc.strerror}); "
+                              "nothing was kept there: free space or choose another --out"
+                              ) from None
 
 
-#: where the last :func:`atomic_folder` put its results (its folder, or one beside it)
-LAST_WRITTEN: list[Path | None] = [None]
+def atomic_folder(folder: str | Path, force: bool = False) -> AtomicFolder:
+    """:class:`AtomicFolder` of ``folder``: ``with atomic_folder(out) as tmp: ...``."""
+    return AtomicFolder(folder, force)
+
+
+@dataclass(frozen=True)
+class WrittenRun:
+    """What :func:`write_run` did: the folder the run is in (the one asked for, or one
+    beside it when another process created that meanwhile) and the run's metrics."""
+
+    folder: Path
+    metrics: RunMetrics
 
 
 def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
@@ -145,11 +221,14 @@ def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
 
 
 def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
-              force: bool = False, extra: dict[str, Any] | None = None) -> RunMetrics:
-    """Write a whole results folder atomically (see the module docstring); return its
-    metrics, so callers print them from memory."""
-    with atomic_folder(folder, force) as tmp:
-        return write_run_files(tmp, result, config, extra)
+              force: bool = False, extra: dict[str, Any] | None = None) -> WrittenRun:
+    """Write a whole results folder atomically (see the module docstring); return where it
+    went and its metrics, so callers print them from memory."""
+    target = AtomicFolder(folder, force)
+    with target as tmp:
+        metrics = write_run_files(tmp, result, config, extra)
+    assert target.written is not None
+    return WrittenRun(target.written, metrics)
 
 
 def load_run(folder: str | Path) -> SimResult:
@@ -207,5 +286,5 @@ def load_run(folder: str | Path) -> SimResult:
     # the limits themselves are not in metrics.json: a loaded result reports the counts there
 
 
-__all__ = ["CORE_COLUMNS", "atomic_folder", "load_run", "plain_json", "write_run",
-           "write_run_files"]
+__all__ = ["CORE_COLUMNS", "AtomicFolder", "WrittenRun", "atomic_folder", "atomic_text",
+           "load_run", "plain_json", "write_run", "write_run_files"]

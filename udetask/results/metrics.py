@@ -15,6 +15,12 @@ import numpy as np
 
 Vector = tuple[float, ...]
 
+#: every status a run can end with (``metrics.json``'s ``status``); only ``ok`` is a success
+STATUSES = ("ok", "constraint_violated", "joint_limit_exceeded", "joint_limit", "diverged",
+            "singular", "inaccurate", "infeasible", "interrupted")
+#: the statuses of runs that went on to their whole duration (their metrics cover it)
+RAN_TO_THE_END = ("ok", "constraint_violated", "joint_limit_exceeded")
+
 
 @dataclass(frozen=True)
 class RunMetrics:
@@ -29,7 +35,7 @@ class RunMetrics:
     max_error: Vector
     max_error_after: float
     constraint_violations: int
-    min_constraint_margin: float
+    min_constraint_margin: float          # over every integration step (the log's if absent)
     tau_commanded_max: Vector
     tau_applied_max: Vector
     torque_limit: Vector
@@ -46,7 +52,9 @@ class RunMetrics:
     joint_limit_violations: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
     engine: str = "python"        # which loop computed the run: "compiled" or "python"
+    law: str = "python"           # where the control law ran: "compiled" or "python" (a plugin)
     control: dict[str, Any] = field(default_factory=dict)   # continuous or sampled-data
+    min_constraint_margin_time: float = math.nan   # when the smallest margin was taken
     extra: dict[str, Any] = field(default_factory=dict)
 
     def joint_limit_samples(self, kind: str = "position") -> int:
@@ -80,13 +88,15 @@ class RunMetrics:
                 v = tuple(math.nan if x is None else float(x) for x in v)
             elif k in ("axes", "joints", "warnings"):
                 v = tuple(v)
-            elif v is None and k in ("t_end", "min_constraint_margin", "wall_time_s",
+            elif v is None and k in ("t_end", "min_constraint_margin",
+                                     "min_constraint_margin_time", "wall_time_s",
                                      "max_error_after", "dt", "log_interval", "duration"):
                 v = math.nan
             kwargs[k] = v
         missing = names - set(kwargs) - {"warnings", "disturbance_estimate_rms_error",
                                          "disturbance_rms", "joint_limit_violations",
-                                         "accuracy", "engine", "control"}
+                                         "accuracy", "engine", "law", "control",
+                                         "min_constraint_margin_time"}
         if missing:
             raise KeyError(", ".join(sorted(missing)))
         return cls(**kwargs, extra={k: v for k, v in data.items() if k not in names})

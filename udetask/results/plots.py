@@ -8,11 +8,28 @@ follows the torques, with the saturation limits ±U_m drawn where they fall in t
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from udetask.results.result import SimResult
+
+class PlottedRun(Protocol):
+    """What a figure reads of a run (a :class:`~udetask.results.result.SimResult` has it):
+    figures take any object with these attributes, so this module needs no run type and
+    ``SimResult.plot`` can import it without a circle."""
+
+    time: np.ndarray
+    series: dict[str, np.ndarray]
+    axis_names: list[str]
+    torque_limit: np.ndarray
+    controller: str
+    controller_color: str
+
+    @property
+    def label(self) -> str: ...
+
+    @property
+    def max_error_after(self) -> float: ...
 
 FILES = {"Fig. 1: tracking performance": "fig1_outputs.png",
          "Fig. 2: tracking error": "fig2_errors.png",
@@ -34,11 +51,11 @@ def _plt():
     return plt
 
 
-def _style(res: SimResult, k: int) -> dict[str, Any]:
+def _style(res: PlottedRun, k: int) -> dict[str, Any]:
     return {"color": res.controller_color or f"C{k}", "label": res.label, "lw": 1.1}
 
 
-def run_figures(results: dict[str, SimResult], folder: str | Path | None = None
+def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
                 ) -> dict[str, Any]:
     """Figs. 1-4 for the runs in ``results`` (one or several controllers on one case).
 
@@ -145,7 +162,7 @@ def run_figures(results: dict[str, SimResult], folder: str | Path | None = None
     return figs
 
 
-def comparison_figures(results: dict[str, SimResult], folder: Path) -> dict[str, str]:
+def comparison_figures(results: dict[str, PlottedRun], folder: Path) -> dict[str, str]:
     """Write Figs. 1-4 into ``folder``; returns {title: file name}."""
     plt = _plt()
     figs = run_figures(results, folder)

@@ -61,8 +61,10 @@ class SimResult:
     warnings: list[str] = field(default_factory=list)
     joint_limits: dict[str, np.ndarray] = field(default_factory=dict)
     limit_steps: dict[str, float] = field(default_factory=dict)
+    joint_units: list[str] = field(default_factory=list)   # "rad" or "m" per joint
     accuracy: dict[str, float] = field(default_factory=dict)
     engine: str = "python"          # the loop that computed it: "compiled" or "python"
+    law: str = "python"             # where the control law ran: "compiled" or "python"
     control: dict[str, object] = field(default_factory=dict)   # continuous, or sampled with
     # its period, delay, noise and quantisation (udetask.sim.settings.ControlSettings)
 
@@ -149,7 +151,12 @@ class SimResult:
             max_error=vec(mx) if late_rows else nan_m,
             max_error_after=after,
             constraint_violations=violations,
-            min_constraint_margin=min_margin if rows else float("nan"),
+            min_constraint_margin=(float(self.peaks["min_constraint_margin"][0])
+                                   if "min_constraint_margin" in self.peaks
+                                   else min_margin if rows else float("nan")),
+            min_constraint_margin_time=(float(self.peaks["min_constraint_margin_time"][0])
+                                        if "min_constraint_margin_time" in self.peaks
+                                        else float("nan")),
             tau_commanded_max=peak("tau_commanded_max", cmd_peak),
             tau_applied_max=peak("tau_applied_max", app_peak),
             torque_limit=vec(limit),
@@ -166,6 +173,7 @@ class SimResult:
             joint_limit_violations=limits,
             accuracy=dict(self.accuracy),
             engine=self.engine,
+            law=self.law,
             control=dict(self.control) or {"mode": "continuous"},
         )
 
@@ -190,12 +198,26 @@ class SimResult:
                     if excess[k] > worst:
                         worst, joint = float(excess[k]), int(k[1])
             steps = self.limit_steps.get(f"{kind}_steps")
-            if steps is not None and self.limit_steps.get(f"{kind}_worst_excess", 0) > worst:
+            value = at = None
+            if steps is not None and self.limit_steps.get(f"{kind}_worst_excess", 0) >= worst \
+                    and self.limit_steps.get(f"{kind}_worst_excess", 0) > 0:
                 worst = float(self.limit_steps[f"{kind}_worst_excess"])
                 joint = int(self.limit_steps[f"{kind}_worst_joint"])
-            out[kind] = {"samples": samples, "steps": None if steps is None else int(steps),
-                         "worst_joint": self.joint_names[joint] if joint >= 0 else None,
-                         "worst_excess": worst}
+                value = self.limit_steps.get(f"{kind}_worst_value")
+                at = self.limit_steps.get(f"{kind}_worst_time")
+            dt = self.settings.get("dt")
+            entry: dict[str, object] = {
+                "samples": samples, "steps": None if steps is None else int(steps),
+                "worst_joint": self.joint_names[joint] if joint >= 0 else None,
+                "worst_excess": worst}
+            if value is not None:
+                entry.update(worst_value=float(value), worst_time=float(at))
+            if steps is not None and dt is not None:
+                entry["time_beyond_s"] = float(steps) * float(dt)
+            if self.joint_units and joint >= 0:
+                unit = self.joint_units[joint]
+                entry["unit"] = unit if kind == "position" else f"{unit}/s"
+            out[kind] = entry
         return out
 
     def row_blocks(self, rows: int = 1 << 16):

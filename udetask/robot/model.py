@@ -22,6 +22,7 @@ import pinocchio as pin
 from udetask.errors import RobotError
 from udetask.robot.catalogue import example_robot_data_dir
 from udetask.robot.task_space import TaskTerms, task_terms
+from udetask.robot.urdf_check import with_resolved_meshes
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -68,6 +69,34 @@ def _joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         if np.isfinite(vmax) and 0 < vmax < 1e30:
             velocity[joint.idx_v] = vmax
     return lower, upper, velocity
+
+
+def _joint_kinds(model: pin.Model) -> tuple[list[str], np.ndarray]:
+    """Per tangent coordinate: "prismatic" (m, m/s), "continuous" (an unbounded revolute
+    joint stored as (cos, sin): its angle is defined modulo 2π) or "revolute" (rad, rad/s);
+    and the mask of the continuous ones."""
+    kinds = ["revolute"] * model.nv
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        short = joint.shortname()
+        if short in ("JointModelPX", "JointModelPY", "JointModelPZ") or "Prismatic" in short:
+            kind = "prismatic"
+        elif joint.nv == 1 and joint.nq == 2:
+            kind = "continuous"
+        else:
+            kind = "revolute"
+        for i in range(joint.idx_v, joint.idx_v + joint.nv):
+            kinds[i] = kind
+    return kinds, np.array([k == "continuous" for k in kinds], dtype=bool)
+
+
+def wrap_angle_difference(difference: np.ndarray, continuous: np.ndarray) -> np.ndarray:
+    """``difference`` of two joint-angle vectors with the continuous joints' entries wrapped
+    to (-π, π] (their angles are equal modulo 2π); other joints unchanged."""
+    if not continuous.any():
+        return difference
+    wrapped = difference - 2 * np.pi * np.ceil((difference - np.pi) / (2 * np.pi))
+    return np.where(continuous, wrapped, difference)
 
 
 def place_base(model: pin.Model, visual: pin.GeometryModel | None, position: Sequence[float],
@@ -137,6 +166,12 @@ class Robot:
         self.damping_threshold = float(damping_threshold)
         self.damping = float(damping)
         self.position_lower, self.position_upper, self.velocity_limit = _joint_limits(model)
+        self.joint_kinds, self.continuous = _joint_kinds(model)
+
+    def joint_unit(self, j: int, velocity: bool = False) -> str:
+        """The unit of joint ``j``'s position (or velocity): m for prismatic joints, else rad."""
+        base = "m" if self.joint_kinds[j] == "prismatic" else "rad"
+        return f"{base}/s" if velocity else base
 
     def __getstate__(self) -> dict:
         """Pickle the models and settings; Pinocchio's data and its views are rebuilt."""
@@ -168,9 +203,10 @@ class Robot:
                   load_visuals: bool = True, name: str = "",
                   base: tuple[Sequence[float], Sequence[float]] | None = None,
                   **kwargs: float) -> Robot:
-        """Load ``urdf`` into Pinocchio, lock ``locked_joints`` at their values, place the
+        """Load ``urdf`` into Pinocchio, lock ``locked_joints`` at their values (a joint
+        angle, a continuous joint's included, or a prismatic joint's position), place the
         base at ``base`` = (position, roll-pitch-yaw) in the world (gravity stays -z), pick
-        the frame."""
+        the frame.  The robot keeps ``locked_joints`` and ``base`` as attributes."""
         path = Path(urdf)
         if not path.is_file():
             raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a "
@@ -192,16 +228,20 @@ class Robot:
         visual = None
         if load_visuals:
             try:
+                # the meshes the URDF check found (udetask.robot.urdf_check), by one rule
+                text = with_resolved_meshes(path, package_dirs)
                 with captured_stderr(said):
-                    visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL,
-                                                   package_dirs=dirs)
+                    visual = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL,
+                                                         package_dirs=dirs)
             except Exception as exc:
                 raise RobotError("robot.urdf", f"cannot load the visual meshes of {str(path)!r} "
                                  f"({str(exc).splitlines()[0]}); add their folder to "
                                  "robot.package_dirs") from None
         if locked_joints:
             ids = []
-            q_ref = pin.neutral(model)
+            # q_ref = neutral ⊕ a: a revolute or prismatic joint at a, a continuous one at
+            # (cos a, sin a) (it is one degree of freedom with nq = 2)
+            locked_angles = np.zeros(model.nv)
             for jname, value in locked_joints.items():
                 if not model.existJointName(jname):
                     names = [n for n in model.names if n != "universe"]
@@ -209,11 +249,12 @@ class Robot:
                                      f"{path.name}; joints are {', '.join(names)}")
                 jid = model.getJointId(jname)
                 joint = model.joints[jid]
-                if joint.nq != 1:
+                if joint.nv != 1:
                     raise RobotError(f"robot.locked_joints.{jname}",
                                      "only 1-DoF joints can be locked at a value")
-                q_ref[joint.idx_q] = float(value)
+                locked_angles[joint.idx_v] = float(value)
                 ids.append(jid)
+            q_ref = pin.integrate(model, pin.neutral(model), locked_angles)
             # Pinocchio's reduction refuses a joint whose child body has the same name (the
             # SO-100's jaw "gripper"): the body frame is renamed <name>_body first
             for i, frame in enumerate(model.frames):
@@ -230,8 +271,13 @@ class Robot:
                                  f"of {path.name}: {str(exc).splitlines()[0]}") from None
         if base is not None:
             place_base(model, visual, base[0], base[1])
-        return cls(model, end_effector, axes, origin, visual_model=visual, source=str(path),
-                   name=name or path.stem, **kwargs)
+        robot = cls(model, end_effector, axes, origin, visual_model=visual, source=str(path),
+                    name=name or path.stem, **kwargs)
+        # how the model was made from ``source``, for a second engine reading the same file
+        robot.locked_joints = {k: float(v) for k, v in (locked_joints or {}).items()}
+        robot.base = (None if base is None else
+                      ([float(x) for x in base[0]], [float(a) for a in base[1]]))
+        return robot
 
     # --------------------------------------------------------------- kinematics
     def task_position(self, q: np.ndarray) -> np.ndarray:

@@ -40,6 +40,30 @@ def resolve_mesh(filename: str, urdf_dir: Path, package_dirs: Sequence[Path]) ->
     return p if p.is_file() else None
 
 
+def mesh_search_dirs(package_dirs: Sequence[str | Path]) -> list[Path]:
+    """Where ``package://`` meshes are looked for: robot.package_dirs (as resolved by the
+    config), then example-robot-data's share folder."""
+    from udetask.robot.catalogue import example_robot_data_dir
+
+    dirs = [Path(d) for d in package_dirs]
+    with contextlib.suppress(RobotError):
+        dirs.append(example_robot_data_dir().parent.parent)
+    return dirs
+
+
+def with_resolved_meshes(path: Path, package_dirs: Sequence[str | Path]) -> str:
+    """The URDF text of ``path`` with each mesh filename that :func:`resolve_mesh` finds
+    replaced by that file's absolute path, so the meshes loaded for the view are the very
+    files the check of :func:`check_urdf` accepted (one rule for both)."""
+    root = ET.fromstring(path.read_bytes())
+    dirs = mesh_search_dirs(package_dirs)
+    for mesh in root.iter("mesh"):
+        found = resolve_mesh(mesh.get("filename", ""), path.parent, dirs)
+        if found is not None:
+            mesh.set("filename", str(found.resolve()))
+    return ET.tostring(root, encoding="unicode")
+
+
 def _cache_file() -> Path:
     base = os.environ.get("UDETASK_CACHE_DIR") or Path("~/.cache/udetask").expanduser()
     return Path(base) / "urdf-checked.txt"
@@ -141,8 +165,6 @@ def check_physics(root: ET.Element, name: str) -> None:
 
 def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
     """Raise :class:`RobotError` naming the problem when ``path`` is not a usable URDF."""
-    from udetask.robot.catalogue import example_robot_data_dir
-
     if not path.is_file():
         raise RobotError("robot.urdf", f"file {str(path)!r} not found; give a path to a URDF, "
                          "or robot.name for a bundled arm (see `udetask robots`)")
@@ -159,9 +181,7 @@ def check_urdf(path: Path, package_dirs: Sequence[Path] = ()) -> None:
         raise RobotError("robot.urdf", f"{path.name}: the root element is <{root.tag}>, "
                          "a URDF needs <robot>")
     check_physics(root, path.name)
-    dirs = list(package_dirs)
-    with contextlib.suppress(RobotError):
-        dirs.append(example_robot_data_dir().parent.parent)
+    dirs = mesh_search_dirs(package_dirs)
     for link in root.iter("link"):
         for visual in link.iter("visual"):
             for mesh in visual.iter("mesh"):

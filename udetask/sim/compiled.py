@@ -2,21 +2,22 @@
 
 ``udetask._engine`` (``src/engine``, built by ``pip install`` through scikit-build-core and
 linked against the ``pin`` wheel's Pinocchio) holds the task-space terms, the built-in control
-laws (UDE, adaptive NN, IDCSMC, with the null-space posture and orientation hold), both plants,
-saturation, the step checks, the joint-limit counts, the accuracy monitor and the log rows.
-Python still tabulates the reference and τ_d (one block of
-:data:`~udetask.sim.loop.TABLE_BLOCK_STEPS` steps at a time, plus the quarter
+laws (UDE, adaptive NN, IDCSMC, with the null-space posture and orientation hold), both plants
+with friction and actuator dynamics, saturation, continuous and sampled-data control, the step
+checks, the joint-limit counts, the accuracy monitor and the log rows.  A controller or plant
+without a compiled counterpart (a plugin, a subclass that changes the law, the MuJoCo plant)
+runs inside this loop through a bridge (:mod:`udetask.sim.plugins`).  Python still tabulates
+the reference, τ_d and the measurement noise (one block of
+:data:`~udetask.sim.settings.TABLE_BLOCK_STEPS` steps at a time, plus the quarter
 steps of the accuracy checks), calls the engine once per block, and composes the result with
 the same recorder and the same words (:mod:`udetask.sim.stops`) as the Python loop.
 
-Why both loops exist: the Python loop runs every controller, plugins included, and is the
-readable reference of the maths; the compiled one makes the built-in laws 5-10x faster.  Tests
-pin the two to each other (``tests/test_sim_compiled.py``).
+The Python loop is the readable reference of the maths and the fallback where the extension
+was not built; tests pin the two to each other (``tests/test_sim_compiled.py``).
 
 The engine is chosen per run (``simulation.engine``: auto, compiled, python).  ``auto`` takes
-it when the controller and plant classes are the built-in ones (a subclass may change the law,
-so it runs in Python) and the extension imports; otherwise the Python loop runs, with one
-notice on stderr when the extension is missing.  ``UDETASK_ENGINE=python`` forces Python.
+it whenever the extension imports (one notice on stderr when it does not);
+``UDETASK_ENGINE=python`` forces Python.
 """
 
 from __future__ import annotations
@@ -26,17 +27,20 @@ import os
 import sys
 import time as _time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
+import udetask.sim.settings as settings_module
 from udetask.errors import ConfigError
 from udetask.interrupts import as_flag, interrupted
+from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
+from udetask.sim.plugins import LawBridge, PlantBridge
 from udetask.sim.recorder import Recorder
+from udetask.sim.sampled import Measurement
 from udetask.sim.stops import (
-    JOINT_LIMIT_HINT,
     NON_FINITE,
     TOO_FAST,
     TOO_MUCH_TORQUE,
@@ -54,11 +58,6 @@ from udetask.sim.stops import (
 ENGINE_VARIABLE = "UDETASK_ENGINE"
 ENGINES = ("auto", "compiled", "python")
 
-# the engine's stop codes (src/engine/closed_loop.hpp)
-(CONTINUE, FINISHED, E_NON_FINITE, E_TOO_FAST, E_TOO_MUCH_TORQUE, E_SINGULAR, E_OUTSIDE_BOX,
- E_JOINT_LIMIT, E_INACCURATE, E_BARRIER, E_LINALG, E_INTERRUPTED) = range(12)
-_DIVERGENCE = {E_NON_FINITE: NON_FINITE, E_TOO_FAST: TOO_FAST,
-               E_TOO_MUCH_TORQUE: TOO_MUCH_TORQUE}
 _ON_JOINT_LIMIT = {"ignore": 0, "warn": 1, "stop": 2}
 #: what the Python loop's LinAlgError says (udetask.robot.model.Robot.evaluate)
 NOT_POSITIVE_DEFINITE = ("the task-space inertia J M⁻¹ Jᵀ is not positive definite (singular "
@@ -68,18 +67,27 @@ _LOADED: list[tuple[Any, str]] = []
 _NOTICED = [False]
 
 
+#: how to get the engine when it was not built (no C++ compiler at install time)
+HOW_TO_BUILD = "install g++ with apt-get install g++, then reinstall with pip install -e ."
+
+
 def engine_module() -> tuple[Any, str]:
-    """(udetask._engine, "") or (None, why it cannot be used)."""
+    """(udetask._engine, "") or (None, why it cannot be used and how to get it)."""
     if not _LOADED:
         try:
             _engine = importlib.import_module("udetask._engine")
         except ImportError as exc:
-            _LOADED.append((None, f"udetask._engine is not built ({exc})"))
+            if isinstance(exc, ModuleNotFoundError) and exc.name == "udetask._engine":
+                _LOADED.append((None, f"it was not built at install time; {HOW_TO_BUILD}"))
+            else:                       # built, but a library it links is missing or broken
+                _LOADED.append((None, f"udetask._engine does not load ({exc}); reinstall "
+                                "with pip install -e ."))
         else:
             built = getattr(_engine, "PINOCCHIO_VERSION", "?")
             if built != pin.__version__:
                 _LOADED.append((None, f"it was built for Pinocchio {built} but "
-                                f"{pin.__version__} is installed; reinstall udetask"))
+                                f"{pin.__version__} is installed; reinstall with "
+                                "pip install -e ."))
             else:
                 _LOADED.append((_engine, ""))
     return _LOADED[0]
@@ -94,20 +102,46 @@ def requested_engine(setting: str) -> str:
     return env or setting
 
 
+#: what a controller class may change of a built-in one and still run its compiled law
+_LAW_METHODS = ("compute", "initial_state", "compiled_parameters")
+#: what a plant class may change of a built-in one and still run its compiled plant
+_PLANT_METHODS = ("respond", "respond_with", "external", "compiled_parameters")
+
+
+def compiled_law(controller: Any) -> str | None:
+    """The engine's law for ``controller``: the compiled law of the class that declares it, if
+    no class below changes how the law is computed (a subclass of a built-in that overrides
+    nothing runs the built-in law); None for a Python law, which runs through a bridge
+    (:mod:`udetask.sim.plugins`)."""
+    return _compiled(controller, "compiled_law", _LAW_METHODS)
+
+
+def _compiled(obj: Any, attribute: str, methods: tuple[str, ...]) -> str | None:
+    """The ``attribute`` (a compiled counterpart's name) of the class of ``obj`` that declares
+    it, if no class below it overrides one of ``methods``; else None."""
+    for base in type(obj).__mro__:
+        name = base.__dict__.get(attribute)
+        if name is not None:
+            changed = any(getattr(type(obj), m) is not getattr(base, m) for m in methods)
+            return None if changed else name
+        if any(m in base.__dict__ for m in methods):
+            return None
+    return None
+
+
+def compiled_plant(plant: Any) -> str | None:
+    """The engine's plant for ``plant`` ("scaled", "inertial"; a subclass that overrides
+    nothing runs it too), or None for a Python plant (the MuJoCo plant, a user's), which runs
+    through a bridge."""
+    return _compiled(plant, "compiled_plant", _PLANT_METHODS)
+
+
 def why_not_compiled(robot: Any, plant: Any, controller: Any, control: Any = None
                      ) -> str | None:
-    """None when the engine reproduces this closed loop, else why it cannot."""
+    """None when the engine can run this closed loop (with Python plugins inside it where
+    the law or the plant has no compiled counterpart), else why it cannot."""
     from udetask.robot.model import Robot
 
-    if control is not None and control.sampled:
-        return "sampled-data control (the control section) runs in the Python loop"
-
-    if type(controller).__dict__.get("compiled_law") is None:
-        return f"controller {controller.name!r} has no compiled law (a Python plugin)"
-    if getattr(plant, "actuator", None) is not None:
-        return "actuator dynamics (plant.actuator) run in the Python loop"
-    if type(plant).__dict__.get("compiled_plant") is None:
-        return f"the plant {type(plant).__name__} has no compiled counterpart"
     if type(robot).evaluate is not Robot.evaluate:
         return f"the robot class {type(robot).__name__} changes Robot.evaluate"
     posture = controller.setup.posture
@@ -143,25 +177,77 @@ def _floats(value: Any) -> list[float]:
     return np.atleast_1d(np.asarray(value, dtype=float)).ravel().tolist()
 
 
-def build_loop(sim: Any) -> Any:
-    """The engine's ClosedLoop for a :class:`~udetask.sim.loop.Simulation`."""
-    module, _ = engine_module()
-    robot, plant, ctrl, opt = sim.robot, sim.plant, sim.controller, sim.settings
+class Bridged(NamedTuple):
+    """The engine's loop and the bridge of its Python law (None for a compiled law)."""
+
+    loop: Any
+    law: LawBridge | None
+
+    @property
+    def plugin_message(self) -> str:
+        """What the Python law said when it stopped the run."""
+        return "" if self.law is None else self.law.stop_message
+
+
+def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
+    """z(0): the compiled law's, or the Python law's own :meth:`Controller.initial_state`."""
+    try:
+        if law is None:
+            return np.asarray(loop.initial_state(sim.q0, sim.v0), float)
+        terms = sim.robot.evaluate(sim.q0, sim.v0)
+        row0 = sim.reference.table(np.array([0.0])).values[0]
+        return np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
+    except ValueError as exc:     # the Python loop raises LinAlgError here
+        raise np.linalg.LinAlgError(str(exc)) from None
+
+
+def law_arguments(robot: Any, ctrl: Any) -> tuple[str, dict[str, list[float]],
+                                                   dict[str, list[float]], LawBridge | None]:
+    """The engine's arguments for the control law of ``ctrl`` on ``robot``: (the compiled
+    law's name or "python", its parameters with the state and signal layout and U_m, the
+    posture task's parameters (empty for a Python law, which computes its own), the bridge
+    of a Python law or None).  Shared by the closed loop and :mod:`udetask.controller`."""
     states, signals = ctrl.state_layout, ctrl.signal_layout
-    law = {k: _floats(v) for k, v in ctrl.compiled_parameters().items()}
+    law_name = compiled_law(ctrl)
+    law_plugin = None
+    if law_name is None:
+        law_name, law = "python", {}
+        law_plugin = LawBridge(ctrl, robot.n, robot.m, robot.model.nq)
+    else:
+        law = {k: _floats(v) for k, v in ctrl.compiled_parameters().items()}
     law.update(state_offsets=_floats(states.offsets), signal_offsets=_floats(signals.offsets),
                state_size=[float(states.size)], signal_size=[float(signals.size)],
                torque_limit=_floats(ctrl.setup.torque_limit))
     posture = ctrl.setup.posture
     posture_params = ({k: _floats(v) for k, v in posture.compiled_parameters().items()}
-                      if posture is not None and robot.n > robot.m else {})
-    kind = type(plant).__dict__["compiled_plant"]
-    plant_params = {k: _floats(v) for k, v in plant.compiled_parameters().items()}
+                      if posture is not None and robot.n > robot.m and law_plugin is None
+                      else {})      # a Python law computes its own posture term
+    return law_name, law, posture_params, law_plugin
+
+
+def build_loop(sim: Any) -> Bridged:
+    """The engine's ClosedLoop for a :class:`~udetask.sim.loop.Simulation`, with the bridges
+    of its Python plugins (:mod:`udetask.sim.plugins`)."""
+    module, _ = engine_module()
+    robot, plant, ctrl, opt = sim.robot, sim.plant, sim.controller, sim.settings
+    kind = compiled_plant(plant)
+    plant_plugin = None
+    law_name, law, posture_params, law_plugin = law_arguments(robot, ctrl)
+    if kind is None:
+        kind, plant_params = "python", {}
+        plant_plugin = PlantBridge(plant, robot.n, robot.m, robot.model.nq)
+    else:
+        plant_params = {k: _floats(v) for k, v in plant.compiled_parameters().items()}
     plant_params["torque_limit"] = _floats(plant.torque_limit)
     if plant.friction is not None:
         plant_params.update(viscous=_floats(plant.friction.viscous),
                             coulomb=_floats(plant.friction.coulomb),
-                            smoothing=[float(plant.friction.smoothing)])
+                            smoothing=_floats(plant.friction.smoothing))   # 1 or n values
+    if plant.actuator is not None:
+        plant_params["time_constant"] = [float(plant.actuator.time_constant)]
+        if plant.actuator.rate_limit is not None:
+            plant_params["rate_limit"] = _floats(np.broadcast_to(plant.actuator.rate_limit,
+                                                                 (robot.n,)))
     plant_text = plant.model.saveToString() if kind == "inertial" else ""
     settings = {"dt": opt.dt, "max_velocity": opt.max_velocity, "max_torque": opt.max_torque,
                 "singular_threshold": opt.singular_threshold,
@@ -169,34 +255,48 @@ def build_loop(sim: Any) -> Any:
                 "log_stride": opt.log_stride, "check_every": opt.accuracy_check_every,
                 "strict": float(ctrl.needs_feasible_output or opt.on_violation == "stop"),
                 "on_joint_limit": _ON_JOINT_LIMIT[opt.on_joint_limit]}
-    return module.ClosedLoop(
+    control = sim.control
+    if control.sampled:
+        period, delay = control.steps(opt.dt)
+        settings.update(period=period, delay=delay, noise_q=float(control.noise.q > 0),
+                        noise_dq=float(control.noise.dq > 0),
+                        quantization=float(control.quantization or 0.0))
+    return Bridged(module.ClosedLoop(
         robot.model.saveToString(), int(robot.frame_id), [int(a) for a in robot.axes],
         np.asarray(robot.origin, float), robot.damping_threshold, robot.damping,
-        type(ctrl).__dict__["compiled_law"], law, posture_params, kind, plant_params,
+        law_name, law, posture_params, kind, plant_params,
         plant_text, {k: [float(v)] for k, v in settings.items()},
         np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float),
-        np.asarray(robot.velocity_limit, float))
+        np.asarray(robot.velocity_limit, float),
+        # the bridges (the binding takes an object: False where there is none)
+        False if law_plugin is None else law_plugin,
+        False if plant_plugin is None else plant_plugin), law_plugin)
 
 
-def derivative_function(sim: Any) -> tuple[np.ndarray, Callable[..., Any]]:
-    """(z0, f) with f(q, q̇, z, reference row, τ_d) = (q̈, ż) of the compiled closed loop (for
-    the step-size check of :mod:`udetask.sim.stability`)."""
-    loop = build_loop(sim)
+def derivative_function(sim: Any) -> tuple[np.ndarray, np.ndarray, Callable[..., Any]]:
+    """(z0, τ_a0, f) with f(q, q̇, z, τ_a, reference row, τ_d) = (q̈, ż, τ̇_a) of the compiled
+    continuous closed loop (for the step-size check of :mod:`udetask.sim.stability`; τ_a
+    empty without actuator dynamics)."""
+    loop, law = build_loop(sim)
+    row0 = np.ascontiguousarray(sim.reference.table(np.array([0.0])).values[0])
+    z0 = initial_state(sim, loop, law)
     try:
-        z0 = np.asarray(loop.initial_state(sim.q0, sim.v0), float)
+        p0 = np.asarray(loop.initial_actuator(sim.q0, sim.v0, z0, row0), float)
     except ValueError as exc:
         raise np.linalg.LinAlgError(str(exc)) from None
 
-    def f(q: np.ndarray, v: np.ndarray, z: np.ndarray, row: np.ndarray, tau_d: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray]:
+    def f(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray, row: np.ndarray,
+          tau_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         try:
-            a, zdot = loop.derivative(q, v, np.ascontiguousarray(z), np.ascontiguousarray(row),
-                                      np.ascontiguousarray(tau_d))
+            a, zdot, rate = loop.derivative(q, v, np.ascontiguousarray(z),
+                                            np.ascontiguousarray(p), np.ascontiguousarray(row),
+                                            np.ascontiguousarray(tau_d))
         except ValueError:       # singular or a barrier crossed: no derivative there
-            return np.full(sim.robot.n, np.nan), np.full(z.size, np.nan)
-        return np.asarray(a), np.asarray(zdot)
+            return (np.full(sim.robot.n, np.nan), np.full(z.size, np.nan),
+                    np.full(p.size, np.nan))
+        return np.asarray(a), np.asarray(zdot), np.asarray(rate)
 
-    return z0, f
+    return z0, p0, f
 
 
 def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> SimResult:
@@ -204,21 +304,21 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
     wall0 = _time.perf_counter()
     robot, plant, ctrl, opt = sim.robot, sim.plant, sim.controller, sim.settings
     h, half, steps, every = opt.dt, 0.5 * opt.dt, opt.steps, opt.accuracy_check_every
-    from udetask.sim import loop as python_loop
-
-    block = python_loop.TABLE_BLOCK_STEPS      # steps per call (and per tabulated block)
-    loop = build_loop(sim)
+    block = settings_module.TABLE_BLOCK_STEPS  # steps per call (and per tabulated block)
+    bridged = build_loop(sim)
+    loop = bridged.loop
     rec = Recorder(steps // opt.log_stride + 2, robot, ctrl, plant, opt, sim.max_error_after,
                    control=sim.control)
     if loop.width != rec.width:
         raise RuntimeError(f"engine row width {loop.width} != recorder width {rec.width}")
     for i, text in enumerate(sim.warnings):
         rec.warn(f"spec-{i}", text)
-    try:
-        z0 = loop.initial_state(sim.q0, sim.v0)
-    except ValueError as exc:     # the Python loop raises LinAlgError here
-        raise np.linalg.LinAlgError(str(exc)) from None
-    loop.set_state(sim.q0, sim.v0, np.asarray(z0, float))
+    loop.set_state(sim.q0, sim.v0, initial_state(sim, loop, bridged.law))
+    sampler = (Measurement(sim.control, h, robot, sim.seed)
+               if sim.control.sampled and (sim.control.noise.q > 0 or sim.control.noise.dq > 0)
+               else None)
+    period = sim.control.steps(h)[0] if sim.control.sampled else 1
+    no_noise = np.zeros((1, 2 * robot.n))
     status, reason, k_end = "ok", "", 0
     k = 0
     with np.errstate(all="ignore"), as_flag():
@@ -227,8 +327,7 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
                 stop_at = k if interrupted() else -1
                 last = k if stop_at >= 0 else min(k + block - 1, steps)
                 grid = np.arange(2 * k, 2 * min(k + block, steps) + 1) * half
-                ref_half = sim.reference.table(grid).values
-                dist_half = plant.disturbance_table(grid)
+                ref_half, dist_half = sim.tabulate(grid)
                 checks = [j for j in range(k - k % every + (every if k % every else 0),
                                            last + 1, every) if j < steps]
                 if checks:
@@ -239,19 +338,25 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
                 ref_quarter = sim.reference.table(times).values
                 dist_quarter = plant.disturbance_table(times)
                 log = np.empty(((last - k) // opt.log_stride + 2, loop.width))
+                # the noise of the control instants k..last, in the Python loop's order
+                instants = last // period - (k - 1) // period if k else last // period + 1
+                noise = no_noise if sampler is None else sampler.noise_rows(instants)
                 code, info, rows, k_end = loop.advance(
-                    k, last, k, ref_half, dist_half, ref_quarter, dist_quarter, log, rec.rows,
-                    stop_at)
+                    k, last, k, ref_half, dist_half, ref_quarter, dist_quarter, noise, log,
+                    rec.rows, stop_at)
                 rec.record_rows(log[:rows])
-                if code == CONTINUE:
+                if code == engine_module()[0].Stop.CONTINUE:
                     k = last + 1
                     if progress is not None:
                         progress(k * h)
                     continue
-                status, reason = _stop(code, info, sim)
+                status, reason = _stop(code, info, sim, bridged)
                 break
         except KeyboardInterrupt:
             status, reason = "interrupted", interrupted_reason(k * h)
+        except ConfigError as exc:       # a block beyond what validation checked
+            status, reason = "infeasible", str(exc)
+            k_end = k          # integrated up to step k, whose rows were not tabulated
     stats = loop.stats()
     _copy_stats(stats, rec, robot)
     if status == "ok" and stats["violation"][0] >= 0:
@@ -259,9 +364,11 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
         status = "constraint_violated"
         reason = "first violation: " + outside_box_message(int(i), robot.axis_names[int(i)], y,
                                                            low, high, t)
+    status, reason = rec.close_joint_limits(status, reason)
     t_end = float(min(k_end, steps) * h)
     result = rec.result(status, reason, t_end, _time.perf_counter() - wall0)
     result.engine = "compiled"
+    result.law = "python" if bridged.law is not None else "compiled"
     return result
 
 
@@ -273,52 +380,50 @@ def _copy_stats(stats: dict[str, Any], rec: Recorder, robot: Any) -> None:
     rec.steps = int(stats["steps"])
     rec.limit_worst[:] = stats["limit_worst"]
     rec.limit_steps[:] = stats["limit_steps"]
+    rec.margin[:] = stats["margin"]
     rec.max_local_error = float(stats["max_local_error"])
     rec.max_local_error_time = float(stats["max_local_error_time"])
-    events = []
     t, sigma = stats["damped"]
     if t >= 0:
-        events.append((t, 0, "damped", damped_warning(t, sigma, robot.damping_threshold)))
-    for order, kind in ((1, "position"), (2, "velocity")):
-        t, j, value = stats[f"{kind}_limit"]
-        if t >= 0:
-            j = int(j)
-            msg = joint_limit_message(robot.model.names[j + 1], kind == "position", value,
-                                      robot.position_lower[j], robot.position_upper[j],
-                                      robot.velocity_limit[j], t)
-            events.append((t, order, f"limit-{kind}", msg + JOINT_LIMIT_HINT))
-    for _, _, key, text in sorted(events, key=lambda e: (e[0], e[1])):
-        rec.warn(key, text)
+        rec.warn("damped", damped_warning(t, sigma, robot.damping_threshold))
 
 
-def _stop(code: int, info: list[float], sim: Any) -> tuple[str, str]:
-    """(status, reason) of an engine stop code, in the Python loop's words."""
+def _stop(code: Any, info: list[float], sim: Any, loop: Any) -> tuple[str, str]:
+    """(status, reason) of the engine's stop (its ``Stop`` enum), in the Python loop's
+    words."""
+    Stop = engine_module()[0].Stop
     robot, opt = sim.robot, sim.settings
     t = info[0] if info else 0.0
-    if code == FINISHED:
+    divergence = {Stop.NON_FINITE: NON_FINITE, Stop.TOO_FAST: TOO_FAST,
+                  Stop.TOO_MUCH_TORQUE: TOO_MUCH_TORQUE}
+    if code == Stop.FINISHED:
         return "ok", ""
-    if code in _DIVERGENCE:
-        return "diverged", divergence_reason(_DIVERGENCE[code], int(info[1]), info[2], t,
+    if code in divergence:
+        return "diverged", divergence_reason(divergence[code], int(info[1]), info[2], t,
                                              opt.max_velocity, opt.max_torque)
-    if code == E_SINGULAR:
+    if code == Stop.SINGULAR:
         return "singular", singular_reason(info[1], opt.singular_threshold, t)
-    if code == E_OUTSIDE_BOX:
+    if code == Stop.OUTSIDE_BOX:
         i = int(info[1])
         return "constraint_violated", outside_box_message(i, robot.axis_names[i], info[2],
                                                           info[3], info[4], t)
-    if code == E_JOINT_LIMIT:
+    if code == Stop.JOINT_LIMIT:
         j, position = int(info[1]), bool(info[3])
         return "joint_limit", joint_limit_message(
             robot.model.names[j + 1], position, info[2], robot.position_lower[j],
-            robot.position_upper[j], robot.velocity_limit[j], t)
-    if code == E_INACCURATE:
+            robot.position_upper[j], robot.velocity_limit[j], t, robot.joint_unit(j))
+    if code == Stop.INACCURATE:
         return "inaccurate", inaccurate_reason(t, info[1], robot.model.names[int(info[2]) + 1],
                                                opt.accuracy_tolerance)
-    if code == E_BARRIER:
+    if code == Stop.BARRIER:
         return "constraint_violated", type(sim.controller).barrier_reason(int(info[1]), info[2],
                                                                           t)
-    if code == E_LINALG:
+    if code == Stop.LINALG:
         return "singular", singular_matrix_reason(t, NOT_POSITIVE_DEFINITE)
-    if code == E_INTERRUPTED:
+    if code == Stop.PLUGIN_BARRIER:        # the Python law's BarrierBroken, in its words
+        return "constraint_violated", loop.plugin_message
+    if code == Stop.PLUGIN_LINALG:
+        return "singular", singular_matrix_reason(t, loop.plugin_message)
+    if code == Stop.INTERRUPTED:
         return "interrupted", interrupted_reason(t)
-    return "diverged", f"the compiled engine stopped with code {code} at t={t:.4g}"
+    return "diverged", f"the compiled engine stopped with {code} at t={t:.4g}"

@@ -9,14 +9,17 @@ space at q_k: for the revolute and prismatic joints of fixed-base arms (commutat
 this is classical RK4.
 
 Because the step is fixed, the reference and the disturbance are tabulated on the half-step
-grid, one block of :data:`TABLE_BLOCK_STEPS` steps at a time; with the recorder's chunked log
-this keeps a run's memory flat however long it is.  The log is taken at the first stage of
-every ``log_interval`` step.
+grid, one block of :data:`~udetask.sim.settings.TABLE_BLOCK_STEPS` steps at a time; with the
+recorder's chunked log this keeps a run's memory flat however long it is.  The log is taken at
+the first stage of every ``log_interval`` step.
 
 A run stops early, keeping everything computed so far, when the state becomes non-finite or
 explodes (``diverged``), J loses rank (``singular``), the output leaves its constraint box
 (``constraint_violated``; for barrier controllers always, otherwise if
-``on_violation = stop``), or on Ctrl-C (``interrupted``).  A step that needed the damped
+``on_violation = stop``), a joint leaves a URDF limit with ``on_joint_limit = stop``
+(``joint_limit``), Assumption 2 or 3 fails beyond what validation checked (``infeasible``),
+or on Ctrl-C (``interrupted``).  A run that went on beyond a URDF limit ends
+``joint_limit_exceeded``.  A step that needed the damped
 task-space inverse is recorded as a warning of the run.
 """
 
@@ -29,7 +32,9 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+import udetask.sim.settings as settings_module
 from udetask.controllers.base import BarrierBroken, Controller, ControlOutput
+from udetask.errors import ConfigError
 from udetask.interrupts import as_flag, interrupted, request_interrupt
 from udetask.plant.base import Plant
 from udetask.references import Reference, ReferenceSample
@@ -40,7 +45,6 @@ from udetask.sim.rk4 import axpy, rk4_step, tuple_combine
 from udetask.sim.sampled import Measurement
 from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.sim.stops import (
-    JOINT_LIMIT_HINT,
     NON_FINITE,
     OUTSIDE_BOX,
     TOO_FAST,
@@ -60,10 +64,8 @@ from udetask.sim.stops import (
 __all__ = ["Simulation", "request_interrupt"]
 
 Status = Literal["ok", "diverged", "singular", "constraint_violated", "joint_limit",
-                 "inaccurate", "interrupted"]
+                 "joint_limit_exceeded", "inaccurate", "infeasible", "interrupted"]
 
-#: steps whose reference and disturbance are tabulated at once
-TABLE_BLOCK_STEPS = 4096
 
 class _Stop(Exception):
     def __init__(self, status: Status, reason: str) -> None:
@@ -78,7 +80,8 @@ class Simulation:
     def __init__(self, robot: Robot, plant: Plant, controller: Controller, reference: Reference,
                  q0: np.ndarray, v0: np.ndarray, settings: SimulationSettings,
                  max_error_after: float = 2.0, warnings: tuple[str, ...] = (),
-                 control: ControlSettings | None = None, seed: int = 0) -> None:
+                 control: ControlSettings | None = None, seed: int = 0,
+                 checked_until: float = float("inf")) -> None:
         self.robot, self.plant, self.controller = robot, plant, controller
         self.reference = reference
         self.q0, self.v0 = np.asarray(q0, float), np.asarray(v0, float)
@@ -87,6 +90,20 @@ class Simulation:
         self.warnings = tuple(warnings)
         self.control = control if control is not None else ControlSettings()
         self.seed = seed
+        self.checked_until = checked_until
+
+    def tabulate(self, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reference rows and τ_d on ``grid`` (one block of the run); a block beyond what
+        validation checked (:func:`udetask.spec.validated_until`) is checked here, raising
+        :class:`~udetask.errors.ConfigError` where Assumption 2 or 3 fails or τ_d is not
+        finite."""
+        table = self.reference.table(grid)
+        dist = self.plant.disturbance_table(grid)
+        if grid.size and grid[-1] > self.checked_until:
+            self.reference.check_table(table, self.robot.axis_names)
+            if self.plant.disturbance is not None:
+                self.plant.disturbance.check_finite(grid, dist[:, None, :])
+        return table.values, dist
 
     def engine(self) -> str:
         """The loop that will run: "compiled" or "python" (:mod:`udetask.sim.compiled`)."""
@@ -116,14 +133,14 @@ class Simulation:
             rec.warn(f"spec-{i}", text)
         # the reference and τ_d are tabulated on the half-step grid one block of steps at a
         # time, so memory does not grow with the duration
-        block = TABLE_BLOCK_STEPS
+        block = settings_module.TABLE_BLOCK_STEPS
         base = -1
 
         def tables(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             first = 2 * k
             last = min(2 * (k + block), 2 * opt.steps)
             grid = np.arange(first, last + 1) * half
-            return grid, self.reference.table(grid).values, plant.disturbance_table(grid)
+            return (grid, *self.tabulate(grid))
 
         integrate = pin.integrate
         evaluate = robot.evaluate
@@ -204,7 +221,7 @@ class Simulation:
                     code, i = step_checks(terms.q, terms.v, out.torque, applied, terms.x,
                                           ref.lower, ref.upper, opt.max_velocity,
                                           opt.max_torque, limit, rec.peak_commanded,
-                                          rec.peak_applied, rec.saturated_steps)
+                                          rec.peak_applied, rec.saturated_steps, rec.margin, t)
                     if code == NON_FINITE:     # nothing non-finite is logged, but the start
                         if rec.rows == 0 and np.all(np.isfinite(terms.x)):
                             rec.record(t, terms, ref, out, applied, a1, dist[i0])
@@ -270,32 +287,33 @@ class Simulation:
                 status, reason = "constraint_violated", str(exc)
             except np.linalg.LinAlgError as exc:
                 status, reason = "singular", singular_matrix_reason(k * h, str(exc))
+            except ConfigError as exc:       # a block beyond what validation checked
+                status, reason = "infeasible", str(exc)
             except KeyboardInterrupt:
                 status, reason = "interrupted", interrupted_reason(k * h)
         if status == "ok" and first_violation:
             status, reason = "constraint_violated", f"first violation: {first_violation}"
+        status, reason = rec.close_joint_limits(status, reason)
         t_end = float(min(k, opt.steps) * h)
         return rec.result(status, reason, t_end, _time.perf_counter() - wall0)
 
     def _joint_limits(self, angles: np.ndarray, v: np.ndarray, t: float, rec: Recorder
                       ) -> _Stop | None:
-        """Count, warn about or stop at a step beyond the URDF's joint limits."""
+        """Count, or stop at, a step beyond the URDF's joint limits (the worst excess of a run
+        that goes on is reported when it ends: :meth:`Recorder.close_joint_limits`)."""
         robot, opt = self.robot, self.settings
         lower, upper, vlim = robot.position_lower, robot.position_upper, robot.velocity_limit
-        pj, vj = joint_limit_excess(angles, v, lower, upper, vlim, rec.limit_worst)
+        pj, vj = joint_limit_excess(angles, v, lower, upper, vlim, rec.limit_worst, t)
         if pj < 0 and vj < 0:
             return None
         rec.limit_steps += (pj >= 0, vj >= 0)
+        if opt.on_joint_limit != "stop":
+            return None
         position = pj >= 0
         j = pj if position else vj
-        msg = joint_limit_message(robot.model.names[j + 1], position,
-                                  angles[j] if position else v[j], lower[j], upper[j], vlim[j],
-                                  t)
-        if opt.on_joint_limit == "stop":
-            return _Stop("joint_limit", msg)
-        if opt.on_joint_limit == "warn":
-            rec.warn("limit-position" if position else "limit-velocity", msg + JOINT_LIMIT_HINT)
-        return None
+        return _Stop("joint_limit", joint_limit_message(
+            robot.model.names[j + 1], position, angles[j] if position else v[j], lower[j],
+            upper[j], vlim[j], t, robot.joint_unit(j)))
 
     def _two_half_steps(self, x: tuple[np.ndarray, ...], t: float,
                         k1: tuple[np.ndarray, ...], advance, held: np.ndarray | None = None

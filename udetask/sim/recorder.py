@@ -25,6 +25,12 @@ from udetask.results.result import SimResult
 from udetask.robot.model import Robot
 from udetask.robot.task_space import TaskTerms
 from udetask.sim.settings import ControlSettings, SimulationSettings
+from udetask.sim.stops import (
+    JOINT_LIMIT_HINT,
+    WORST_POSITION_EXCESS,
+    WORST_VELOCITY_EXCESS,
+    joint_limit_summary,
+)
 
 CHUNK_ROWS = 4096
 SPOOL_BYTES = 64 << 20
@@ -74,7 +80,8 @@ class Recorder:
         self.steps = 0
         self.max_local_error = 0.0            # largest local-error estimate of a step, rad
         self.max_local_error_time = 0.0
-        self.limit_worst = np.zeros(4)       # position excess, joint, velocity excess, joint
+        self.limit_worst = np.zeros(8)       # stops.WORST_*: the worst excess of each kind
+        self.margin = np.array([np.inf, 0.0, 0.0])   # smallest box margin, its time and axis
         self.limit_steps = np.zeros(2, dtype=np.int64)   # steps beyond position, velocity
         self.warnings: list[str] = []
         self._warned: set[str] = set()
@@ -126,7 +133,11 @@ class Recorder:
         row[sl["bound_upper"]] = ref.upper
         row[sl["tau_cmd"]] = out.torque
         row[sl["tau_applied"]] = applied
-        lumped = terms.M @ accel + terms.Cv + terms.g - applied          # D of eq. (3)
+        # D of eq. (3) from U(τ), the input the UDE works from (with actuator dynamics the
+        # lag τ_a - U(τ) is part of the lumped disturbance, as the friction is)
+        limit = self.plant.torque_limit
+        command = np.minimum(np.maximum(out.torque, -limit), limit)
+        lumped = terms.M @ accel + terms.Cv + terms.g - command
         row[sl["Dx"]] = terms.force_map @ lumped                          # D_x of eq. (5)
         row[sl["sigma_min"]] = terms.sigma_min
         for k, val in (out.signals or {}).items():
@@ -179,6 +190,30 @@ class Recorder:
             return np.zeros((0, self.width))
         return self._chunks[0] if len(self._chunks) == 1 else np.concatenate(self._chunks)
 
+    def close_joint_limits(self, status: str, reason: str) -> tuple[str, str]:
+        """The end of a run that went on beyond a URDF limit (``on_joint_limit: warn``): one
+        warning per kind of limit naming the worst excess (joint, value, limit, time) and the
+        time spent beyond, and the status ``joint_limit_exceeded`` for a run that would
+        otherwise end ``ok``.  ``ignore`` changes nothing; ``stop`` has stopped already."""
+        if self.settings.on_joint_limit != "warn":
+            return status, reason
+        robot, w, dt = self.robot, self.limit_worst, self.settings.dt
+        said = []
+        for kind, steps, base in (("position", self.limit_steps[0], WORST_POSITION_EXCESS),
+                                  ("velocity", self.limit_steps[1], WORST_VELOCITY_EXCESS)):
+            if steps == 0:
+                continue
+            j = int(w[base + 1])
+            text = joint_limit_summary(
+                robot.model.names[j + 1], kind == "position", float(w[base + 2]),
+                robot.position_lower[j], robot.position_upper[j], robot.velocity_limit[j],
+                float(w[base + 3]), float(steps) * dt, robot.joint_unit(j))
+            self.warn(f"limit-{kind}", text + JOINT_LIMIT_HINT)
+            said.append(text)
+        if said and status == "ok":
+            return "joint_limit_exceeded", "; ".join(said)
+        return status, reason
+
     def result(self, status: str, reason: str, t_end: float, wall: float) -> SimResult:
         """The recorded rows as a :class:`SimResult`."""
         table = self._table()
@@ -188,6 +223,9 @@ class Recorder:
         peaks = {"tau_commanded_max": self.peak_commanded.copy(),
                  "tau_applied_max": self.peak_applied.copy(),
                  "saturated_fraction": self.saturated_steps / steps} if self.steps else {}
+        if np.isfinite(self.margin[0]):
+            peaks["min_constraint_margin"] = np.array([self.margin[0]])
+            peaks["min_constraint_margin_time"] = np.array([self.margin[1]])
         return SimResult(
             time=table[:, 0], series=series, axis_names=list(self.robot.axis_names),
             joint_names=list(self.robot.model.names[1:]),
@@ -200,12 +238,17 @@ class Recorder:
             joint_limits={"lower": self.robot.position_lower.copy(),
                           "upper": self.robot.position_upper.copy(),
                           "velocity": self.robot.velocity_limit.copy()},
+            joint_units=[self.robot.joint_unit(j) for j in range(self.robot.n)],
             limit_steps={"position_steps": int(self.limit_steps[0]),
                          "velocity_steps": int(self.limit_steps[1]),
                          "position_worst_excess": float(self.limit_worst[0]),
                          "position_worst_joint": int(self.limit_worst[1]),
-                         "velocity_worst_excess": float(self.limit_worst[2]),
-                         "velocity_worst_joint": int(self.limit_worst[3]),
+                         "position_worst_value": float(self.limit_worst[2]),
+                         "position_worst_time": float(self.limit_worst[3]),
+                         "velocity_worst_excess": float(self.limit_worst[4]),
+                         "velocity_worst_joint": int(self.limit_worst[5]),
+                         "velocity_worst_value": float(self.limit_worst[6]),
+                         "velocity_worst_time": float(self.limit_worst[7]),
                          "steps": int(self.steps)},
             accuracy={"max_local_error": float(self.max_local_error),
                       "at_time": float(self.max_local_error_time),

@@ -46,6 +46,19 @@ class Measurement:
         """The true state ``delay`` steps before the latest push (the first one before)."""
         return self._history[0]
 
+    def noise_rows(self, count: int) -> np.ndarray:
+        """The noise of the next ``count`` control instants, one row of 2n numbers each (on
+        q, then on q̇; zeros where there is none), drawn in the order :meth:`measure` draws
+        them, for the compiled loop."""
+        n = self.robot.n
+        rows = np.zeros((max(count, 1), 2 * n))
+        for i in range(count):
+            if self.noise_q > 0:
+                rows[i, :n] = self.rng.normal(0.0, self.noise_q, n)
+            if self.noise_dq > 0:
+                rows[i, n:] = self.rng.normal(0.0, self.noise_dq, n)
+        return rows
+
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """The measurement at this instant: delayed, noisy, quantised."""
         q, v = self.delayed()

@@ -10,6 +10,15 @@ PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
+#: steps whose reference and disturbance are tabulated at once (and that the compiled loop
+#: advances per call): memory stays flat however long a run is
+TABLE_BLOCK_STEPS = 4096
+
+#: the most RK4 steps one run may take (about 3 h of the compiled engine on the paper's arm,
+#: a day in the Python loop): a duration beyond it is a typo, not a simulation
+MAX_STEPS = 10**9
+
+
 class SimulationSettings(BaseModel):
     """Fixed-step RK4 settings (the config's ``simulation`` section)."""
 
@@ -33,10 +42,10 @@ class SimulationSettings(BaseModel):
     accuracy_check_every: Annotated[int, Field(ge=1)] = Field(
         100, description="steps between two local-error estimates")
     engine: Literal["auto", "compiled", "python"] = Field(
-        "auto", description="the loop that integrates the run: the compiled engine (built-in "
-        "controllers and plants), the Python loop (every controller, plugins included), or "
-        "auto: compiled where it can serve, else Python; the environment variable "
-        "UDETASK_ENGINE=python forces the Python loop")
+        "auto", description="the loop that integrates the run: the compiled engine (every "
+        "controller and plant; Python plugins run inside it), the Python loop (the reference "
+        "and the fallback without the engine), or auto: compiled where it can serve, else "
+        "Python; the environment variable UDETASK_ENGINE=python forces the Python loop")
     check_step: bool = Field(True, description="refuse a dt beyond RK4's stability limit for "
                              "the fastest closed-loop mode at the start")
     singular_threshold: PositiveFloat = Field(1e-4, description="smallest singular value of "
@@ -53,6 +62,10 @@ class SimulationSettings(BaseModel):
                              f"multiple of simulation.dt ({self.dt:g})")
         if self.dt > self.duration:
             raise ValueError("simulation.dt is longer than simulation.duration")
+        if self.duration / self.dt > MAX_STEPS:
+            raise ValueError(f"simulation.duration ({self.duration:g} s) at simulation.dt "
+                             f"({self.dt:g} s) is {self.duration / self.dt:.3g} steps, more than "
+                             f"{MAX_STEPS:.0e}; shorten the duration or split the run")
         return self
 
     @property

@@ -1,6 +1,7 @@
 """Is the step size stable for this closed loop?  Checked before a run.
 
-The closed loop x' = f(t, x), x = (q, q̇, z), is linearised at the start by central finite
+The closed loop x' = f(t, x), x = (q, q̇, z) and the actuators' torque τ_a when the plant has
+actuator dynamics, is linearised at the start by central finite
 differences (q perturbed on its manifold through ``pin.integrate``); the eigenvalues λ of that
 Jacobian are its modes.  Classical RK4 is stable for a mode when |R(h λ)| <= 1 with
 R(w) = 1 + w + w²/2 + w³/6 + w⁴/24; on the negative real axis that means h |λ| <= 2.785.
@@ -51,45 +52,55 @@ def max_stable_step(lam: complex) -> float:
     return lo
 
 
-#: the closed loop's (z0, (q, q̇, z, reference row, τ_d) -> (q̈, ż)) from another engine
-Derivative = tuple[np.ndarray, Callable[..., tuple[np.ndarray, np.ndarray]]]
+#: the closed loop's (z0, τ_a0, (q, q̇, z, τ_a, reference row, τ_d) -> (q̈, ż, τ̇_a)) from
+#: another engine (τ_a empty without actuator dynamics)
+Derivative = tuple[np.ndarray, np.ndarray, Callable[..., tuple[np.ndarray, ...]]]
 
 
 def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
                          reference: Reference, q0: np.ndarray, v0: np.ndarray,
                          t: float = 0.0, derivative: Derivative | None = None
                          ) -> tuple[np.ndarray, list[str]]:
-    """∂f/∂x at (q0, v0, z0), x = (joint angles, q̇, z), by central differences; also the names
-    of the state coordinates.  ``derivative`` (the compiled engine's) replaces the Python
-    loop's controller and plant calls."""
+    """∂f/∂x at (q0, v0, z0[, τ_a0]) by central differences, x = (joint angles, q̇, z) and,
+    with actuator dynamics (``plant.actuator``), the actuators' torque τ_a, which the
+    integrator carries too (so the ODE checked is the one integrated); also the names of the
+    state coordinates.  ``derivative`` (the compiled engine's) replaces the Python loop's
+    controller and plant calls."""
     n = robot.n
     row = reference.table(np.array([t])).values[0]
     tau_d = plant.disturbance_table(np.array([t]))[0]
+    p0 = np.zeros(0)
     if derivative is None:
         terms = robot.workspace()
         ref = ReferenceSample(row)
         robot.evaluate(q0, v0, terms)
         z0 = controller.initial_state(terms, ref)
+        if plant.actuator is not None:
+            p0 = plant.actuator_state(controller.compute(t, terms, ref, z0, False).torque)
 
-        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray
+                  ) -> tuple[np.ndarray, ...]:
             robot.evaluate(q, v, terms)
             out = controller.compute(t, terms, ref, z, False)
-            return plant.respond(terms, out.torque, tau_d)[0], out.state_derivative
+            a, _, rate = plant.respond_with(terms, out.torque, tau_d, p)
+            return a, out.state_derivative, rate
     else:
-        z0, compiled = derivative
+        z0, p0, compiled = derivative
 
-        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return compiled(q, v, z, row, tau_d)
-    size = 2 * n + z0.size
+        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray
+                  ) -> tuple[np.ndarray, ...]:
+            return compiled(q, v, z, p, row, tau_d)
+    nz = z0.size
+    size = 2 * n + nz + p0.size
 
     def f(x: np.ndarray) -> np.ndarray:
         q = pin.integrate(robot.model, q0, x[:n])
         v = x[n: 2 * n]
-        a, zdot = rates(q, v, x[2 * n:])
+        a, zdot, rate = rates(q, v, x[2 * n: 2 * n + nz], x[2 * n + nz:])
         # d(angles)/dt = q̇ for the fixed-base joints (commutative groups)
-        return np.concatenate([v, a, zdot])
+        return np.concatenate([v, a, zdot, rate])
 
-    x0 = np.concatenate([np.zeros(n), v0, z0])
+    x0 = np.concatenate([np.zeros(n), v0, z0, p0])
     scale = np.maximum(1.0, np.abs(x0))
     J = np.empty((size, size))
     for k in range(size):
@@ -103,6 +114,7 @@ def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
     layout = controller.state_layout
     for block in layout.names:
         names += [f"controller state {block}[{i}]" for i in range(layout.widths[block])]
+    names += [f"actuator torque of {j}" for j in joints][: p0.size]
     return J, names
 
 

@@ -16,22 +16,21 @@ FINE, NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE, OUTSIDE_BOX = range(5)
 
 @njit(cache=True)
 def step_checks(q, v, tau, applied, x, lower, upper, max_velocity, max_torque, limit,
-                peak_commanded, peak_applied, saturated_steps):
-    """Per-step checks in one pass (module docstring), and the running peaks of |τ|, |U(τ)|
-    and the count of steps with |τ_i| >= U_m,i, updated in place (for finite steps)."""
+                peak_commanded, peak_applied, saturated_steps, margin, t):
+    """Per-step checks in one pass (module docstring), and the running figures taken at every
+    step, updated in place: the peaks of |τ| and |U(τ)| (before a divergence stop too, so the
+    stop row's torque is in them), the count of steps with |τ_i| >= U_m,i (for steps that
+    are not a divergence stop) and ``margin`` = [smallest margin to the box over the steps,
+    its time, its axis] (the margin of axis i: min(y_i + F_i1, F_i2 - y_i))."""
     for i in range(q.shape[0]):
         if not np.isfinite(q[i]):
             return NON_FINITE, i
     for i in range(v.shape[0]):
         if not np.isfinite(v[i]):
             return NON_FINITE, i
-        if abs(v[i]) > max_velocity:
-            return TOO_FAST, i
     for i in range(tau.shape[0]):
         if not np.isfinite(tau[i]):
             return NON_FINITE, i
-        if abs(tau[i]) > max_torque:
-            return TOO_MUCH_TORQUE, i
     for i in range(tau.shape[0]):
         a = abs(tau[i])
         if a > peak_commanded[i]:
@@ -39,7 +38,18 @@ def step_checks(q, v, tau, applied, x, lower, upper, max_velocity, max_torque, l
         b = abs(applied[i])
         if b > peak_applied[i]:
             peak_applied[i] = b
-        if a >= limit[i]:
+    for i in range(x.shape[0]):
+        d = min(x[i] + lower[i], upper[i] - x[i])
+        if d < margin[0]:
+            margin[0], margin[1], margin[2] = d, t, i
+    for i in range(v.shape[0]):
+        if abs(v[i]) > max_velocity:
+            return TOO_FAST, i
+    for i in range(tau.shape[0]):
+        if abs(tau[i]) > max_torque:
+            return TOO_MUCH_TORQUE, i
+    for i in range(tau.shape[0]):
+        if abs(tau[i]) >= limit[i]:
             saturated_steps[i] += 1
     for i in range(x.shape[0]):
         if x[i] < -lower[i] or x[i] > upper[i]:
@@ -47,13 +57,20 @@ def step_checks(q, v, tau, applied, x, lower, upper, max_velocity, max_torque, l
     return FINE, 0
 
 
+#: the layout of the joint-limit record ``worst`` of :func:`joint_limit_excess`
+(WORST_POSITION_EXCESS, WORST_POSITION_JOINT, WORST_POSITION_VALUE, WORST_POSITION_TIME,
+ WORST_VELOCITY_EXCESS, WORST_VELOCITY_JOINT, WORST_VELOCITY_VALUE, WORST_VELOCITY_TIME
+ ) = range(8)
+
+
 @njit(cache=True)
-def joint_limit_excess(angles, v, lower, upper, velocity_limit, worst):
-    """How far the joints are beyond their URDF limits at one step.
+def joint_limit_excess(angles, v, lower, upper, velocity_limit, worst, t):
+    """How far the joints are beyond their URDF limits at one step (time ``t``).
 
     Returns (position joint, velocity joint): the index of the joint furthest beyond its
-    position (velocity) limit, -1 when none is.  ``worst`` = [largest position excess, its
-    joint, largest velocity excess, its joint] over the run, updated in place.
+    position (velocity) limit, -1 when none is.  ``worst`` (8 numbers, the WORST_* layout) =
+    [largest position excess, its joint, its angle, its time, the same for the velocity]
+    over the run, updated in place.
     """
     pos_joint, vel_joint = -1, -1
     pos_worst, vel_worst = 0.0, 0.0
@@ -65,9 +82,9 @@ def joint_limit_excess(angles, v, lower, upper, velocity_limit, worst):
         if speed > vel_worst:
             vel_worst, vel_joint = speed, i
     if pos_worst > worst[0]:
-        worst[0], worst[1] = pos_worst, pos_joint
-    if vel_worst > worst[2]:
-        worst[2], worst[3] = vel_worst, vel_joint
+        worst[0], worst[1], worst[2], worst[3] = pos_worst, pos_joint, angles[pos_joint], t
+    if vel_worst > worst[4]:
+        worst[4], worst[5], worst[6], worst[7] = vel_worst, vel_joint, v[vel_joint], t
     return pos_joint, vel_joint
 
 
@@ -88,12 +105,29 @@ def divergence_reason(code: int, i: int, value: float, t: float, max_velocity: f
 
 
 def joint_limit_message(joint: str, position: bool, value: float, lower: float, upper: float,
-                        velocity_limit: float, t: float) -> str:
-    """A joint beyond its URDF position (``value`` its angle) or velocity limit."""
+                        velocity_limit: float, t: float, unit: str = "rad") -> str:
+    """A joint beyond its URDF position (``value`` its angle) or velocity limit; ``unit``:
+    "rad" (revolute) or "m" (prismatic)."""
     what = "position" if position else "velocity"
-    detail = (f"q = {value:.4g} rad, limits [{lower:.4g}, {upper:.4g}]" if position
-              else f"|q̇| = {abs(value):.4g} rad/s, limit {velocity_limit:.4g}")
+    detail = (f"q = {value:.4g} {unit}, limits [{lower:.4g}, {upper:.4g}]" if position
+              else f"|q̇| = {abs(value):.4g} {unit}/s, limit {velocity_limit:.4g}")
     return f"joint {joint!r} left its URDF {what} limit at t={t:.4g} ({detail})"
+
+
+def joint_limit_summary(joint: str, position: bool, value: float, lower: float, upper: float,
+                        velocity_limit: float, t: float, time_beyond: float,
+                        unit: str = "rad") -> str:
+    """The worst excess of a run beyond a URDF position or velocity limit, and how long the
+    run spent beyond that kind of limit (any joint)."""
+    what = "position" if position else "velocity"
+    if position:
+        limit = upper if value > upper else lower
+        detail = f"q = {value:.4g} {unit} against the limit {limit:.4g} {unit}"
+    else:
+        detail = (f"|q̇| = {abs(value):.4g} {unit}/s against {velocity_limit:.4g} {unit}/s "
+                  f"({abs(value) / velocity_limit:.3g}x)")
+    return (f"joint {joint!r} beyond its URDF {what} limit, worst at t={t:.4g} ({detail}); "
+            f"{time_beyond:.4g} s beyond a {what} limit in all")
 
 
 JOINT_LIMIT_HINT = "; see joint_limit_violations in metrics.json"

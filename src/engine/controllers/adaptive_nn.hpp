@@ -88,7 +88,7 @@ class AdaptiveNNLaw : public Law {
                                P2[i] * th2[i] + robust + phi_b);
     }
     joint_torque(t, force, posture, out.tau, tmp);
-    saturate(out.tau, limit, out.applied);
+    applied_torque(out.tau, out.applied);                          // U(τ), eq. (2)
     dtau = out.applied - out.tau;
     deficit.noalias() = t.force_map * dtau;                    // Δτ_x
     out.zdot.segment(so[0], m) = th1_dot;

@@ -65,7 +65,7 @@ class UDELaw : public Law {
     force -= robust * tmp2;
     force -= D_hat;                                                 // eq. (34)
     joint_torque(t, force, posture, out.tau, tmp2);
-    saturate(out.tau, limit, out.applied);
+    applied_torque(out.tau, out.applied);                          // U(τ), eq. (2)
     dtau = out.applied - out.tau;
     deficit.noalias() = t.force_map * dtau;                         // J^{+T} Δu
     // Step 3: auxiliary system, eqs. (21), (36), and the UDE filter state

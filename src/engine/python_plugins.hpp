@@ -1,0 +1,132 @@
+// Python plugins inside the compiled loop: a control law or a plant written in Python (a
+// Controller or Plant subclass without a compiled counterpart, or the MuJoCo plant) is called
+// from the C++ loop at every stage, with the GIL held for its own part only.  The engine fills
+// a Python TaskTerms (udetask.robot.task_space) whose numpy arrays it holds, then calls the
+// plugin's bridge (udetask.sim.plugins): the plugin sees the same terms as in Python, and the
+// loop, the other laws' maths, the plant and every check stay in C++.
+#pragma once
+
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <algorithm>
+#include <string>
+#include <utility>
+
+#include "law.hpp"
+#include "terms.hpp"
+
+namespace udetask {
+
+namespace nb = nanobind;
+using PyArray = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
+
+// A Python plugin raised an exception that is not a stop of the run: it is restored as the
+// thread's Python error and re-raised by the binding once the loop has returned.
+struct PluginFailed {};
+// A plugin's law is undefined here (BarrierBroken) or a matrix of it is singular
+// (LinAlgError): the bridge keeps the message, the run stops with it.
+struct PluginStopped {
+  int code;  // 1 barrier, 2 singular matrix
+};
+
+// The Python TaskTerms the engine writes before each plugin call (row-major numpy arrays).
+class TermsMirror {
+ public:
+  TermsMirror() = default;
+  explicit TermsMirror(nb::object terms) : obj(std::move(terms)) {
+    q = data("q"); v = data("v"); M = data("M"); M_inv = data("M_inv"); C = data("C");
+    Cv = data("Cv"); g = data("g"); J = data("J"); J_dot = data("J_dot"); x = data("x");
+    Lam = data("task_inertia"); Lam_inv = data("task_inertia_inv");
+    force_map = data("force_map"); vec = data("vec"); J6 = data("frame_jacobian");
+    R = data("rotation");
+  }
+  bool active() const { return obj.is_valid(); }
+
+  // The terms of ``t`` into the Python object (call with the GIL held).
+  void fill(const Terms& t) {
+    const int n = t.n, m = t.m;
+    std::copy(t.q.data(), t.q.data() + t.q.size(), q);
+    std::copy(t.v.data(), t.v.data() + n, v);
+    rows(t.M, M); rows(t.M_inv, M_inv); rows(t.C, C);
+    std::copy(t.Cv.data(), t.Cv.data() + n, Cv);
+    std::copy(t.g.data(), t.g.data() + n, g);
+    rows(t.J, J); rows(t.J_dot, J_dot);
+    std::copy(t.x.data(), t.x.data() + m, x);
+    rows(t.Lam, Lam); rows(t.Lam_inv, Lam_inv); rows(t.force_map, force_map);
+    // vec = (J̇ q̇, ẋ, μ, g_x, Λ̇ẋ), the TaskTerms' five task vectors
+    const VectorXd* five[5] = {&t.J_dot_v, &t.x_dot, &t.mu, &t.g_x, &t.lamdot_xdot};
+    for (int r = 0; r < 5; ++r) std::copy(five[r]->data(), five[r]->data() + m, vec + r * m);
+    rows(t.J6, J6);
+    rows(t.R, R);
+    obj.attr("sigma_min") = t.sigma;
+    obj.attr("damped") = t.damped;
+  }
+
+ private:
+  nb::object obj;
+  double *q = nullptr, *v = nullptr, *M = nullptr, *M_inv = nullptr, *C = nullptr;
+  double *Cv = nullptr, *g = nullptr, *J = nullptr, *J_dot = nullptr, *x = nullptr;
+  double *Lam = nullptr, *Lam_inv = nullptr, *force_map = nullptr, *vec = nullptr;
+  double *J6 = nullptr, *R = nullptr;
+
+  double* data(const char* name) { return nb::cast<PyArray>(obj.attr(name)).data(); }
+  template <class Mat>
+  static void rows(const Mat& A, double* out) {
+    for (Eigen::Index i = 0; i < A.rows(); ++i)
+      for (Eigen::Index j = 0; j < A.cols(); ++j) out[i * A.cols() + j] = A(i, j);
+  }
+};
+
+// Calls a bridge (GIL held by the caller): an int answer is a stop the bridge recorded
+// (PluginStopped), an exception is restored and re-raised once the loop returns.
+template <class... Args>
+inline nb::object call_plugin(const nb::object& fn, Args&&... args) {
+  nb::object r;
+  try {
+    r = fn(std::forward<Args>(args)...);
+  } catch (nb::python_error& e) {
+    e.restore();
+    throw PluginFailed{};
+  }
+  if (nb::isinstance<nb::int_>(r)) throw PluginStopped{nb::cast<int>(r)};
+  return r;
+}
+
+inline void copy_out(const nb::handle& array, VectorXd& to) {
+  const PyArray a = nb::cast<PyArray>(array);
+  to = Eigen::Map<const VectorXd>(a.data(), static_cast<Eigen::Index>(a.size()));
+}
+
+// A control law written in Python (udetask.sim.plugins.LawBridge): τ, ż and the signals.
+class PythonLaw : public Law {
+ public:
+  PythonLaw(const Params& p, int n_, int m_, nb::object bridge_)
+      : Law(p, n_, m_), bridge(std::move(bridge_)) {
+    nb::gil_scoped_acquire gil;
+    mirror = TermsMirror(bridge.attr("terms"));
+    z_in = nb::cast<PyArray>(bridge.attr("state")).data();
+    ref_in = nb::cast<PyArray>(bridge.attr("reference")).data();
+    call = bridge.attr("compute");
+  }
+
+  void compute(const Terms& t, const double* ref, const VectorXd& z, const VectorXd*,
+               Output& out) override {
+    nb::gil_scoped_acquire gil;
+    mirror.fill(t);
+    std::copy(ref, ref + 9 * m, ref_in);
+    std::copy(z.data(), z.data() + z.size(), z_in);
+    nb::object r = call_plugin(call, time, want_signals);
+    nb::tuple answer = nb::cast<nb::tuple>(r);
+    copy_out(answer[0], out.tau);
+    copy_out(answer[1], out.zdot);
+    if (want_signals) copy_out(answer[2], out.sig);
+  }
+
+ private:
+  nb::object bridge, call;
+  TermsMirror mirror;
+  double *z_in = nullptr, *ref_in = nullptr;
+};
+
+}  // namespace udetask

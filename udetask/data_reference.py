@@ -1,0 +1,350 @@
+"""References from data: recorded or planned samples, or waypoints, as smooth functions of t.
+
+The controller needs y_d, ẏ_d, ÿ_d and the constraint functions F_i1, F_i2 with two derivatives
+(Assumptions 2-3; α̇1 of eq. 20 differentiates F), so samples (τ_k, v_k), k = 0..N-1, become an
+interpolating spline S of degree p (SciPy's ``make_interp_spline``, not-a-knot ends: p = 5,
+``quintic``, by default, or p = 3, ``cubic``; both have a continuous second derivative) and the
+derivatives are the spline's own (``BSpline.derivative``), exact for S, never finite
+differences of the samples.
+
+What a data reference exposes, for a time scale s > 0 (``time_scale``) and an ``offset`` c::
+
+    τ = t / s                 (s = 1.2 plays the data 1.2 times slower)
+    y(t)  = S(τ) + c
+    ẏ(t)  = S'(τ) / s
+    ÿ(t)  = S''(τ) / s²
+
+Outside the data's span [τ_0, τ_{N-1}] a reference either ``hold``s its end value (derivatives
+0) or, with ``extrapolate: error``, is undefined (NaN, which the checks refuse; the span is
+checked against the run's before anything runs).  :class:`SampledFunctions` has the interface
+of :class:`udetask.references.TimeFunctions` (``fill``, ``evaluate``, ``check_finite``), so
+the reference's tabulation, the compiled engine and pickling to worker processes are unchanged;
+it pickles as its samples and settings and rebuilds the spline when unpickled (the spline is a
+deterministic function of them).
+
+Files are data: CSV is read by pandas, npz by ``numpy.load(allow_pickle=False)``, parquet by
+pyarrow; nothing in a file is evaluated.  The sha256 of the bytes read is kept, so a result can
+state which data it used.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import io
+import zipfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from udetask.errors import ConfigError
+
+__all__ = ["DEGREES", "FORMATS", "SampledFunctions", "data_functions", "file_sha256",
+           "read_columns"]
+
+#: spline degree of each ``interpolation``
+DEGREES = {"quintic": 5, "cubic": 3}
+#: file formats by suffix
+FORMATS = (".csv", ".npz", ".parquet")
+#: a time this share of the data's span beyond its ends still counts as inside (the run's
+#: grid k·dt/2 and data written at k·h round differently in the last bits)
+SPAN_TOLERANCE = 1e-9
+
+
+def file_sha256(path: str | Path) -> str:
+    """The sha256 (hex) of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class SampledFunctions:
+    """``count`` functions of t interpolated through samples, with two exact derivatives.
+
+    ``times`` (N,) strictly increasing and finite, ``values`` (N, count) finite; ``degree`` 3
+    or 5 needs N >= degree + 1.  ``evaluate(times)`` returns (len(times), 3, count): value,
+    first and second derivative, as :class:`~udetask.references.TimeFunctions` does.
+    ``source`` names the data in messages (a file, or ``waypoints``); ``columns`` name the
+    functions.
+    """
+
+    orders = 3
+
+    def __init__(self, times: Any, values: Any, field: str, degree: int = 5,
+                 extrapolate: str = "error", time_scale: float = 1.0,
+                 offset: float | Sequence[float] = 0.0, source: str = "data",
+                 columns: Sequence[str] = (), sha256: str | None = None) -> None:
+        from scipy.interpolate import make_interp_spline
+
+        self.times = np.array(times, dtype=float)
+        values = np.array(values, dtype=float)
+        self.values = values[:, None] if values.ndim == 1 else values
+        self.field = field
+        self.degree = int(degree)
+        self.extrapolate = extrapolate
+        self.time_scale = float(time_scale)
+        self.source = source
+        self.count = self.values.shape[1] if self.values.ndim == 2 else 0
+        self.columns = tuple(columns) or tuple(f"{i}" for i in range(self.count))
+        self.sha256 = sha256
+        if self.degree not in DEGREES.values():     # ÿ_d and F̈ must be continuous
+            raise ConfigError(f"{field}.interpolation", f"degree {degree} is not one of "
+                              f"{', '.join(f'{k} ({v})' for k, v in DEGREES.items())}")
+        self._check_samples()
+        self.offset = self._offsets(offset)
+        if extrapolate not in ("hold", "error"):
+            raise ConfigError(f"{field}.extrapolate", f"{extrapolate!r} is not hold or error")
+        if not (np.isfinite(self.time_scale) and self.time_scale > 0):
+            raise ConfigError(f"{field}.time_scale", f"must be a positive number (got "
+                              f"{time_scale!r})")
+        spline = make_interp_spline(self.times, self.values, k=self.degree, axis=0)
+        self._splines = (spline, spline.derivative(1), spline.derivative(2))
+        self.first, self.last = float(self.times[0]), float(self.times[-1])
+        self._tolerance = SPAN_TOLERANCE * max(1.0, self.last - self.first)
+
+    def __reduce__(self) -> tuple:
+        """Pickled as its samples and settings; the spline is rebuilt from them."""
+        return (SampledFunctions, (self.times, self.values, self.field, self.degree,
+                                   self.extrapolate, self.time_scale, self.offset.tolist(),
+                                   self.source, self.columns, self.sha256))
+
+    def _check_samples(self) -> None:
+        """Monotonic finite time, finite values, one column per function, enough samples."""
+        t, v = self.times, self.values
+        if t.ndim != 1 or v.ndim != 2 or v.shape[0] != t.size:
+            raise ConfigError(self.field, f"{self.source}: the times ({t.size}) and the values "
+                              f"({v.shape[0] if v.ndim else 0}) have different lengths")
+        bad = np.flatnonzero(~np.isfinite(t))
+        if bad.size:
+            raise ConfigError(self.field, f"{self.source}: time sample {bad[0]} is {t[bad[0]]} "
+                              "(not finite); give finite times")
+        step = np.flatnonzero(np.diff(t) <= 0)
+        if step.size:
+            k = int(step[0])
+            raise ConfigError(self.field, f"{self.source}: time is not strictly increasing at "
+                              f"sample {k + 1} (t={t[k + 1]:.9g} after t={t[k]:.9g}); sort the "
+                              "data and drop repeated times")
+        bad_v = np.argwhere(~np.isfinite(v))
+        if bad_v.size:
+            k, i = bad_v[0]
+            raise ConfigError(self.field, f"{self.source}: {self.columns[i]!r} at sample {k} "
+                              f"(t={t[k]:.9g}) is {v[k, i]} (not finite); give finite values")
+        need = self.degree + 1
+        if t.size < need:
+            name = {5: "quintic", 3: "cubic"}.get(self.degree, f"degree-{self.degree}")
+            lower = " or interpolation: cubic" if self.degree > 3 else ""
+            raise ConfigError(self.field, f"{self.source}: {t.size} samples are too few for a "
+                              f"{name} spline (it needs at least {need}); give more "
+                              f"samples{lower}")
+
+    def _offsets(self, offset: float | Sequence[float]) -> np.ndarray:
+        c = np.atleast_1d(np.asarray(offset, dtype=float))
+        if c.size not in (1, self.count) or c.ndim != 1:
+            raise ConfigError(f"{self.field}.offset", f"has {c.size} values for {self.count} "
+                              "columns; give one number or one per column")
+        if not np.all(np.isfinite(c)):
+            raise ConfigError(f"{self.field}.offset", "must be finite")
+        return np.broadcast_to(c, (self.count,)).copy()
+
+    # ------------------------------------------------------------------ the run's span
+    def span(self) -> tuple[float, float]:
+        """The run times the data cover: [τ_0 s, τ_{N-1} s]."""
+        return self.first * self.time_scale, self.last * self.time_scale
+
+    def check_span(self, t_end: float) -> str | None:
+        """The run lasts from 0 to ``t_end``: refuse (``extrapolate: error``) or warn about
+        (``hold``, the warning returned) a run reaching beyond the data."""
+        start, end = self.span()
+        tol = self._tolerance * self.time_scale
+        if start <= tol and end >= t_end - tol:
+            return None
+        if self.extrapolate == "error":
+            raise ConfigError(self.field, f"{self.source} covers t in [{start:.6g}, {end:.6g}] s "
+                              f"(time_scale {self.time_scale:g}) but the run lasts from 0 to "
+                              f"{t_end:.6g} s; give data that cover the run, a shorter "
+                              "simulation.duration, or extrapolate: hold")
+        return (f"{self.field}: {self.source} covers t in [{start:.6g}, {end:.6g}] s of the "
+                f"run's [0, {t_end:.6g}] s; beyond that it holds its end values with zero "
+                "derivatives (extrapolate: hold), so ẏ_d or Ḟ may jump there")
+
+    # ------------------------------------------------------------------ evaluation
+    def fill(self, times: np.ndarray, out: np.ndarray) -> None:
+        """Write value and two derivatives at the 1-D ``times`` into ``out`` of shape
+        (3, count, len(times)): S^(j)(t/s)/s^j + (c if j = 0), held or NaN outside."""
+        tau = np.asarray(times, dtype=float) / self.time_scale
+        inside = (tau >= self.first - self._tolerance) & (tau <= self.last + self._tolerance)
+        clipped = np.clip(tau, self.first, self.last)
+        strictly = (tau >= self.first) & (tau <= self.last)
+        for order, spline in enumerate(self._splines):
+            vals = spline(clipped).T / self.time_scale ** order        # (count, len)
+            if order == 0:
+                vals = vals + self.offset[:, None]
+            elif self.extrapolate == "hold":
+                vals = np.where(strictly, vals, 0.0)
+            if self.extrapolate == "error":
+                vals = np.where(inside, vals, np.nan)
+            out[order] = vals
+
+    def evaluate(self, times: np.ndarray) -> np.ndarray:
+        """Values and derivatives at ``times``: shape (len(times), 3, count)."""
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        buf = np.empty((self.orders, self.count, times.size))
+        self.fill(times, buf)
+        return np.ascontiguousarray(buf.transpose(2, 0, 1))
+
+    def check_finite(self, times: np.ndarray, vals: np.ndarray | None = None) -> None:
+        """Refuse, naming ``field[i]`` and the time, a function undefined on ``times`` (only
+        beyond the data with ``extrapolate: error``)."""
+        vals = self.evaluate(times) if vals is None else vals
+        bad = ~np.isfinite(vals)
+        if not bad.any():
+            return
+        k, order, i = np.argwhere(bad)[0]
+        start, end = self.span()
+        raise ConfigError(f"{self.field}[{i}]", f"{self.source} column {self.columns[i]!r} is "
+                          f"undefined at t={times[k]:.6g} (its data cover [{start:.6g}, "
+                          f"{end:.6g}] s); give data that cover the run or extrapolate: hold")
+
+
+# ---------------------------------------------------------------------------- reading files
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _missing(path: Path, name: str, have: Sequence[str], field: str) -> ConfigError:
+    close = difflib.get_close_matches(name, list(have), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return ConfigError(field, f"{path} has no column {name!r}; {hint}it has: "
+                       f"{', '.join(map(str, have)) or 'none'}")
+
+
+def _numeric(path: Path, name: str, column: Any, field: str) -> np.ndarray:
+    """A column as finite floats, or the first cell that is not a number named."""
+    import pandas as pd
+
+    series = pd.Series(column)
+    numbers = pd.to_numeric(series, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+    bad = np.flatnonzero(~np.isfinite(numbers))
+    if bad.size:
+        k = int(bad[0])
+        raise ConfigError(field, f"{path}: column {name!r} row {k + 1} is not a finite number "
+                          f"(got {series.iloc[k]!r}); fix the data")
+    return numbers
+
+
+def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
+                ) -> dict[str, np.ndarray]:
+    """The columns ``names`` of the file's bytes, by its suffix."""
+    suffix = path.suffix.lower()
+    columns_field, file_field = f"{field}.columns", f"{field}.file"
+    if suffix == ".npz":
+        try:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as archive:
+                have = list(archive.files)
+                out = {}
+                for name in names:
+                    if name not in have:
+                        raise _missing(path, name, have, f"{field}.time" if name == names[0]
+                                       else columns_field)
+                    arr = archive[name]
+                    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.number) \
+                            or np.iscomplexobj(arr):
+                        raise ConfigError(file_field, f"{path}: array {name!r} must be a 1-D "
+                                          f"array of real numbers (it is {arr.dtype} of shape "
+                                          f"{arr.shape})")
+                    out[name] = _numeric(path, name, arr, file_field)
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            raise ConfigError(file_field, f"{path} cannot be read as npz "
+                              f"({_one_line(exc)})") from None
+        lengths = {len(v) for v in out.values()}
+        if len(lengths) > 1:
+            raise ConfigError(file_field, f"{path}: the arrays {', '.join(names)} have "
+                              f"different lengths ({', '.join(str(len(out[n])) for n in names)})")
+        return out
+    if suffix == ".csv":
+        import pandas as pd
+
+        try:
+            frame = pd.read_csv(io.BytesIO(raw), comment="#", skipinitialspace=True)
+        except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError,
+                UnicodeDecodeError) as exc:
+            raise ConfigError(file_field, f"{path} cannot be read as CSV "
+                              f"({_one_line(exc)})") from None
+        frame.columns = [str(c).strip() for c in frame.columns]
+    elif suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.ParquetFile(io.BytesIO(raw))
+            have = list(table.schema_arrow.names)
+            for name in names:
+                if name not in have:
+                    raise _missing(path, name, have, f"{field}.time" if name == names[0]
+                                   else columns_field)
+            frame = table.read(columns=list(dict.fromkeys(names))).to_pandas()
+        except (pa.ArrowException, OSError, ValueError) as exc:
+            raise ConfigError(file_field, f"{path} cannot be read as parquet "
+                              f"({_one_line(exc)})") from None
+    else:
+        raise ConfigError(file_field, f"{path}: unknown format {suffix or '(no suffix)'!r}; "
+                          f"give a {', '.join(FORMATS)} file")
+    have = list(frame.columns)
+    for name in names:
+        if name not in have:
+            raise _missing(path, name, have, f"{field}.time" if name == names[0]
+                           else columns_field)
+    return {name: _numeric(path, name, frame[name], file_field) for name in names}
+
+
+def read_columns(path: Path, time: str, columns: Sequence[str], field: str
+                 ) -> tuple[np.ndarray, np.ndarray, str]:
+    """(times (N,), values (N, len(columns)), sha256 of the bytes read) of a data file.
+
+    Every problem is one :class:`ConfigError` naming ``field.file`` (cannot be read),
+    ``field.time`` or ``field.columns`` (a column it lacks) and the path.
+    """
+    file_field = f"{field}.file"
+    if not path.is_file():
+        raise ConfigError(file_field, f"{path}: no such file (a relative path is relative to "
+                          "the config file's folder)")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(file_field, f"{path} cannot be read ({exc.strerror})") from None
+    table = _read_table(raw, path, [time, *columns], field)
+    values = np.column_stack([table[c] for c in columns])
+    return table[time], values, hashlib.sha256(raw).hexdigest()
+
+
+def data_functions(part: Any, field: str, resolve: Callable[[str], Path],
+                   axis_names: Sequence[str]) -> SampledFunctions:
+    """The functions of a config's data reference ``part`` (the attributes of
+    :class:`udetask.config.DataReferenceConfig`), one per task axis in ``axis_names``;
+    ``resolve`` turns the file's path into one relative to the config file."""
+    m = len(axis_names)
+    settings = dict(degree=DEGREES[part.interpolation], extrapolate=part.extrapolate,
+                    time_scale=part.time_scale, offset=part.offset)
+    if part.file is not None:
+        columns = list(part.columns or [])
+        if len(columns) != m:
+            raise ConfigError(f"{field}.columns", f"names {len(columns)} columns but task.axes "
+                              f"has {m} ({', '.join(axis_names)}); name one column per task axis")
+        path = resolve(part.file).resolve()
+        times, values, digest = read_columns(path, part.time, columns, field)
+        if part.sha256 is not None and part.sha256.lower() != digest:
+            raise ConfigError(f"{field}.sha256", f"{path} has sha256 {digest}, not the "
+                              f"{part.sha256} this config records: the data changed; use the "
+                              "data of that run or drop sha256")
+        return SampledFunctions(times, values, field, source=str(path), columns=columns,
+                                sha256=digest, **settings)
+    way = part.waypoints
+    for k, row in enumerate(way.values):
+        if len(row) != m:
+            raise ConfigError(f"{field}.waypoints.values[{k}]", f"has {len(row)} values but "
+                              f"task.axes has {m} ({', '.join(axis_names)}); give one per axis")
+    if len(way.time) != len(way.values):
+        raise ConfigError(f"{field}.waypoints", f"has {len(way.time)} times and "
+                          f"{len(way.values)} rows of values; give one time per row")
+    return SampledFunctions(way.time, way.values, field, source=f"{field}.waypoints",
+                            columns=list(axis_names), **settings)

@@ -1,0 +1,95 @@
+"""Python plugins inside the compiled loop: the bridges the engine calls.
+
+A controller without a compiled law (a user's plugin, or a subclass of a built-in that changes
+its law) and a plant without a compiled counterpart (the MuJoCo plant, a user's plant) still
+run in the compiled loop (``src/engine/python_plugins.hpp``): at every stage the engine writes
+the nominal terms into the bridge's :class:`~udetask.robot.task_space.TaskTerms` (its numpy
+arrays, which the engine holds), the reference row and the state into the bridge's arrays,
+and calls the bridge, which calls the plugin's own ``compute`` or ``respond`` as the Python
+loop would.  The loop, the other terms, saturation, τ_d, the checks and the log stay in C++.
+
+A bridge answers with arrays, or with an int for a stop it recorded: 1 for
+:class:`~udetask.controllers.base.BarrierBroken` (the law is undefined: status
+``constraint_violated``), 2 for a singular matrix (``singular``), with the message kept in
+:attr:`LawBridge.stop_message`.  Any other exception propagates out of the run as it would from
+the Python loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from udetask.controllers.base import BarrierBroken, Controller
+from udetask.errors import ContractError
+from udetask.plant.base import Plant
+from udetask.references import ROWS, ReferenceSample
+from udetask.robot.task_space import TaskTerms
+
+#: the bridges' stop answers (src/engine/python_plugins.hpp, PluginStopped)
+STOP_BARRIER, STOP_SINGULAR = 1, 2
+
+
+def mirror_terms(n: int, m: int, nq: int) -> TaskTerms:
+    """A TaskTerms whose arrays the engine fills (C-contiguous float64, fixed sizes)."""
+    terms = TaskTerms(n, m)
+    terms.q = np.zeros(nq)
+    return terms
+
+
+class LawBridge:
+    """What the engine calls for a Python control law (:class:`Controller.compute`)."""
+
+    def __init__(self, controller: Controller, n: int, m: int, nq: int) -> None:
+        self.controller = controller
+        self.terms = mirror_terms(n, m, nq)
+        self.state = np.zeros(controller.state_layout.size)
+        self.reference = np.zeros((ROWS, m))
+        self.signals = np.zeros(controller.signal_layout.size)
+        self._sample = ReferenceSample(self.reference)
+        self._slices = {name: controller.signal_layout.slice(name)
+                        for name in controller.signal_names()}
+        self.stop_message = ""
+
+    def compute(self, t: float, want_signals: bool) -> tuple[np.ndarray, ...] | int:
+        """τ, ż and the flat signal vector at the state the engine wrote."""
+        ctrl = self.controller
+        try:
+            out = ctrl.compute(t, self.terms, self._sample, self.state, want_signals)
+        except BarrierBroken as exc:
+            self.stop_message = str(exc)
+            return STOP_BARRIER
+        except np.linalg.LinAlgError as exc:
+            self.stop_message = str(exc)
+            return STOP_SINGULAR
+        torque = np.ascontiguousarray(out.torque, dtype=float)
+        zdot = np.ascontiguousarray(out.state_derivative, dtype=float)
+        if torque.shape != (ctrl.n,) or zdot.shape != self.state.shape:
+            raise ContractError(f"controller {ctrl.name!r} returned a torque of shape "
+                                f"{torque.shape} and a state derivative of shape {zdot.shape}; "
+                                f"its contract says ({ctrl.n},) and {self.state.shape}")
+        if want_signals:
+            for name, value in (out.signals or {}).items():
+                where = self._slices.get(name)
+                if where is None:
+                    raise ContractError(
+                        f"controller {ctrl.name!r} returned the signal {name!r}, which its "
+                        f"signal_blocks do not declare (declared: "
+                        f"{', '.join(self._slices) or 'none'})")
+                self.signals[where] = value
+        return torque, zdot, self.signals
+
+
+class PlantBridge:
+    """What the engine calls for a Python plant (:meth:`Plant.respond`)."""
+
+    def __init__(self, plant: Plant, n: int, m: int, nq: int) -> None:
+        self.plant = plant
+        self.terms = mirror_terms(n, m, nq)
+        self.torque = np.zeros(n)
+        self.disturbance = np.zeros(n)
+
+    def respond(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, U(τ)) at the state, torque and τ_d the engine wrote."""
+        a, applied = self.plant.respond(self.terms, self.torque, self.disturbance)
+        return (np.ascontiguousarray(a, dtype=float),
+                np.ascontiguousarray(applied, dtype=float))
