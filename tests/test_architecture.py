@@ -17,7 +17,7 @@ TOP = "udetask"
 
 #: lowest first; a module may import only from its own layer's unit or lower layers
 LAYERS = [
-    ["errors", "jit", "version"],
+    ["errors", "files", "jit", "version"],
     ["expressions", "interrupts", "linalg", "saturation", "vectors", "yamlsafe"],
     ["derivatives"],
     ["results"],                       # plain data: imports nothing of the loop
@@ -27,7 +27,8 @@ LAYERS = [
     ["viz"],
     ["config"],
     ["spec"],
-    ["api", "compare", "campaign"],
+    ["api", "compare", "campaign", "controller"],
+    ["tune"],                          # gains searched over a campaign's plants
     ["cli", "__init__"],
     ["__main__"],
 ]

@@ -189,3 +189,21 @@ def test_bad_flags(tmp_path, monkeypatch, args, needle):
     before = sorted(p.name for p in tmp_path.iterdir())
     res = CliRunner().invoke(main, args)
     _check(res, needle, tmp_path, before)
+
+
+LIMIT_CASES = [("revolute", "0.2", "0.0"), ("revolute", "1", "1"), ("revolute", "2", "-2"),
+               ("prismatic", "0.2", "0.0")]
+
+
+@pytest.mark.parametrize("kind,lower,upper", LIMIT_CASES,
+                         ids=[f"{k}-{lo}-{up}" for k, lo, up in LIMIT_CASES])
+def test_a_urdf_limit_whose_lower_is_not_below_its_upper(tmp_path, kind, lower, upper):
+    """Pinocchio would take it as "no limit"; udetask refuses it naming the joint."""
+    text = URDF.replace('<joint name="joint2" type="continuous">',
+                        f'<joint name="joint2" type="{kind}">', 1).replace(
+        '<limit effort="5.0" velocity="100.0"/>',
+        f'<limit effort="5.0" velocity="100.0" lower="{lower}" upper="{upper}"/>', 1)
+    assert text.count(f'type="{kind}"') == 1 and f'upper="{upper}"' in text
+    res, before = _run_with_urdf(tmp_path, text)
+    _check(res, "joint 'joint2'", tmp_path, before)
+    assert "robot.urdf" in res.stderr and "not below" in res.stderr

@@ -296,3 +296,64 @@ def test_campaign_figures_have_units_on_every_axis_and_the_controllers_colours()
                                                                   for c in plan.controllers]
     for fig in figs.values():
         fig.clf()
+
+
+# ----------------------------------------------------------------------------- Ctrl-C
+def test_ctrl_c_with_every_chunk_in_flight_stops_the_runs_and_exits_130(tmp_path):
+    """Every chunk already submitted (4 runs of one each, --workers 2): Ctrl-C stops the runs
+    in progress at their next step instead of waiting for them (before, all 4 rows came and
+    exit 0), exits 130 sooner than the rest takes to compute, keeps the finished rows (none
+    `interrupted`), and a resume computes exactly what was missing."""
+    import time
+
+    from conftest import wait_until
+
+    overrides = ["simulation.duration=40", "simulation.on_violation=continue",
+                 "campaign={runs: 2, seed: 7, controllers: [idcsmc, ude], vary: "
+                 "{plant.uncertainty.inertia: {uniform: [0.8, 1.2]}}}"]
+    plan = campaign.plan(TWOLINK, overrides)
+    assert plan.total == 4
+    out = tmp_path / "c"
+    rows_file = out / "runs.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "udetask", "campaign", str(TWOLINK),
+                             "--out", str(out), "--workers", "2", "--quiet",
+                             *sets(overrides)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_until(lambda: rows_file.is_file() and rows_file.read_text().count("\n") >= 1,
+                   "the first finished run")        # idcsmc's: the ude runs are in flight
+        signalled = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=600)
+        stopped_in = time.monotonic() - signalled
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert "interrupted" in err and "run the same command again" in err, err
+    kept = [json.loads(line) for line in rows_file.read_text().splitlines()]
+    assert 1 <= len(kept) < 4 and all(r["status"] == "ok" for r in kept), kept
+    started = time.monotonic()
+    df = campaign.run(plan, out=out, workers=2)
+    assert df.attrs["complete"] and df.attrs["ran"] == 4 - len(kept)
+    # the stop waited for no run in flight: sooner than computing what was left
+    assert stopped_in < time.monotonic() - started, stopped_in
+
+
+def test_interrupted_rows_are_not_done_on_resume(tmp_path):
+    """A row of a run that did not finish (status `interrupted`, e.g. written by an older
+    udetask) is set aside on resume and that run computed again."""
+    out = tmp_path / "c"
+    plan = campaign.plan(TWOLINK, small(**TINY))
+    first = campaign.run(plan, out=out, workers=1)
+    rows_file = out / "runs.jsonl"
+    r0, r1 = (json.loads(line) for line in rows_file.read_text().splitlines())
+    stopped = {**r1, "status": "interrupted", "reason": "interrupted at t = 0.1 s"}
+    rows_file.write_text(json.dumps(r0) + "\n" + json.dumps(stopped) + "\n")
+    with pytest.warns(UserWarning, match="1 interrupted"):
+        df = campaign.run(plan, out=out, workers=1)
+    assert df.attrs["complete"] and df.attrs["ran"] == 1
+    assert list(df["status"]) == list(first["status"])
+    on_disk = [json.loads(line) for line in rows_file.read_text().splitlines()]
+    assert [r["status"] for r in on_disk] == list(first["status"])
+    assert json.loads((out / REJECTED_FILE).read_text())["line"] == json.dumps(stopped)

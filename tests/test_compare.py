@@ -129,6 +129,8 @@ def test_controllers_option_errors_name_the_option(tmp_path):
     assert "did you mean 'idcsmc'" in err
     assert _compare(tmp_path, "--controllers", "ude,").startswith(
         "error: --controllers: an empty controller name")
+    assert _compare(tmp_path, "--controllers", "").startswith(      # not "all of them"
+        "error: --controllers: an empty controller name")
     # the improvement rows need their reference: it may not be left out
     err = _compare(tmp_path, "--controllers", "adaptive_nn,idcsmc")
     assert err.startswith("error: --controllers: leaves out compare.reference_controller "

@@ -75,6 +75,17 @@ def test_an_altered_entry_is_recomputed_with_one_warning(cache, monkeypatch, ord
     assert _values(monkeypatch)[1] == []                       # and then trusted
 
 
+def test_an_entry_edited_below_any_numerical_check_is_recomputed(cache, monkeypatch):
+    # 1e-12 relative: far below what finite differences can tell, caught by the checksum
+    want = _fresh(monkeypatch)
+    path = _rewrite(TEXT, lambda trees: trees.__setitem__(0, ["mul", ["num", 1 + 1e-12],
+                                                              trees[0]]))
+    altered = path.read_bytes()
+    got, _ = _values(monkeypatch)
+    np.testing.assert_array_equal(got, want)                 # exactly sympy's, not the edit
+    assert path.read_bytes() != altered
+
+
 def test_a_nan_entry_is_recomputed(cache, monkeypatch):
     want = _fresh(monkeypatch)
     _rewrite(TEXT, lambda trees: trees.__setitem__(1, ["num", float("nan")]))
@@ -222,7 +233,9 @@ def test_an_unwritable_cache_never_fails_a_run_and_leaves_nothing(tmp_path, monk
         raise PermissionError("read-only")
 
     for name in ("mkstemp", "replace"):
-        target = derivatives.tempfile if name == "mkstemp" else derivatives.os
+        from udetask import files
+
+        target = files.tempfile if name == "mkstemp" else files.os
         with monkeypatch.context() as m:
             m.setattr(target, name, refuse)
             got, warned = _values(m)

@@ -40,7 +40,7 @@ def test_the_python_loops_plant_feels_per_joint_friction(twolink):
     q, tau, tau_d = np.array([0.3, 0.5]), np.array([1.0, -0.5]), np.array([0.2, 0.1])
     terms = twolink.workspace()
     twolink.evaluate(twolink.configuration(q), V, terms)
-    a, applied = spec.plant.respond(terms, tau, tau_d)
+    a, _applied = spec.plant.respond(terms, tau, tau_d)
     M, C, G, _ = closed_form(q, V)
     np.testing.assert_allclose(a, np.linalg.solve(M, tau + tau_d - TAU_F - C @ V - G),
                                rtol=1e-9, atol=1e-12)

@@ -76,7 +76,7 @@ def test_a_family_of_the_wrong_size_or_order_is_refused():
     from udetask.data_reference import SampledFunctions
 
     t = np.linspace(0, 2, 41)
-    with pytest.raises(ConfigError, match="has 1 entries but reference.desired has 2") as e:
+    with pytest.raises(ConfigError, match=r"has 1 entries but reference\.desired has 2") as e:
         Reference(["0", "0"], SampledFunctions(t, t, "reference.lower"), ["1", "1"])
     assert e.value.field == "reference.lower"
     with pytest.raises(ConfigError, match="orders 3"):

@@ -18,7 +18,13 @@ import yaml
 from conftest import CONFIGS, ROOT
 
 from udetask.config import load_config, read_yaml
-from udetask.data_reference import SampledFunctions, read_columns
+from udetask.data_reference import (
+    LISTED_COLUMNS,
+    MAX_OFFSET,
+    MAX_TIME_SCALE,
+    SampledFunctions,
+    read_columns,
+)
 from udetask.errors import ConfigError, InfeasibleStartError
 from udetask.references import Reference
 from udetask.spec import resolve
@@ -144,7 +150,7 @@ def test_error_refuses_a_run_longer_than_the_data_and_values_beyond_it():
         f.check_span(3.0)
     assert e.value.field == "reference.desired"
     late = SampledFunctions(np.linspace(0, 2, 11), np.linspace(0, 2, 11), "reference.desired")
-    with pytest.raises(ConfigError, match="t=2.5"):
+    with pytest.raises(ConfigError, match=r"t=2\.5"):
         late.check_finite(np.array([1.0, 2.5]))
     # the run's grid may end a rounding error beyond the data: still inside
     assert late.check_span(2.0 * (1 + 1e-12)) is None
@@ -178,6 +184,43 @@ def test_enough_samples_for_the_degree(degree, enough):
     with pytest.raises(ConfigError, match=f"{enough - 1} samples are too few .* at least "
                        f"{enough}"):
         SampledFunctions(t[:-1], t[:-1], "x", degree=degree)
+
+
+@pytest.mark.parametrize("scale", [1e200, 1e-200, MAX_TIME_SCALE * 1.01,
+                                   1 / (MAX_TIME_SCALE * 1.01)])
+def test_a_time_scale_beyond_its_bounds_is_refused_naming_it(scale):
+    """1e200 made s² overflow (an OverflowError) when the run's table was filled."""
+    t = np.arange(6.0)
+    with pytest.raises(ConfigError, match="is outside") as e:
+        SampledFunctions(t, np.zeros((6, 2)), "reference.desired", time_scale=scale)
+    assert e.value.field == "reference.desired.time_scale"
+
+
+@pytest.mark.parametrize("scale", [MAX_TIME_SCALE, 1 / MAX_TIME_SCALE])
+def test_the_time_scales_at_the_bounds_give_finite_tables(scale):
+    t = np.arange(6.0)
+    f = SampledFunctions(t, np.column_stack([t ** 2, t]), "x", time_scale=scale,
+                         extrapolate="hold", offset=[MAX_OFFSET, -MAX_OFFSET])
+    assert np.all(np.isfinite(f.evaluate(np.linspace(0, 5 * scale, 11))))
+
+
+def test_an_offset_beyond_its_bound_is_refused_naming_it():
+    t = np.arange(6.0)
+    with pytest.raises(ConfigError) as e:
+        SampledFunctions(t, np.zeros((6, 2)), "reference.desired",
+                         offset=[0.0, -MAX_OFFSET * 1.01])
+    assert e.value.field == "reference.desired.offset"
+
+
+def test_validate_refuses_an_overflowing_time_scale_in_one_line(paper_csv):
+    parts = data_parts(extrapolate="hold")
+    parts["desired"]["time_scale"] = 1e200
+    proc = subprocess.run([sys.executable, "-m", "udetask", "validate",
+                           str(config_file(paper_csv, parts))],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()], proc.stderr
+    assert "reference.desired.time_scale" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_offset_needs_one_number_or_one_per_column():
@@ -216,7 +259,7 @@ def test_csv_comments_and_spaces_after_commas_are_read(small):
     text = "# recorded at 10 Hz\ntime, a, b\n" + "".join(
         f"{a}, {b}, {c}\n" for a, b, c in zip(t, v[:, 0], v[:, 1]))
     (folder / "d.csv").write_text(text)
-    times, values, _ = read_columns(folder / "d.csv", "time", ["b"], "r")
+    _times, values, _ = read_columns(folder / "d.csv", "time", ["b"], "r")
     np.testing.assert_allclose(values[:, 0], v[:, 1], rtol=1e-15)
 
 
@@ -254,10 +297,32 @@ def test_a_file_that_cannot_be_read_is_one_line_naming_it(tmp_path, name, conten
     assert str(path) in str(e.value) and "\n" not in str(e.value)
 
 
+def test_control_characters_of_column_names_are_escaped_in_the_message(tmp_path):
+    """A binary file named .csv: its "column names" are shown escaped, never as raw bytes."""
+    path = tmp_path / "d.csv"
+    path.write_bytes(b"\x00\x01\x1b[31m,b\r\n0,1\n")
+    with pytest.raises(ConfigError, match="has no column 'time'") as e:
+        read_columns(path, "time", ["a"], "reference.upper")
+    assert e.value.field == "reference.upper.time"
+    assert "\\x00\\x01" in e.value.detail and "\\x1b[31m" in e.value.detail, e.value.detail
+    assert all(ch.isprintable() for ch in str(e.value)), repr(str(e.value))
+
+
+def test_a_long_list_of_columns_is_cut_in_the_message(tmp_path):
+    path = tmp_path / "d.csv"
+    path.write_text(",".join(f"c{i}" for i in range(LISTED_COLUMNS + 5)) + "\n"
+                    + ",".join("0" * (LISTED_COLUMNS + 5)) + "\n")
+    with pytest.raises(ConfigError) as e:
+        read_columns(path, "time", ["a"], "reference.upper")
+    assert f"c{LISTED_COLUMNS - 1}," in e.value.detail
+    assert f"c{LISTED_COLUMNS}," not in e.value.detail
+    assert f"({LISTED_COLUMNS + 5} in all)" in e.value.detail
+
+
 def test_npz_is_read_without_pickles(tmp_path):
     path = tmp_path / "d.npz"
     np.savez(path, time=np.arange(6.0), a=np.array([{"x": 1}] * 6, dtype=object))
-    with pytest.raises(ConfigError, match="cannot be read as npz .*allow_pickle") as e:
+    with pytest.raises(ConfigError, match=r"cannot be read as npz .*allow_pickle") as e:
         read_columns(path, "time", ["a"], "reference.desired")
     assert e.value.field == "reference.desired.file"
 
@@ -345,7 +410,7 @@ def test_columns_are_sized_to_the_task_axes(paper_csv):
 def test_waypoints_rows_are_sized_to_the_task_axes(tmp_path):
     way = {"desired": {"waypoints": {"time": [0, 1, 2, 3, 4, 5],
                                      "values": [[0.0, 0.2]] * 5 + [[0.0]]}}}
-    with pytest.raises(ConfigError, match="has 1 values but task.axes has 2") as e:
+    with pytest.raises(ConfigError, match=r"has 1 values but task\.axes has 2") as e:
         resolve(load_config(config_file(tmp_path, way)))
     assert e.value.field == "reference.desired.waypoints.values[5]"
     way["desired"]["waypoints"]["values"][-1] = [0.0, 0.2]

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import load
+from conftest import CONFIGS, load
 
 from udetask.errors import ResultsError
 from udetask.results import RunMetrics, load_run, numbers, write_run
@@ -123,3 +123,80 @@ def test_a_results_folder_has_the_permissions_mkdir_gives(tmp_path, umask):
         os.umask(previous)
     mode = stat.S_IMODE((tmp_path / "run").stat().st_mode)
     assert mode == stat.S_IMODE((tmp_path / "by-mkdir").stat().st_mode) == 0o777 & ~umask
+
+
+# ----------------------------------------------------------------------------- --out races
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from udetask.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("appears", ["an empty folder", "a udetask results folder"])
+def test_an_out_created_while_the_run_computes_gets_the_results_beside_it(
+        tmp_path, monkeypatch, appears):
+    """Another process creating --out while a run computes (after --out was checked, before
+    the results are written) loses nothing: the run's results go beside it with a warning,
+    and the other folder is left as it was."""
+    import os
+    import re
+
+    from udetask.results.folders import MARKER
+    from udetask.spec import RunSpec
+
+    out = tmp_path / "race"
+    simulate = RunSpec.run
+
+    def run_then_race(self, *args, **kwargs):        # the other process lands meanwhile
+        result = simulate(self, *args, **kwargs)
+        out.mkdir()
+        if appears == "a udetask results folder":
+            (out / MARKER).write_text("x")
+            (out / "metrics.json").write_text("theirs")
+        return result
+
+    monkeypatch.setattr(RunSpec, "run", run_then_race)
+    res = _cli("run", CONFIGS / "twolink.yaml", "--set", "simulation.duration=0.2", "--out",
+               out, "--quiet")
+    assert res.exit_code == 0, res.output + res.stderr
+    beside = [p for p in tmp_path.iterdir() if p.name != "race"]
+    assert len(beside) == 1, beside
+    assert re.fullmatch(rf"race-\d{{8}}-\d{{6}}-{os.getpid()}", beside[0].name)
+    assert {p.name for p in beside[0].iterdir()} >= {"metrics.json", "timeseries.csv",
+                                                     "config.yaml", MARKER}
+    warning = [line for line in res.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warning) == 1 and str(beside[0]) in warning[0], res.stderr
+    if appears == "a udetask results folder":        # theirs untouched
+        assert (out / "metrics.json").read_text() == "theirs"
+        assert {p.name for p in out.iterdir()} == {MARKER, "metrics.json"}
+    else:
+        assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "campaign"])
+@pytest.mark.parametrize("out", ["/proc/udetask-x", "n" * 300, "a" * 240])
+def test_an_out_that_cannot_be_created_is_one_line_before_anything_runs(
+        tmp_path, monkeypatch, command, out):
+    """--out in a folder that refuses new entries (/proc, even to root), or a name longer
+    than the file system allows (the temporary sibling's suffix included), is refused in one
+    line naming --out with exit 2, before anything is simulated, and nothing is written."""
+    import importlib
+
+    from udetask.spec import RunSpec
+
+    execute = importlib.import_module("udetask.campaign.execute")    # the module, not its
+
+    def never(*args, **kwargs):
+        raise AssertionError("simulated despite a bad --out")
+
+    monkeypatch.setattr(RunSpec, "run", never)
+    monkeypatch.setattr(execute, "execute", never)                     # function of that name
+    monkeypatch.chdir(tmp_path)
+    extra = ["--set", "campaign={runs: 1, controllers: [ude]}"] if command == "campaign" else []
+    res = _cli(command, CONFIGS / "twolink.yaml", "--out", out, "--quiet", *extra)
+    assert res.exit_code == 2, (res.exit_code, res.output, res.stderr, res.exception)
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("error: --out"), err
+    assert list(tmp_path.iterdir()) == []

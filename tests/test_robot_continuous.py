@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, l1, l2
 
+from udetask.errors import RobotError
 from udetask.robot import Robot
 
 TWOLINK = ROOT / "robots" / "twolink.urdf"
@@ -88,3 +89,31 @@ def test_inverse_kinematics_clips_a_limited_joint_beside_a_continuous_one(tmp_pa
     assert -np.pi < q1 <= np.pi
     assert np.min(np.abs(roots - q1)) < 1e-9, (q1, roots)
     np.testing.assert_allclose(np.hypot(*q[:2]), 1.0, atol=1e-14)
+
+
+@pytest.mark.parametrize("kind,lower,upper,unit", [("revolute", 0.2, 2.8, "rad"),
+                                                   ("prismatic", 0.0, 0.2, "m")])
+def test_a_joint_is_locked_only_within_its_urdf_position_limits(tmp_path, kind, lower, upper,
+                                                                unit):
+    """Inside [lower, upper] (ends included) the elbow locks; beyond either end it is refused
+    naming robot.locked_joints.joint2 and the limits.  A continuous joint has none (the tests
+    above lock one at any angle)."""
+    path = _twolink_variant(tmp_path, f"""
+  <joint name="joint2" type="{kind}">
+    <parent link="link1"/>
+    <child link="link2"/>
+    <origin xyz="0.35 0 0" rpy="0 0 0"/>
+    <axis xyz="0 -1 0"/>
+    <limit effort="5.0" velocity="100.0" lower="{lower}" upper="{upper}"/>
+  </joint>""", f"{kind}.urdf")
+    span = upper - lower
+    for value in (lower, (lower + upper) / 2, upper):
+        arm = Robot.from_urdf(path, "tip", ["x"], load_visuals=False,
+                              locked_joints={"joint2": value})
+        assert arm.n == 1
+    for value in (lower - 0.01 * span, upper + 0.01 * span):
+        with pytest.raises(RobotError) as refused:
+            Robot.from_urdf(path, "tip", ["x"], load_visuals=False,
+                            locked_joints={"joint2": value})
+        assert refused.value.field == "robot.locked_joints.joint2"
+        assert f"[{lower:g}, {upper:g}] {unit}" in refused.value.detail

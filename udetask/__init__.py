@@ -32,10 +32,16 @@ _PUBLIC = {
     "RunSpec": "udetask.spec", "resolve": "udetask.spec", "resolve_many": "udetask.spec",
     "prepare": "udetask.api", "simulate": "udetask.api",
 }
-__all__ = sorted(_PUBLIC)
+#: public modules, imported on first use too (``udetask.controller``: a law in your own loop)
+_SUBMODULES = ("controller",)
+__all__ = sorted([*_PUBLIC, *_SUBMODULES])
 
 
 def __getattr__(name: str):
+    if name in _SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"udetask.{name}")
     if name in _PUBLIC:
         import importlib
 
@@ -46,4 +52,4 @@ def __getattr__(name: str):
 
 
 def __dir__():
-    return sorted([*globals(), *_PUBLIC])
+    return sorted({*globals(), *_PUBLIC, *_SUBMODULES})

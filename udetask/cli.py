@@ -258,7 +258,7 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         result = spec.run(bar)
     clear()                             # the run has said whether it was interrupted
     with as_flag(reset=False):          # a Ctrl-C while writing waits for a whole folder
-        written = write_run(out, result, spec.config, force=force,
+        written = write_run(out, result, spec.config, force=force, checked=True,
                             extra={"versions": _versions(), "config_file": str(config),
                                    "controller_label": result.label,
                                    "controller_color": result.controller_color})
@@ -348,9 +348,13 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
 
     cfg = load_config(config, overrides)
     out = out or _default_out(config, "compare")
-    names = [c.strip() for c in controllers.split(",")] if controllers else None
+    names = [c.strip() for c in controllers.split(",")] if controllers is not None else None
     cmp = run_comparison(cfg, config, names, out, overrides=overrides, force=force, jobs=jobs,
                          versions=_versions())
+    if cmp.folder is not None and cmp.folder != out:
+        click.echo(f"warning: {str(out)!r} appeared while the runs went on; the results are "
+                   f"in {str(cmp.folder)!r}", err=True)
+        out = cmp.folder
     _WRITTEN.append(out)
     for name, m in cmp.metrics.items():
         _echo_warnings([f"{name}: {w}" for w in m.warnings])
@@ -430,12 +434,86 @@ def campaign(config: Path, runs: int | None, out: Path | None, workers: int | No
     _WRITTEN.append(out)
     if not quiet:
         _print_campaign(df, plan_, out, outcome)
-    if outcome.missing:
+    if outcome.missing or outcome.stopped == "interrupted":
         why = outcome.stopped or "stopped"
+        rest = (f"; run the same command again to run the other {outcome.missing}"
+                if outcome.missing else "")
         click.echo(f"error: {why}: {plan_.total - outcome.missing} of {plan_.total} runs are "
-                   f"in {str(out)!r}; run the same command again to run the other "
-                   f"{outcome.missing}", err=True)
+                   f"in {str(out)!r}{rest}", err=True)
         sys.exit(EXIT_INTERRUPTED if outcome.stopped == "interrupted" else EXIT_FAILED_RUN)
+
+
+@main.command()
+@click.argument("config", type=click.Path(path_type=Path))
+@click.option("--trials", type=click.IntRange(min=1), default=None,
+              help="Finished trials the study should hold in all (default: tune.trials); run "
+              "again with more to continue.")
+@click.option("--out", type=click.Path(path_type=Path), default=None,
+              help="Results folder, and the study's SQLite file study.db unless --storage "
+              "(default: results/<config>-tune).")
+@click.option("--workers", "-j", type=click.IntRange(min=1), default=None,
+              help="Local worker processes running the plants (default: cores).")
+@click.option("--storage", default=None, metavar="URL",
+              help="An Optuna storage URL shared by several processes, e.g. "
+              "postgresql://user:pass@host/db (default: sqlite:///<out>/study.db).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="A Dask scheduler, e.g. tcp://host:8786 (pip install udetask[cluster]).")
+@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True),
+              default=30.0, show_default=True, metavar="SECONDS",
+              help="How long the scheduler has to answer before the tune gives up.")
+@click.option("--quiet", "-q", is_flag=True, help="No line per trial and no table.")
+@_apply(common_options)
+@_guard
+def tune(config: Path, trials: int | None, out: Path | None, workers: int | None,
+         storage: str | None, scheduler: str | None, scheduler_timeout: float, quiet: bool,
+         overrides: tuple[str, ...], debug: bool) -> None:
+    """Tune gains over many plants (the config's tune section) with Optuna, resumably."""
+    from udetask.campaign.cluster import connect
+    from udetask.tune import plan, run
+
+    plan_ = plan(config, overrides)              # every refusal comes before anything runs
+    out = out or Path("results") / f"{Path(config).stem}-tune"
+    executor, client, parallel = None, None, None
+    if scheduler:
+        client = connect(scheduler, scheduler_timeout)
+        executor = client.get_executor()
+        parallel = max(1, sum(client.nthreads().values()))
+
+    def progress(trial: Any, done: int, total: int) -> None:
+        if quiet:
+            return
+        why = trial.user_attrs.get("reason") or trial.user_attrs.get("first_not_ok") or ""
+        judged = trial.user_attrs.get("judgement") or {}
+        values = ", ".join(f"{k} {v:.4g}" for k, v in (judged.get("values") or {}).items())
+        click.echo(f"trial {trial.number} {trial.state.name.lower()} ({done}/{total})"
+                   f"{': ' + values if values else ''}{'; ' + why if why else ''}", err=True)
+
+    try:
+        result = run(plan_, trials, out=out, storage=storage, executor=executor,
+                     workers=workers, parallel=parallel, progress=progress)
+    finally:
+        if client is not None:
+            client.close()
+    _WRITTEN.append(out)
+    outcome, summary = result.outcome, result.summary
+    if not quiet:
+        click.echo(f"{out}: {summary['trials']} trials in the study, {outcome.ran} run now in "
+                   f"{outcome.wall_s:.1f} s ({outcome.complete} complete, {outcome.pruned} "
+                   f"pruned, {outcome.failed} failed)")
+        best = summary.get("best")
+        if best is None:
+            click.echo("no complete trial yet: run again with more --trials")
+        else:
+            from rich.table import Table
+
+            t = Table(title=f"best: trial {best['number']}, " + ", ".join(
+                f"{k}={v:.4g}" for k, v in best["params"].items()))
+            for col in ("", "config's own gains", "best gains", "change"):
+                t.add_column(col)
+            for row in best["comparison"]:
+                t.add_row(*row)
+            _console().print(t)
+            click.echo(f"best.yaml, trials.parquet, report.md: {out}/")
 
 
 def _with_progress(body, quiet: bool):

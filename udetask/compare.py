@@ -54,6 +54,9 @@ class Comparison:
     metrics: dict[str, RunMetrics] = field(default_factory=dict)
     not_started: dict[str, str] = field(default_factory=dict)   # name -> why
     versions: dict[str, str] = field(default_factory=dict)
+    #: where the set was written: ``--out``, or beside it when another process created that
+    #: while the runs went on
+    folder: Path | None = None
 
     @property
     def axes(self) -> list[str]:
@@ -221,7 +224,8 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
                      cfg.compare.reference_controller, cfg.metrics.max_error_after,
                      versions=versions or {}, not_started=failed)
     extra = {"versions": versions or {}, "config_file": str(config_file)}
-    with as_flag(reset=False), atomic_folder(out, force) as tmp:   # Ctrl-C waits for the folder
+    target = atomic_folder(out, force, checked=True)     # checked above, before the runs
+    with as_flag(reset=False), target as tmp:   # Ctrl-C waits for the folder
         for spec in specs:
             name = spec.controller_name
             if name not in results:
@@ -233,6 +237,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
         (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))
         figures = comparison_figures(cmp.results, tmp)
         (tmp / "report.md").write_text(_report(cmp, figures, cfg.dump()))
+    cmp.folder = target.written
     return cmp
 
 

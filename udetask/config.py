@@ -413,6 +413,123 @@ class CampaignConfig(_Strict):
         return v
 
 
+def _check_dotted_keys(keys: Any, section: str) -> None:
+    """Every key a dotted config key, none inside the ``tune`` or ``campaign`` section."""
+    for key in keys:
+        parts = key.split(".")
+        if not all(p.isidentifier() for p in parts):
+            raise ValueError(f"{key!r} is not a dotted config key such as controller.c1")
+        if parts[0] in ("tune", "campaign"):
+            raise ValueError(f"{key!r}: {section} cannot set the {parts[0]} section")
+
+
+class TuneRange(_Strict):
+    """One tuned value: a number in ``[low, high]``, sampled uniformly, or uniformly in its
+    logarithm with ``log: true`` (for gains that span decades)."""
+
+    low: FiniteFloat
+    high: FiniteFloat
+    log: bool = False
+
+    @model_validator(mode="after")
+    def _a_range(self) -> TuneRange:
+        if self.low > self.high:
+            raise ValueError(f"low ({self.low:g}) is above high ({self.high:g}): swap them")
+        if self.low == self.high:
+            raise ValueError(f"an empty range (low = high = {self.low:g}): widen it, or fix "
+                             "the value in the config instead of tuning it")
+        if self.log and self.low <= 0:
+            raise ValueError(f"log: true needs low > 0 (got {self.low:g}); give a positive "
+                             "low or drop log")
+        return self
+
+
+class TunePlants(_Strict):
+    """The plants every trial runs on: a campaign's ``vary`` block, drawn ``runs`` times per
+    grid point from ``tune.seed`` (once per study: common random numbers)."""
+
+    runs: Annotated[int, Field(ge=1, le=100_000)] = 20
+    vary: dict[str, Variation] = {}
+
+    @field_validator("vary")
+    @classmethod
+    def _keys(cls, v: dict[str, Variation]) -> dict[str, Variation]:
+        _check_dotted_keys(v, "tune.plants.vary")
+        return v
+
+
+class TuneObjective(_Strict):
+    """One objective: ``maximize: METRIC`` or ``minimize: METRIC`` (exactly one)."""
+
+    maximize: str | None = None
+    minimize: str | None = None
+
+    @model_validator(mode="after")
+    def _one_direction(self) -> TuneObjective:
+        if (self.maximize is None) == (self.minimize is None):
+            raise ValueError("give exactly one of maximize: METRIC or minimize: METRIC")
+        return self
+
+    @property
+    def direction(self) -> Literal["maximize", "minimize"]:
+        """maximize or minimize."""
+        return "maximize" if self.maximize is not None else "minimize"
+
+    @property
+    def metric(self) -> str:
+        """The metric, e.g. ``ok_rate`` or ``max_error.q95``."""
+        return self.maximize if self.maximize is not None else str(self.minimize)
+
+
+class TuneBound(_Strict):
+    """A constraint's bound: ``max`` (upper) and/or ``min`` (lower); a plain number is a
+    ``max``."""
+
+    min: FiniteFloat | None = None
+    max: FiniteFloat | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _number_is_max(cls, data: Any) -> Any:
+        return {"max": data} if isinstance(data, (int, float)) and not isinstance(data, bool) \
+            else data
+
+    @model_validator(mode="after")
+    def _some_bound(self) -> TuneBound:
+        if self.min is None and self.max is None:
+            raise ValueError("give max (an upper bound), min (a lower bound) or a number")
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"min ({self.min:g}) is above max ({self.max:g})")
+        return self
+
+
+class TuneConfig(_Strict):
+    """Gains tuned over many plants (``udetask tune``; :mod:`udetask.tune`)."""
+
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="the plants and the sampler "
+                                              "derive from it")
+    sampler: Literal["tpe", "cmaes", "random", "nsga2"] = "tpe"
+    trials: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        30, description="trials in the study in all (--trials)")
+    params: dict[str, TuneRange] = Field(min_length=1)
+    plants: TunePlants = TunePlants()
+    objective: list[TuneObjective] = Field(
+        default_factory=lambda: [TuneObjective(maximize="ok_rate"),
+                                 TuneObjective(minimize="max_error.q95")],
+        min_length=1, description="in order of priority (nsga2: a Pareto front)")
+    constraints: dict[str, TuneBound] = {}
+    pruner: Literal["bound", "median", "none"] | None = Field(
+        None, description="default: bound when ok_rate is maximised first, else none")
+    rounds: Annotated[int, Field(ge=1, le=1000)] = Field(
+        4, description="the plants run in this many rounds; pruning acts between rounds")
+
+    @field_validator("params")
+    @classmethod
+    def _param_keys(cls, v: dict[str, TuneRange]) -> dict[str, TuneRange]:
+        _check_dotted_keys(v, "tune.params")
+        return v
+
+
 class Config(_Strict):
     """A whole run."""
 
@@ -427,6 +544,7 @@ class Config(_Strict):
     metrics: MetricsConfig = MetricsConfig()
     compare: CompareConfig = CompareConfig()
     campaign: CampaignConfig | None = None
+    tune: TuneConfig | None = None
     parameters: dict[str, FiniteFloat] = Field(
         default={}, description="named numbers the expressions of t may use (a campaign or "
         "--set parameters.NAME=... varies them)")

@@ -51,6 +51,12 @@ FORMATS = (".csv", ".npz", ".parquet")
 #: a time this share of the data's span beyond its ends still counts as inside (the run's
 #: grid k·dt/2 and data written at k·h round differently in the last bits)
 SPAN_TOLERANCE = 1e-9
+#: ``time_scale`` lies in [1/MAX_TIME_SCALE, MAX_TIME_SCALE]: data played a million times
+#: slower or faster is a typo, and within it s² and 1/s² of ÿ(t) = S''(τ)/s² stay far from
+#: overflow
+MAX_TIME_SCALE = 1e6
+#: the largest |offset| (m of the task axes, or the constraint's unit): a thousand km is a typo
+MAX_OFFSET = 1e6
 
 
 def file_sha256(path: str | Path) -> str:
@@ -97,6 +103,10 @@ class SampledFunctions:
         if not (np.isfinite(self.time_scale) and self.time_scale > 0):
             raise ConfigError(f"{field}.time_scale", f"must be a positive number (got "
                               f"{time_scale!r})")
+        if not 1 / MAX_TIME_SCALE <= self.time_scale <= MAX_TIME_SCALE:
+            raise ConfigError(f"{field}.time_scale", f"{self.time_scale:g} is outside "
+                              f"[{1 / MAX_TIME_SCALE:g}, {MAX_TIME_SCALE:g}]; give the factor "
+                              "the data are played slower by (1 plays them as recorded)")
         spline = make_interp_spline(self.times, self.values, k=self.degree, axis=0)
         self._splines = (spline, spline.derivative(1), spline.derivative(2))
         self.first, self.last = float(self.times[0]), float(self.times[-1])
@@ -144,6 +154,9 @@ class SampledFunctions:
                               "columns; give one number or one per column")
         if not np.all(np.isfinite(c)):
             raise ConfigError(f"{self.field}.offset", "must be finite")
+        if np.any(np.abs(c) > MAX_OFFSET):
+            raise ConfigError(f"{self.field}.offset", f"{np.abs(c).max():g} is beyond "
+                              f"±{MAX_OFFSET:g}; give the shift added to the data's values")
         return np.broadcast_to(c, (self.count,)).copy()
 
     # ------------------------------------------------------------------ the run's span
@@ -199,7 +212,7 @@ class SampledFunctions:
         bad = ~np.isfinite(vals)
         if not bad.any():
             return
-        k, order, i = np.argwhere(bad)[0]
+        k, _, i = np.argwhere(bad)[0]
         start, end = self.span()
         raise ConfigError(f"{self.field}[{i}]", f"{self.source} column {self.columns[i]!r} is "
                           f"undefined at t={times[k]:.6g} (its data cover [{start:.6g}, "
@@ -207,15 +220,30 @@ class SampledFunctions:
 
 
 # ---------------------------------------------------------------------------- reading files
+#: column names a "has no column" message lists, and the characters shown of each
+LISTED_COLUMNS, SHOWN_CHARACTERS = 20, 40
+
+
+def printable(text: object, limit: int | None = None) -> str:
+    """``text`` safe for a terminal: every non-printable character (a control byte, a line
+    break) replaced by its Python escape (``\\x00``), cut to ``limit`` characters with "..."."""
+    shown = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
+    return shown if limit is None or len(shown) <= limit else shown[:limit] + "..."
+
+
 def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
+    return printable(" ".join(str(exc).split()) or type(exc).__name__)
 
 
 def _missing(path: Path, name: str, have: Sequence[str], field: str) -> ConfigError:
-    close = difflib.get_close_matches(name, list(have), n=1)
+    names = [str(c) for c in have]
+    close = difflib.get_close_matches(name, names, n=1)
     hint = f"did you mean {close[0]!r}? " if close else ""
+    listed = ", ".join(printable(c, SHOWN_CHARACTERS) for c in names[:LISTED_COLUMNS])
+    if len(names) > LISTED_COLUMNS:
+        listed += f", ... ({len(names)} in all)"
     return ConfigError(field, f"{path} has no column {name!r}; {hint}it has: "
-                       f"{', '.join(map(str, have)) or 'none'}")
+                       f"{listed or 'none'}")
 
 
 def _numeric(path: Path, name: str, column: Any, field: str) -> np.ndarray:

@@ -42,7 +42,6 @@ import select
 import stat
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -52,7 +51,6 @@ from typing import Any
 
 import numpy as np
 
-from udetask.version import __version__
 from udetask.errors import ConfigError
 from udetask.expressions import (
     Node,
@@ -63,10 +61,12 @@ from udetask.expressions import (
     to_sympy,
     valid_tree,
 )
+from udetask.files import read_regular, write_atomic
+from udetask.version import __version__
 
 FORMAT = "udetask-derivatives-2"
 #: how every entry udetask writes begins (``json.dumps`` keeps the key order)
-HEADER = ('{"format":"%s",' % FORMAT).encode()
+HEADER = f'{{"format":"{FORMAT}",'.encode()
 #: the highest derivative kept (the NSDF needs two)
 ORDERS = 2
 #: seconds sympy may take for one expression's derivatives; measured on the 2-core VM, the
@@ -247,36 +247,6 @@ def entry_path(key: str) -> Path | None:
     return cache_dir() / f"{name}.json"
 
 
-def _read_regular(path: Path, limit: int) -> bytes | None:
-    """Up to ``limit`` + 1 bytes of ``path`` when it is a regular file, else None.  A FIFO,
-    device, socket or symlink is never followed nor read: the name is ``lstat``-ed first and
-    opened with ``O_NONBLOCK | O_NOFOLLOW``, and the open file must be the one ``lstat`` saw."""
-    try:
-        seen = os.lstat(path)
-        if not stat.S_ISREG(seen.st_mode):
-            return None
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC)
-    except OSError:
-        return None
-    try:
-        opened = os.fstat(fd)
-        if not stat.S_ISREG(opened.st_mode) or \
-                (opened.st_dev, opened.st_ino) != (seen.st_dev, seen.st_ino):
-            return None
-        chunks, size = [], 0
-        while size <= limit:
-            chunk = os.read(fd, min(1 << 20, limit + 1 - size))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            size += len(chunk)
-        return b"".join(chunks)
-    except OSError:
-        return None
-    finally:
-        os.close(fd)
-
-
 def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
     """("ours", trees) for a well-formed entry of ``key``; ("damaged", None) for a file of
     udetask's (its header) that is not one; ("missing", None) when there is no file;
@@ -287,7 +257,7 @@ def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
         return "missing", None
     except OSError:
         return "foreign", None
-    data = _read_regular(path, MAX_ENTRY_BYTES)
+    data = read_regular(path, MAX_ENTRY_BYTES)
     if data is None or len(data) > MAX_ENTRY_BYTES or not data.startswith(HEADER):
         return "foreign", None
     try:
@@ -296,7 +266,8 @@ def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
         return "damaged", None
     if not isinstance(entry, dict) or entry.get("producer") != producer() \
             or entry.get("key") != key or not isinstance(entry.get("trees"), list) \
-            or len(entry["trees"]) != ORDERS:
+            or len(entry["trees"]) != ORDERS \
+            or entry.get("sha256") != _checksum(entry["trees"]):
         return "damaged", None
     trees = [valid_tree(v) for v in entry["trees"]]
     if any(t is None for t in trees):
@@ -304,9 +275,16 @@ def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
     return "ours", trees  # type: ignore[return-value]
 
 
+def _checksum(trees: object) -> str:
+    """The SHA-256 of the trees as written: an entry whose numbers were edited, however
+    slightly, no longer matches (the finite-difference check then only guards against an
+    entry forged with its checksum)."""
+    return hashlib.sha256(json.dumps(trees, separators=(",", ":")).encode()).hexdigest()
+
+
 def _is_ours(path: Path) -> bool:
     """True for a regular file that begins with udetask's entry header."""
-    data = _read_regular(path, len(HEADER))
+    data = read_regular(path, len(HEADER))
     return data is not None and data.startswith(HEADER)
 
 
@@ -319,23 +297,15 @@ def _touch(path: Path) -> None:
 def _write(path: Path, key: str, trees: list[Node]) -> None:
     """Write one entry atomically (a temporary file of the folder, then ``os.replace``), never
     over a file udetask did not write, then keep the folder within :data:`MAX_CACHE_BYTES`."""
-    data = json.dumps({"format": FORMAT, "producer": producer(), "key": key, "trees": trees},
-                      separators=(",", ":")).encode()
+    data = json.dumps({"format": FORMAT, "producer": producer(), "key": key, "trees": trees,
+                       "sha256": _checksum(trees)}, separators=(",", ":")).encode()
     if len(data) > MAX_ENTRY_BYTES:
         return
     with contextlib.suppress(OSError):
         path.parent.mkdir(parents=True, exist_ok=True)
         if os.path.lexists(path) and not _is_ours(path):
             return
-        fd, tmp = tempfile.mkstemp(prefix=".entry-", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        write_atomic(path, data)
         _evict(path.parent, keep=path.name)
 
 
@@ -581,7 +551,7 @@ def _serve() -> None:
             reply: dict[str, Any] = {"trees": _differentiate(tree)}
         except _NotInGrammar as exc:
             reply = {"not_smooth": [exc.order, exc.what]}
-        except Exception as exc:  # noqa: BLE001  (sympy's failure, reported to the caller)
+        except Exception as exc:
             reply = {"error": f"{type(exc).__name__}: {exc}"}
         try:
             answer = json.dumps(reply).encode()

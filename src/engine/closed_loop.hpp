@@ -103,6 +103,11 @@ class ClosedLoop {
   }
 
   int n, m, width;
+
+  // True when a Python plugin (law or plant) is called at every stage.
+  bool runs_python() const {
+    return dynamic_cast<const PythonLaw*>(law.get()) != nullptr || plant.kind == Plant::PYTHON;
+  }
   Stats stats;
   VectorXd q, v, z, p;   // p: the actuators' torque τ_a (empty without actuator dynamics)
 

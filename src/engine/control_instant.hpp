@@ -64,6 +64,7 @@ class ControlInstant {
   int n = 0, m = 0, nq = 0, nz = 0, ns = 0;
   double period;
   int bad_index = 0;           // the entry of the input a step code names
+  double bad_value = 0.0;      // a crossed barrier's value (the binding sets both)
   // the controller's state: z for the next instant, and the last instant's measurement,
   // reference row and z (for a tau_applied correction); t_last: the last instant (t0 after
   // reset)

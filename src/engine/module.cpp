@@ -9,6 +9,8 @@
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <optional>
+
 #include <pinocchio/serialization.hpp>
 
 #include "closed_loop.hpp"
@@ -222,7 +224,10 @@ NB_MODULE(_engine, mod) {
              long rows = 0, k_end = k_begin;
              Stop s;
              try {
-               nb::gil_scoped_release release;
+               // the GIL is released for the block unless a Python plugin runs in it (which
+               // would take it back at every stage)
+               std::optional<nb::gil_scoped_release> release;
+               if (!c.runs_python()) release.emplace();
                s = c.advance(k_begin, k_last, base, ref_half.data(), dist_half.data(),
                              ref_quarter.data(), dist_quarter.data(), noise.data(), log.data(),
                              rows_before, interrupt_at, rows, k_end);
@@ -286,6 +291,7 @@ NB_MODULE(_engine, mod) {
       .def_ro("signal_size", &ControlInstant::ns)
       .def_ro("period", &ControlInstant::period)
       .def_ro("bad_index", &ControlInstant::bad_index)
+      .def_ro("bad_value", &ControlInstant::bad_value)
       .def("reset",
            [](ControlInstant& c, double t0, Vec q, Vec v) -> int {
              if (q.shape(0) != static_cast<size_t>(c.n)) return STEP_Q_SIZE;
@@ -324,6 +330,7 @@ NB_MODULE(_engine, mod) {
                  code = STEP_SINGULAR;
                } catch (const BarrierCrossed& b) {
                  c.bad_index = b.axis;
+                 c.bad_value = b.value;
                  code = STEP_BARRIER;
                } catch (const PluginStopped& s) {
                  code = s.code == 1 ? STEP_PLUGIN_BARRIER : STEP_PLUGIN_LINALG;

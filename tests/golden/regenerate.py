@@ -48,8 +48,9 @@ CASES = {
 
 #: the metrics pinned (every number a run's answer depends on; not wall time or versions)
 KEYS = ("status", "t_end", "samples", "rms_error", "max_error", "constraint_violations",
-        "min_constraint_margin", "min_constraint_margin_time", "tau_commanded_max", "tau_applied_max", "saturated_fraction",
-        "disturbance_estimate_rms_error", "disturbance_rms")
+        "min_constraint_margin", "min_constraint_margin_time", "tau_commanded_max",
+        "tau_applied_max", "saturated_fraction", "disturbance_estimate_rms_error",
+        "disturbance_rms")
 
 
 def run_case(name: str, engine: str = "python") -> dict:

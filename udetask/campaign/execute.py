@@ -10,8 +10,10 @@ per-task overhead (1-4 ms for Dask here) stays small.
 
 The folder (:mod:`udetask.campaign.store`) receives each chunk's rows as it finishes; running
 the same command again runs only what is missing.  Ctrl-C, a killed worker or a lost scheduler
-stop the campaign with every finished run kept.  Samples are drawn as chunks are submitted,
-never all at once, so memory holds the finished rows and a few chunks in flight.
+stop the campaign with every finished run kept; on a local pool Ctrl-C (or SIGTERM) also stops
+the runs in progress at their next step, so it ends without waiting for the chunks in flight.
+Samples are drawn as chunks are submitted, never all at once, so memory holds the finished
+rows and a few chunks in flight.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from udetask.campaign.planning import CampaignPlan, configured, identity
 from udetask.campaign.sampling import Sample, iter_samples, sample_at
 from udetask.config import config_from_dict, read_yaml, set_dotted, set_value
 from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
-from udetask.interrupts import as_flag, die_with_parent, interrupted
+from udetask.interrupts import as_flag, die_with_parent, interrupted, request_interrupt
 from udetask.results.metrics import RunMetrics
 
 if TYPE_CHECKING:
@@ -43,7 +45,8 @@ if TYPE_CHECKING:
 CHUNK_SECONDS = 0.1
 #: an estimate of one RK4 step's cost with the compiled engine, for chunking (s)
 STEP_SECONDS = 2e-5
-#: how long to wait, after Ctrl-C, for the chunks already running to finish
+#: how long to wait, after Ctrl-C, for the chunks already running to return (their runs stop
+#: at their next step on a local pool; on a cluster they finish)
 DRAIN_SECONDS = 60.0
 
 
@@ -140,16 +143,33 @@ def run_one(data: dict[str, Any], base_dir: str, sample: Sample, controller: str
 
 def run_chunk(data: dict[str, Any], base_dir: str, items: list[tuple[Sample, str]]
               ) -> list[dict[str, Any]]:
-    """Worker: the rows of a chunk of runs."""
-    return [run_one(data, base_dir, sample, controller) for sample, controller in items]
+    """Worker: the rows of a chunk of runs.  Once Ctrl-C reached the worker the run in progress
+    ends at its next step (its row says ``interrupted``) and the chunk's later runs are not
+    started: the rows returned are those of the runs begun."""
+    rows = []
+    for sample, controller in items:
+        if interrupted():
+            break
+        rows.append(run_one(data, base_dir, sample, controller))
+    return rows
 
 
 def _init_local_worker(parent: int) -> None:
-    """Local pool workers: Ctrl-C is the parent's to handle (a chunk in progress finishes and
-    is kept); a worker never outlives the parent."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    """Local pool workers: Ctrl-C or SIGTERM (from the terminal, or forwarded by the parent)
+    only sets the simulation's stop flag, as in ``udetask compare``: the run in progress stops
+    at its next step and the worker returns its chunk's finished rows.  A worker never
+    outlives the parent."""
+    signal.signal(signal.SIGINT, request_interrupt)
+    signal.signal(signal.SIGTERM, request_interrupt)
     die_with_parent(parent)
+
+
+def _stop_workers(executor: Executor) -> None:
+    """Ask the local pool's workers to stop their runs (a SIGTERM to the parent alone, or a
+    Ctrl-C not sent to the whole process group, reaches them this way)."""
+    for pid in list((getattr(executor, "_processes", None) or {}).keys()):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGINT)
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -248,6 +268,10 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
                                            f"({type(exc).__name__}: {first})")
                 if outcome.stopped:
                     break
+            if interrupted():
+                outcome.stopped = "interrupted"
+                if own:
+                    _stop_workers(executor)
             # keep what is still finishing: cancel what has not started
             for fut in list(pending):
                 if fut.cancel():

@@ -10,7 +10,8 @@ in nothing.
 * **The rows.**  ``DIR/runs.jsonl`` receives each chunk's rows as it finishes (one JSON object
   per line, flushed and synced).  On resume every row is checked against the plan: its run
   index in range, its controller one the campaign runs, its seed and varied values those of
-  the sample, each (run, controller) once, its status a string.  A line that fails is moved
+  the sample, each (run, controller) once, its status a string other than ``interrupted``
+  (a run stopped before its end is not done).  A line that fails is moved
   (with the reason) to ``DIR/runs.rejected.jsonl`` and ``runs.jsonl`` is rewritten atomically
   with the valid rows, so those runs are computed again and nothing is thrown away.
 """
@@ -37,6 +38,8 @@ ROWS_FILE = "runs.jsonl"
 REJECTED_FILE = "runs.rejected.jsonl"
 PLAN_FILE = "campaign.yaml"
 LOCK_FILE = ".campaign.lock"
+#: the status of a run stopped before its end (Ctrl-C): not a finished run, computed again
+INTERRUPTED = "interrupted"
 
 
 class FolderBusyError(ConfigError):
@@ -139,7 +142,11 @@ class Store:
 
     def _prepare(self, force: bool) -> bool:
         """The refusals that need no lock; create the folder.  True if it was created."""
-        if self.folder.exists() or self.folder.is_symlink():
+        try:
+            present = self.folder.exists() or self.folder.is_symlink()
+        except OSError:                           # a name too long: check_out says so
+            present = False
+        if present:
             # udetask's own folder, or one another campaign has just created (its lock alone)
             if self.folder.is_symlink() or _entries(self.folder) != {LOCK_FILE}:
                 check_out(self.folder, True)      # refuses what is not udetask's
@@ -194,6 +201,8 @@ class Store:
                 why = check_row(row, self.plan)
             except (ValueError, RecursionError):   # a line cut by a crash, or not JSON
                 why = "damaged: not JSON"
+            if not why and row["status"] == INTERRUPTED:
+                why = "interrupted: the run did not finish"
             if not why and (row["run"], row["controller"]) in seen:
                 why = "duplicate: this run is already in the file"
             if why:
@@ -218,7 +227,7 @@ class Store:
             return ""
         kinds = ", ".join(f"{n} {kind}" for kind, n in sorted(self.rejected.items()))
         return (f"{self.folder / ROWS_FILE}: dropped {sum(self.rejected.values())} rows that "
-                f"are not this campaign's runs ({kinds}); they are kept in "
+                f"are not finished runs of this campaign ({kinds}); they are kept in "
                 f"{self.folder / REJECTED_FILE} and those runs are computed again")
 
     def append(self, rows: list[dict[str, Any]]) -> None:

@@ -12,6 +12,7 @@ import errno
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 import warnings
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from udetask.errors import ConfigError, ResultsError
+from udetask.files import write_atomic
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import CORE_COLUMNS, SimResult
 
@@ -34,37 +36,95 @@ def check_out(folder: str | Path, force: bool = False) -> Path:
 
     ``--force`` may replace only a folder udetask wrote (it carries :data:`MARKER`); never the
     working folder or one of its parents, the home folder, ``/``, a file, or an empty path.
-    The nearest existing parent must be a writable folder.
+    The nearest existing parent must be a folder where udetask can create the temporary
+    sibling it writes into (tried: a folder such as ``/proc`` says writable and is not), and
+    every name, that sibling's included, must fit the file system (``NAME_MAX``).
     """
     if str(folder).strip() == "":
         raise ConfigError("--out", "is an empty path; name a new folder, e.g. --out results/run1")
     folder = Path(folder).expanduser()
+    try:
+        return _check_out(folder, force)
+    except OSError as exc:           # a name too long, a parent that is no folder, ...
+        raise ConfigError("--out", f"cannot create {str(folder)!r} ({exc.strerror or exc}); "
+                          "choose another --out") from None
+
+
+def _check_out(folder: Path, force: bool) -> Path:
+    """:func:`check_out` of a non-empty path (an :class:`OSError` is the caller's to say)."""
+    _check_names(folder)
     full = folder.resolve()
     cwd = Path.cwd().resolve()
     if full == Path(full.anchor) or full == Path.home().resolve() or full in (cwd, *cwd.parents):
         raise ConfigError("--out", f"{str(folder)!r} is the working folder, one of its parents, "
                           "the home folder or the root; name a new folder for the results")
-    if folder.is_symlink():
-        raise ConfigError("--out", f"{str(folder)!r} is a symbolic link; udetask writes only "
-                          "into a real folder: name one")
-    if full.exists():
-        if not full.is_dir():
-            raise ConfigError("--out", f"{str(folder)!r} is a file, not a folder; choose another "
-                              "--out")
-        if not (full / MARKER).is_file():
-            raise ConfigError("--out", f"{str(folder)!r} exists and is not a udetask results "
-                              "folder; udetask replaces only folders it wrote: choose another "
-                              "--out")
-        if not force:
-            raise ConfigError("--out", f"{str(folder)!r} already exists; pass --force to "
-                              "replace it or choose another --out")
+    if why := _not_writable_there(folder, force):
+        raise ConfigError("--out", why)
     parent = full.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError("--out", f"cannot create {str(folder)!r}: {str(parent)!r} is not a "
                           "writable folder")
+    # try it (a folder such as /proc says writable and is not): one created and removed
+    os.rmdir(tempfile.mkdtemp(prefix=".udetask-probe-", dir=parent))
     return folder
+
+
+def _not_writable_there(folder: Path, force: bool) -> str:
+    """Why the results cannot go to ``folder`` itself as it is now ("" when they can: it does
+    not exist, or ``force`` and udetask wrote it)."""
+    if folder.is_symlink():
+        return (f"{str(folder)!r} is a symbolic link; udetask writes only into a real folder: "
+                "name one")
+    if not folder.exists():
+        return ""
+    if not folder.is_dir():
+        return f"{str(folder)!r} is a file, not a folder; choose another --out"
+    if not (folder / MARKER).is_file():
+        return (f"{str(folder)!r} exists and is not a udetask results folder; udetask replaces "
+                "only folders it wrote: choose another --out")
+    if not force:
+        return f"{str(folder)!r} already exists; pass --force to replace it or choose another --out"
+    return ""
+
+
+#: what :func:`_beside` adds to a folder's name at most: ``-YYYYmmdd-HHMMSS-<pid>``
+_BESIDE_SUFFIX = len("-20250101-000000-") + 10
+#: what :func:`_partial_prefix` adds: ``.``, ``.partial-<pid>-`` and mkdtemp's 8 characters
+_PARTIAL_EXTRA = len("..partial--") + 10 + 8
+
+
+def _check_names(folder: Path) -> None:
+    """Refuse a component of ``folder`` (or the longest name udetask derives from its last
+    one) longer than the file system allows: ``OSError(ENAMETOOLONG)``."""
+    anchor = Path(folder.absolute().anchor)
+    parent = folder.absolute().parent
+    while not parent.exists() and parent != anchor:
+        parent = parent.parent
+    try:
+        limit = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    extra = max(_BESIDE_SUFFIX, _PARTIAL_EXTRA)
+    for part in folder.parts[:-1]:
+        if len(os.fsencode(part)) > limit:
+            raise OSError(errno.ENAMETOOLONG, f"a folder name in it is longer than {limit} "
+                          "bytes, the most this file system allows")
+    if len(os.fsencode(folder.name)) + extra > limit:
+        raise OSError(errno.ENAMETOOLONG, f"its name is longer than {limit - extra} bytes, the "
+                      f"most udetask can write here (the file system allows {limit}, less the "
+                      "suffix of its temporary folder)")
+
+
+def _partial_prefix(folder: Path) -> str:
+    """The name prefix of ``folder``'s temporary sibling (this process's pid in it)."""
+    return f".{folder.name}.partial-{os.getpid()}-"
+
+
+def _beside(folder: Path) -> Path:
+    """Where the results go when another process created ``folder`` meanwhile."""
+    return folder.with_name(f"{folder.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}")
 
 
 def _clear_stale_partials(folder: Path) -> None:
@@ -82,11 +142,10 @@ def _clear_stale_partials(folder: Path) -> None:
 
 def _umask() -> int:
     """The process's umask (read from /proc on Linux, where reading it changes nothing)."""
-    with contextlib.suppress(OSError, ValueError):
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
+    with contextlib.suppress(OSError, ValueError), open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
     mask = os.umask(0o022)          # elsewhere: the only portable way is to set it and back
     os.umask(mask)
     return mask
@@ -100,15 +159,7 @@ def folder_mode() -> int:
 
 def atomic_text(path: Path, text: str) -> None:
     """Write the file ``path`` whole or not at all (a temporary sibling renamed into place)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, text.encode())
 
 
 #: the errors of a full, read-only or forbidden disk: one line for the user, not a traceback
@@ -121,25 +172,35 @@ class AtomicFolder:
 
     A reader sees either no ``folder`` or a complete one; on an error (or Ctrl-C) the temporary
     folder is removed.  An existing ``folder`` is replaced only with ``force`` and only when
-    udetask wrote it (:func:`check_out`).  If another process created ``folder`` meanwhile,
-    nothing of its is touched: the results go beside it, under ``folder-<time>-<pid>``, and
-    :attr:`written` names that folder.  The caller holds the answer: nothing module-wide is
-    set.
+    udetask wrote it (:func:`check_out`; with ``checked`` the caller ran it before computing
+    and it is not run again).  If another process created ``folder`` meanwhile (a results
+    folder, an empty folder, a file or a link), nothing of its is touched: the results go
+    beside it, under ``folder-<time>-<pid>``, and :attr:`written` names that folder.  The
+    caller holds the answer: nothing module-wide is set.
     """
 
-    def __init__(self, folder: str | Path, force: bool = False) -> None:
+    def __init__(self, folder: str | Path, force: bool = False, *, checked: bool = False
+                 ) -> None:
         self.requested = folder
         self.force = force
+        #: True when the caller ran :func:`check_out` before computing: a folder that appeared
+        #: since is another process's, and the results go beside it instead of being refused
+        self.checked = checked
         #: where the results are once the ``with`` block ended without an error
         self.written: Path | None = None
         self._folder = Path(folder)
         self._tmp: Path | None = None
+        self._beside = False
 
     def __enter__(self) -> Path:
-        folder = self._folder = check_out(self.requested, self.force)
+        if self.checked:
+            folder = self._folder = Path(self.requested).expanduser()
+            self._beside = bool(_not_writable_there(folder, self.force))
+        else:
+            folder = self._folder = check_out(self.requested, self.force)
         folder.parent.mkdir(parents=True, exist_ok=True)
         _clear_stale_partials(folder)
-        tmp = self._tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-{os.getpid()}-",
+        tmp = self._tmp = Path(tempfile.mkdtemp(prefix=_partial_prefix(folder),
                                                 dir=folder.parent))
         try:
             os.chmod(tmp, folder_mode())
@@ -164,16 +225,17 @@ class AtomicFolder:
         """Rename the filled temporary folder into place (or beside it); returns where."""
         folder, tmp = self._folder, self._tmp
         assert tmp is not None
-        if self.force and (folder / MARKER).is_file():
-            shutil.rmtree(folder)
-        try:
-            os.rename(tmp, folder)          # refuses to replace a folder with content
-        except OSError:
-            beside = folder.with_name(f"{folder.name}-{time.strftime('%Y%m%d-%H%M%S')}-"
-                                      f"{os.getpid()}")
-            os.rename(tmp, beside)
-            return beside
-        return folder
+        if not self._beside:
+            if self.force and not folder.is_symlink() and (folder / MARKER).is_file():
+                shutil.rmtree(folder)
+            try:
+                _rename_no_replace(tmp, folder)
+                return folder
+            except OSError:       # created meanwhile (a folder, a file, a link): not ours
+                pass
+        beside = _beside(folder)
+        _rename_no_replace(tmp, beside)
+        return beside
 
     def _fail(self, exc: BaseException) -> None:
         """Remove the temporary folder; a full or read-only disk becomes one
@@ -186,9 +248,32 @@ class AtomicFolder:
                               ) from None
 
 
-def atomic_folder(folder: str | Path, force: bool = False) -> AtomicFolder:
+def atomic_folder(folder: str | Path, force: bool = False, *, checked: bool = False
+                  ) -> AtomicFolder:
     """:class:`AtomicFolder` of ``folder``: ``with atomic_folder(out) as tmp: ...``."""
-    return AtomicFolder(folder, force)
+    return AtomicFolder(folder, force, checked=checked)
+
+
+def _rename_no_replace(src: Path, dst: Path) -> None:
+    """Rename ``src`` to ``dst``, failing (``OSError``) when ``dst`` exists in any form, an
+    empty folder included (which a plain ``rename`` would replace).  Linux: ``renameat2``
+    with ``RENAME_NOREPLACE``, atomic; elsewhere: a check, then ``rename``."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = getattr(libc, "renameat2", None)
+        if renameat2 is not None:
+            at_fdcwd, rename_noreplace = -100, 1
+            if renameat2(at_fdcwd, os.fsencode(src), at_fdcwd, os.fsencode(dst),
+                         rename_noreplace) == 0:
+                return
+            code = ctypes.get_errno()
+            if code not in (errno.ENOSYS, errno.EINVAL):   # EINVAL: a file system without it
+                raise OSError(code, os.strerror(code), str(dst))
+    if os.path.lexists(dst):
+        raise FileExistsError(errno.EEXIST, "exists", str(dst))
+    os.rename(src, dst)
 
 
 @dataclass(frozen=True)
@@ -221,10 +306,12 @@ def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
 
 
 def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
-              force: bool = False, extra: dict[str, Any] | None = None) -> WrittenRun:
+              force: bool = False, extra: dict[str, Any] | None = None,
+              checked: bool = False) -> WrittenRun:
     """Write a whole results folder atomically (see the module docstring); return where it
-    went and its metrics, so callers print them from memory."""
-    target = AtomicFolder(folder, force)
+    went and its metrics, so callers print them from memory.  ``checked``: the caller ran
+    :func:`check_out` before the run (see :class:`AtomicFolder`)."""
+    target = AtomicFolder(folder, force, checked=checked)
     with target as tmp:
         metrics = write_run_files(tmp, result, config, extra)
     assert target.written is not None

@@ -51,6 +51,18 @@ def captured_stderr(lines: list[str]) -> Iterator[None]:
                          if ln.strip())
 
 
+def position_limit(model: pin.Model, joint: pin.JointModel) -> tuple[float, float] | None:
+    """(lower, upper) of a 1-DoF joint stored in one coordinate when its URDF gives finite
+    position limits with lower < upper; None otherwise (continuous joints have none)."""
+    if joint.nv != 1 or joint.nq != 1:
+        return None
+    lo = float(model.lowerPositionLimit[joint.idx_q])
+    up = float(model.upperPositionLimit[joint.idx_q])
+    if np.isfinite(lo) and np.isfinite(up) and lo < up and max(abs(lo), abs(up)) < 1e30:
+        return lo, up
+    return None
+
+
 def _joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per tangent coordinate: the URDF's position limits (±inf for continuous joints, which
     have none) and velocity limits (inf where the URDF gives none or 0)."""
@@ -61,10 +73,9 @@ def _joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         joint = model.joints[j]
         if joint.nv != 1:
             continue
-        if joint.nq == 1:
-            lo, up = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
-            if np.isfinite(lo) and np.isfinite(up) and lo < up and max(abs(lo), abs(up)) < 1e30:
-                lower[joint.idx_v], upper[joint.idx_v] = lo, up
+        limit = position_limit(model, joint)
+        if limit is not None:
+            lower[joint.idx_v], upper[joint.idx_v] = limit
         vmax = model.velocityLimit[joint.idx_v]
         if np.isfinite(vmax) and 0 < vmax < 1e30:
             velocity[joint.idx_v] = vmax
@@ -252,6 +263,14 @@ class Robot:
                 if joint.nv != 1:
                     raise RobotError(f"robot.locked_joints.{jname}",
                                      "only 1-DoF joints can be locked at a value")
+                limit = position_limit(model, joint)
+                if limit is not None and not limit[0] <= float(value) <= limit[1]:
+                    kind = _joint_kinds(model)[0][joint.idx_v]
+                    unit = "m" if kind == "prismatic" else "rad"
+                    raise RobotError(f"robot.locked_joints.{jname}", f"{float(value):g} {unit} "
+                                     f"is outside the joint's URDF position limits "
+                                     f"[{limit[0]:g}, {limit[1]:g}] {unit}; lock it within "
+                                     "them")
                 locked_angles[joint.idx_v] = float(value)
                 ids.append(jid)
             q_ref = pin.integrate(model, pin.neutral(model), locked_angles)

@@ -6,7 +6,12 @@ arm of physical bodies (:func:`check_physics`), and every visual mesh must be fo
 (``package://`` against the package folders).  Then yourdfpy parses the robot and checks
 that every joint names links that exist.  yourdfpy pulls in trimesh, close to a second of
 imports, so a URDF whose exact content already passed is remembered by its SHA-1 in the user
-cache (``$UDETASK_CACHE_DIR`` or ``~/.cache/udetask``) and not parsed again.
+cache (``$UDETASK_CACHE_DIR`` or ``~/.cache/udetask``, file ``urdf-checked.txt``) and not
+parsed again.  That file is only read when it is a regular file (``lstat`` first, opened with
+``O_NONBLOCK | O_NOFOLLOW``: a FIFO, device or symlink in its place never blocks nor is
+followed) and only written as a new file of the cache folder that ``os.replace`` moves over a
+file in udetask's format (never through a symlink, never over a file udetask did not write);
+an unreadable or unwritable cache only costs the time of the check.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import contextlib
 import hashlib
 import math
 import os
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from udetask.errors import RobotError
+from udetask.files import read_regular, write_atomic
 
 
 def resolve_mesh(filename: str, urdf_dir: Path, package_dirs: Sequence[Path]) -> Path | None:
@@ -69,18 +76,53 @@ def _cache_file() -> Path:
     return Path(base) / "urdf-checked.txt"
 
 
+#: first line of the cache file of checked URDF digests udetask writes
+CACHE_HEADER = b"# udetask: SHA-1 digests of URDFs that passed the check\n"
+#: digests kept (the newest); about 1 MiB of file
+MAX_CACHED_DIGESTS = 25000
+_DIGEST = re.compile(rb"[0-9a-f]{40}")
+
+
+def _cached_digests() -> list[bytes] | None:
+    """The digests of the cache file; [] when there is none; None when the name holds
+    something udetask did not write (not a regular file, or not in its format: left alone)."""
+    path = _cache_file()
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
+        return []
+    except OSError:
+        return None
+    data = read_regular(path, (MAX_CACHED_DIGESTS + 1) * 41 + len(CACHE_HEADER))
+    if data is None:
+        return None
+    lines = data.removeprefix(CACHE_HEADER).split()
+    # a file without the header is udetask's only when it holds nothing but digests (the
+    # format of earlier versions)
+    if not data.startswith(CACHE_HEADER) and (not lines or
+                                              not all(_DIGEST.fullmatch(x) for x in lines)):
+        return None
+    return [x for x in lines if _DIGEST.fullmatch(x)]
+
+
 def _already_checked(digest: str) -> bool:
-    with contextlib.suppress(OSError):
-        return digest in _cache_file().read_text().split()
-    return False
+    """True when ``digest`` is in the cache file (anything unreadable: False)."""
+    return digest.encode() in (_cached_digests() or [])
 
 
 def _remember(digest: str) -> None:
+    """Add ``digest`` to the cache file: a new file of the cache folder, then ``os.replace``,
+    only over a regular file in udetask's format (never through a symlink, never into a file
+    udetask did not write); any failure only costs the check's time on the next run."""
     with contextlib.suppress(OSError):
         path = _cache_file()
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a") as fh:
-            fh.write(digest + "\n")
+        known = _cached_digests()
+        if known is None:
+            return
+        kept = [*(d for d in known if d != digest.encode()), digest.encode()]
+        data = CACHE_HEADER + b"".join(d + b"\n" for d in kept[-MAX_CACHED_DIGESTS:])
+        write_atomic(path, data)
 
 
 #: joint types of a fixed-base serial arm
@@ -105,7 +147,8 @@ def _numbers(text: str | None, count: int, what: str, where: str) -> list[float]
 def check_physics(root: ET.Element, name: str) -> None:
     """Refuse what Pinocchio would accept but is not a fixed-base serial arm of physical
     bodies: a floating or planar joint (a floating base), a non-positive mass, an inertia
-    that is not positive definite, NaN or inf in an origin, a ``<limit>`` without effort."""
+    that is not positive definite, NaN or inf in an origin, a ``<limit>`` without effort, a
+    revolute or prismatic ``<limit>`` whose lower is not below its upper."""
     for joint in root.findall("joint"):     # (not the <joint> of a <transmission>)
         jname = joint.get("name", "?")
         where = f"{name}: joint {jname!r}"
@@ -128,9 +171,15 @@ def check_physics(root: ET.Element, name: str) -> None:
             if limit.get("effort") is None:
                 raise RobotError("robot.urdf", f"{where}: <limit> has no effort attribute "
                                  "(URDF requires it); add effort=\"...\" in N m or N")
+            bounds = {}
             for attr in ("effort", "velocity", "lower", "upper"):
                 if limit.get(attr) is not None:
-                    _numbers(limit.get(attr), 1, f"limit {attr}", where)
+                    bounds[attr] = _numbers(limit.get(attr), 1, f"limit {attr}", where)[0]
+            if kind in ("revolute", "prismatic") and "lower" in bounds and "upper" in bounds \
+                    and not bounds["lower"] < bounds["upper"]:
+                raise RobotError("robot.urdf", f"{where}: its <limit> lower "
+                                 f"{bounds['lower']:g} is not below upper {bounds['upper']:g}; "
+                                 "give lower < upper (a joint that cannot move is type fixed)")
         elif kind in ("revolute", "prismatic"):
             raise RobotError("robot.urdf", f"{where} is {kind} without a <limit> (URDF requires "
                              "one with effort, velocity, lower and upper)")

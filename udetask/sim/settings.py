@@ -62,6 +62,10 @@ class SimulationSettings(BaseModel):
                              f"multiple of simulation.dt ({self.dt:g})")
         if self.dt > self.duration:
             raise ValueError("simulation.dt is longer than simulation.duration")
+        if self.log_interval > self.duration:
+            raise ValueError(f"simulation.log_interval ({self.log_interval:g} s) is longer "
+                             f"than simulation.duration ({self.duration:g} s): the run would "
+                             "log only its first sample; give a log_interval <= the duration")
         if self.duration / self.dt > MAX_STEPS:
             raise ValueError(f"simulation.duration ({self.duration:g} s) at simulation.dt "
                              f"({self.dt:g} s) is {self.duration / self.dt:.3g} steps, more than "
