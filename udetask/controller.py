@@ -199,6 +199,13 @@ class SampledController:
                                      "that saturates its own command (U(τ) of eq. 2); it "
                                      "cannot use an applied torque: call step without it")
             applied, given = self._vector(tau_applied, "tau_applied"), True
+        if out is not None and not (isinstance(out, np.ndarray) and out.dtype == np.float64
+                                    and out.shape == (self.n,) and out.flags.c_contiguous
+                                    and out.flags.writeable):
+            # the binding would otherwise write into a converted copy, leaving ``out`` as it was
+            raise StepInputError("out", f"needs a writeable C-contiguous float64 array of "
+                                 f"{self.n} numbers, got {np.asarray(out).dtype} "
+                                 f"{np.shape(out)}")
         target = self._tau if out is None else out
         if math.isfinite(t):
             values, row = self._row(t)

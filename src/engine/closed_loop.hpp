@@ -104,6 +104,10 @@ class ClosedLoop {
 
   int n, m, width;
 
+  bool busy = false;   // advance() is running (set by the binding, with the GIL held)
+  int nq() const { return arm.model.nq; }
+  int nz() const { return law->state_size; }
+
   // True when a Python plugin (law or plant) is called at every stage.
   bool runs_python() const {
     return dynamic_cast<const PythonLaw*>(law.get()) != nullptr || plant.kind == Plant::PYTHON;

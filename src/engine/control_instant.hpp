@@ -37,6 +37,7 @@ enum StepCode {
 
 class ControlInstant {
  public:
+  bool busy = false;   // step() is running (set by the binding, with the GIL held)
   ControlInstant(Arm arm_, std::unique_ptr<Law> law_, Posture posture_, double period_)
       : period(period_), arm(std::move(arm_)), law(std::move(law_)),
         posture(std::move(posture_)) {

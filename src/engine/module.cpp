@@ -10,6 +10,7 @@
 #include <nanobind/stl/vector.h>
 
 #include <optional>
+#include <stdexcept>
 
 #include <pinocchio/serialization.hpp>
 
@@ -24,6 +25,14 @@ using Buffer = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
 using Vec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 namespace {
+
+// Marks an object busy for a scope (a second thread calling into it while the first has
+// released the GIL is refused; the flag is read and set with the GIL held, so a plain bool).
+struct Busy {
+  explicit Busy(bool& flag_) : flag(flag_) { flag = true; }
+  ~Busy() { flag = false; }
+  bool& flag;
+};
 
 std::unique_ptr<Law> make_law(const std::string& name, const Params& p, int n, int m,
                               nb::object plugin) {
@@ -208,10 +217,21 @@ NB_MODULE(_engine, mod) {
       .def("time_parts",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
               Table ref, Table dist, int repeats) {
-             return c.time_parts(q, v, z, ref.data(), dist.data(), repeats);
+             try {
+               return c.time_parts(q, v, z, ref.data(), dist.data(), repeats);
+             } catch (const PluginStopped&) {
+               throw nb::value_error("the Python plugin stopped the run here");
+             } catch (const PluginFailed&) {
+               throw nb::python_error();
+             }
            })
       .def("set_state",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z) {
+             if (c.busy) throw std::runtime_error("the closed loop is advancing in another thread");
+             if (q.size() != c.nq() || v.size() != c.n || z.size() != c.nz())
+               throw nb::value_error(("set_state needs q, q̇ and z of sizes " +
+                                      std::to_string(c.nq()) + ", " + std::to_string(c.n) +
+                                      ", " + std::to_string(c.nz())).c_str());
              c.q = q;
              c.v = v;
              c.z = z;
@@ -223,6 +243,8 @@ NB_MODULE(_engine, mod) {
               long rows_before, long interrupt_at) {
              long rows = 0, k_end = k_begin;
              Stop s;
+             if (c.busy) throw std::runtime_error("the closed loop is advancing in another thread");
+             Busy guard(c.busy);
              try {
                // the GIL is released for the block unless a Python plugin runs in it (which
                // would take it back at every stage)
@@ -309,7 +331,12 @@ NB_MODULE(_engine, mod) {
              return STEP_OK;
            })
       .def("reset_with",
-           [](ControlInstant& c, double t0, const VectorXd& z0) { c.reset_with(t0, z0); })
+           [](ControlInstant& c, double t0, const VectorXd& z0) {
+             if (z0.size() != c.nz)
+               throw nb::value_error(("the controller state needs " + std::to_string(c.nz) +
+                                      " numbers").c_str());
+             c.reset_with(t0, z0);
+           })
       .def("step",
            [](ControlInstant& c, double t, Vec q, Vec v, Table ref, long row, Vec tau_applied,
               bool has_applied, Buffer tau) -> int {
@@ -318,8 +345,10 @@ NB_MODULE(_engine, mod) {
              if (v.shape(0) != n) return STEP_DQ_SIZE;
              if (has_applied && tau_applied.shape(0) != n) return STEP_APPLIED_SIZE;
              if (tau.ndim() != 1 || tau.shape(0) != n) return STEP_OUT_SIZE;
-             if (row < 0 || static_cast<size_t>(row) * 9 * c.m >= ref.size())
+             if (row < 0 || static_cast<size_t>(row + 1) * 9 * c.m > ref.size())
                throw nb::index_error("reference row outside the table");
+             if (c.busy) throw std::runtime_error("the controller is stepping in another thread");
+             Busy guard(c.busy);
              int code = STEP_OK;
              try {
                nb::gil_scoped_release release;

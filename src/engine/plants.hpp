@@ -76,8 +76,8 @@ struct Plant {
       std::copy(tau.data(), tau.data() + n, tau_in);
       std::copy(tau_d, tau_d + n, tau_d_in);
       nb::tuple answer = nb::cast<nb::tuple>(call_plugin(call));
-      copy_out(answer[0], a);
-      copy_out(answer[1], applied);
+      copy_out(answer[0], a, "an acceleration");
+      copy_out(answer[1], applied, "an applied torque");
       return;
     }
     saturate(tau, limit, applied);

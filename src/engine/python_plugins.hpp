@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "law.hpp"
 #include "terms.hpp"
@@ -41,10 +42,23 @@ class TermsMirror {
     force_map = data("force_map"); vec = data("vec"); J6 = data("frame_jacobian");
     R = data("rotation");
   }
+
+  // The arrays are still the ones the engine writes (a plugin that rebinds an attribute of the
+  // terms, e.g. by Robot.evaluate(..., out=terms), is refused rather than fed stale values).
+  void check() const {
+    for (const auto& [name, array] : held)
+      if (!obj.attr(name).is(array)) {
+        const std::string message = std::string("a Python plugin rebound TaskTerms.") + name +
+                                    ", which the compiled loop fills: write into it instead";
+        PyErr_SetString(PyExc_ValueError, message.c_str());
+        throw PluginFailed{};
+      }
+  }
   bool active() const { return obj.is_valid(); }
 
   // The terms of ``t`` into the Python object (call with the GIL held).
   void fill(const Terms& t) {
+    check();
     const int n = t.n, m = t.m;
     std::copy(t.q.data(), t.q.data() + t.q.size(), q);
     std::copy(t.v.data(), t.v.data() + n, v);
@@ -70,7 +84,13 @@ class TermsMirror {
   double *Lam = nullptr, *Lam_inv = nullptr, *force_map = nullptr, *vec = nullptr;
   double *J6 = nullptr, *R = nullptr;
 
-  double* data(const char* name) { return nb::cast<PyArray>(obj.attr(name)).data(); }
+  std::vector<std::pair<const char*, nb::object>> held;   // each array, kept alive
+
+  double* data(const char* name) {
+    nb::object array = obj.attr(name);
+    held.emplace_back(name, array);
+    return nb::cast<PyArray>(array).data();
+  }
   template <class Mat>
   static void rows(const Mat& A, double* out) {
     for (Eigen::Index i = 0; i < A.rows(); ++i)
@@ -93,8 +113,18 @@ inline nb::object call_plugin(const nb::object& fn, Args&&... args) {
   return r;
 }
 
-inline void copy_out(const nb::handle& array, VectorXd& to) {
-  const PyArray a = nb::cast<PyArray>(array);
+// A plugin's answer into ``to`` (sized by the engine): anything but a float64 vector of that
+// size is refused as a ValueError of the plugin (never a read past its buffer).
+inline void copy_out(const nb::handle& array, VectorXd& to, const char* what) {
+  PyArray a;
+  if (!nb::try_cast<PyArray>(array, a) || a.ndim() != 1 ||
+      a.shape(0) != static_cast<size_t>(to.size())) {
+    const std::string message = std::string("a Python plugin returned ") + what +
+                                " that is not a float64 vector of length " +
+                                std::to_string(to.size());
+    PyErr_SetString(PyExc_ValueError, message.c_str());
+    throw PluginFailed{};
+  }
   to = Eigen::Map<const VectorXd>(a.data(), static_cast<Eigen::Index>(a.size()));
 }
 
@@ -118,9 +148,10 @@ class PythonLaw : public Law {
     std::copy(z.data(), z.data() + z.size(), z_in);
     nb::object r = call_plugin(call, time, want_signals);
     nb::tuple answer = nb::cast<nb::tuple>(r);
-    copy_out(answer[0], out.tau);
-    copy_out(answer[1], out.zdot);
-    if (want_signals) copy_out(answer[2], out.sig);
+    copy_out(answer[0], out.tau, "a torque");
+    copy_out(answer[1], out.zdot, "a state derivative");
+    if (want_signals) copy_out(answer[2], out.sig, "signals");
+    saturate(out.tau, limit, out.applied);   // U(τ) of eq. (2), as the built-in laws report
   }
 
  private:

@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 import udetask.sim.settings as settings_module
-from udetask.errors import ConfigError
+from udetask.errors import ConfigError, ContractError
 from udetask.interrupts import as_flag, interrupted
 from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
@@ -140,8 +140,13 @@ def why_not_compiled(robot: Any, plant: Any, controller: Any, control: Any = Non
                      ) -> str | None:
     """None when the engine can run this closed loop (with Python plugins inside it where
     the law or the plant has no compiled counterpart), else why it cannot."""
+    from udetask.plant.base import Plant
     from udetask.robot.model import Robot
 
+    for method in ("respond_with", "actuator_state"):
+        if getattr(type(plant), method) is not getattr(Plant, method):
+            return (f"the plant class {type(plant).__name__} changes Plant.{method}, which the "
+                    "compiled loop computes itself")
     if type(robot).evaluate is not Robot.evaluate:
         return f"the robot class {type(robot).__name__} changes Robot.evaluate"
     posture = controller.setup.posture
@@ -178,15 +183,17 @@ def _floats(value: Any) -> list[float]:
 
 
 class Bridged(NamedTuple):
-    """The engine's loop and the bridge of its Python law (None for a compiled law)."""
+    """The engine's loop and the bridges of its Python law and plant (None where compiled)."""
 
     loop: Any
     law: LawBridge | None
+    plant: PlantBridge | None = None
 
     @property
     def plugin_message(self) -> str:
-        """What the Python law said when it stopped the run."""
-        return "" if self.law is None else self.law.stop_message
+        """What the Python law or plant said when it stopped the run."""
+        return " ".join(b.stop_message for b in (self.law, self.plant)
+                        if b is not None and b.stop_message)
 
 
 def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
@@ -196,9 +203,14 @@ def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
             return np.asarray(loop.initial_state(sim.q0, sim.v0), float)
         terms = sim.robot.evaluate(sim.q0, sim.v0)
         row0 = sim.reference.table(np.array([0.0])).values[0]
-        return np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
+        z0 = np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
     except ValueError as exc:     # the Python loop raises LinAlgError here
         raise np.linalg.LinAlgError(str(exc)) from None
+    size = sim.controller.state_layout.size
+    if z0.shape != (size,):
+        raise ContractError(f"controller {sim.controller.name!r}: initial_state returned shape "
+                            f"{z0.shape}; its state_blocks say ({size},)")
+    return z0
 
 
 def law_arguments(robot: Any, ctrl: Any) -> tuple[str, dict[str, list[float]],
@@ -270,14 +282,14 @@ def build_loop(sim: Any) -> Bridged:
         np.asarray(robot.velocity_limit, float),
         # the bridges (the binding takes an object: False where there is none)
         False if law_plugin is None else law_plugin,
-        False if plant_plugin is None else plant_plugin), law_plugin)
+        False if plant_plugin is None else plant_plugin), law_plugin, plant_plugin)
 
 
 def derivative_function(sim: Any) -> tuple[np.ndarray, np.ndarray, Callable[..., Any]]:
     """(z0, τ_a0, f) with f(q, q̇, z, τ_a, reference row, τ_d) = (q̈, ż, τ̇_a) of the compiled
     continuous closed loop (for the step-size check of :mod:`udetask.sim.stability`; τ_a
     empty without actuator dynamics)."""
-    loop, law = build_loop(sim)
+    loop, law, _ = build_loop(sim)
     row0 = np.ascontiguousarray(sim.reference.table(np.array([0.0])).values[0])
     z0 = initial_state(sim, loop, law)
     try:

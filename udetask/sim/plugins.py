@@ -51,7 +51,8 @@ class LawBridge:
         self.stop_message = ""
 
     def compute(self, t: float, want_signals: bool) -> tuple[np.ndarray, ...] | int:
-        """τ, ż and the flat signal vector at the state the engine wrote."""
+        """τ, ż and the flat signal vector at the state the engine wrote (a signal the law
+        leaves out is NaN, as in the Python loop's log)."""
         ctrl = self.controller
         try:
             out = ctrl.compute(t, self.terms, self._sample, self.state, want_signals)
@@ -68,6 +69,7 @@ class LawBridge:
                                 f"{torque.shape} and a state derivative of shape {zdot.shape}; "
                                 f"its contract says ({ctrl.n},) and {self.state.shape}")
         if want_signals:
+            self.signals.fill(np.nan)
             for name, value in (out.signals or {}).items():
                 where = self._slices.get(name)
                 if where is None:
@@ -87,9 +89,18 @@ class PlantBridge:
         self.terms = mirror_terms(n, m, nq)
         self.torque = np.zeros(n)
         self.disturbance = np.zeros(n)
+        self.stop_message = ""
 
-    def respond(self) -> tuple[np.ndarray, np.ndarray]:
-        """(q̈, U(τ)) at the state, torque and τ_d the engine wrote."""
-        a, applied = self.plant.respond(self.terms, self.torque, self.disturbance)
+    def respond(self) -> tuple[np.ndarray, np.ndarray] | int:
+        """(q̈, U(τ)) at the state, torque and τ_d the engine wrote (the engine refuses
+        anything but two float64 vectors of n numbers)."""
+        try:
+            a, applied = self.plant.respond(self.terms, self.torque, self.disturbance)
+        except BarrierBroken as exc:
+            self.stop_message = str(exc)
+            return STOP_BARRIER
+        except np.linalg.LinAlgError as exc:
+            self.stop_message = str(exc)
+            return STOP_SINGULAR
         return (np.ascontiguousarray(a, dtype=float),
                 np.ascontiguousarray(applied, dtype=float))

@@ -31,6 +31,7 @@ class IDCSMCLaw : public Law {
     out.zdot *= -k1;
     out.sig.segment(go[0], n) = z;
     out.sig.segment(go[1], m) = s;
+    saturate(out.tau, limit, out.applied);   // U(τ) of eq. (2) (the law itself does not use it)
   }
 
  private:

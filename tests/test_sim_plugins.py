@@ -1,0 +1,137 @@
+"""Python laws and plants inside the compiled loop (udetask.sim.plugins and the engine's
+bridge): what a plugin returns is checked, its stops end the run in the Python loop's words,
+and what the engine cannot honour runs in the Python loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CONFIGS
+
+from udetask.config import load_config
+from udetask.errors import ContractError
+from udetask.sim import compiled
+from udetask.spec import resolve
+
+pytestmark = pytest.mark.skipif(compiled.engine_module()[0] is None,
+                                reason="udetask._engine is not built")
+
+
+def _spec(*overrides):
+    return resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.3",
+                                                          *overrides]))
+
+
+def test_a_torque_of_the_wrong_size_is_refused_not_read_past():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Short(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            out = super().compute(t, terms, ref, state, want_signals)
+            return out._replace(torque=out.torque[:1])
+
+    spec.controller.__class__ = Short
+    with pytest.raises(ContractError, match="torque of shape"):
+        spec.run()
+
+
+def test_a_plant_answer_of_the_wrong_size_is_refused():
+    from udetask.plant.scaled import ScaledPlant
+
+    spec = _spec()
+
+    class Short(ScaledPlant):
+        def respond(self, terms, tau, tau_d):
+            a, applied = super().respond(terms, tau, tau_d)
+            return a, applied[:1]
+
+    spec.plant.__class__ = Short
+    with pytest.raises(ValueError, match="applied torque that is not a float64 vector of "
+                                         "length 2"):
+        spec.run()
+
+
+def test_an_initial_state_of_the_wrong_size_is_a_contract_error():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Long(UDEController):
+        def initial_state(self, terms, ref):
+            return np.zeros(super().initial_state(terms, ref).size + 3)
+
+    spec.controller.__class__ = Long
+    with pytest.raises(ContractError, match="initial_state returned shape"):
+        spec.run()
+
+
+def test_a_python_plant_that_finds_a_singular_matrix_ends_the_run_as_the_python_loop_does():
+    from udetask.plant.scaled import ScaledPlant
+
+    spec = _spec()
+
+    class Breaks(ScaledPlant):
+        def respond(self, terms, tau, tau_d):
+            if terms.x[0] < 0.2:               # the arm reaches it at about 0.1 s
+                raise np.linalg.LinAlgError("the plant's mass matrix is singular here")
+            return super().respond(terms, tau, tau_d)
+
+    spec.plant.__class__ = Breaks
+    sim = spec.simulation()
+    fast, slow = sim.run(), sim.run_python()
+    assert fast.engine == "compiled"
+    assert fast.status == slow.status == "singular"
+    assert fast.reason == slow.reason and "mass matrix is singular" in fast.reason
+    assert fast.t_end == slow.t_end < 0.3
+
+
+def test_a_plant_that_changes_respond_with_runs_in_the_python_loop():
+    from udetask.plant.scaled import ScaledPlant
+
+    spec = _spec("plant.actuator={time_constant: 0.005}")
+
+    class Instant(ScaledPlant):              # its own actuator model: the engine has another
+        def respond_with(self, terms, tau, tau_d, torque):
+            a, applied = self.respond(terms, tau, tau_d)
+            return a, applied, np.zeros_like(torque)
+
+    spec.plant.__class__ = Instant
+    assert "respond_with" in compiled.why_not_compiled(spec.robot, spec.plant, spec.controller)
+    assert spec.run().engine == "python"
+
+
+def test_a_law_that_rebinds_the_terms_it_is_given_is_refused():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Rebinds(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            terms.x = terms.x.copy()         # the engine writes into terms.x: refused
+            return super().compute(t, terms, ref, state, want_signals)
+
+    spec.controller.__class__ = Rebinds
+    with pytest.raises(ValueError, match=r"rebound TaskTerms\.x"):
+        spec.run()
+
+
+def test_a_signal_a_law_leaves_out_is_nan_in_both_loops():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Quiet(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            out = super().compute(t, terms, ref, state, want_signals)
+            signals = None if out.signals is None else {
+                k: v for k, v in out.signals.items() if k != "D_hat"}
+            return out._replace(signals=signals)
+
+    spec.controller.__class__ = Quiet
+    sim = spec.simulation()
+    fast, slow = sim.run(), sim.run_python()
+    assert fast.law == "python"
+    assert np.isnan(fast.series["D_hat"]).all() and np.isnan(slow.series["D_hat"]).all()
+    np.testing.assert_allclose(fast.series["eta1"], slow.series["eta1"], rtol=1e-9, atol=1e-9)
