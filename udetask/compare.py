@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,14 @@ import numpy as np
 from udetask.config import Config, check_controller_names
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError
-from udetask.interrupts import as_flag, clear, die_with_parent, request_interrupt
+from udetask.interrupts import (
+    as_flag,
+    clear,
+    die_with_parent,
+    request_interrupt,
+    worker_listens,
+    workers_start_deaf,
+)
 from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
@@ -134,8 +140,7 @@ def _init_worker(parent: int) -> None:
     A worker never outlives the parent: on Linux the kernel kills it when the parent dies
     (PR_SET_PDEATHSIG); elsewhere a watchdog thread notices the parent is gone and exits.
     """
-    signal.signal(signal.SIGINT, request_interrupt)
-    signal.signal(signal.SIGTERM, request_interrupt)
+    worker_listens(request_interrupt)
     die_with_parent(parent)
 
 
@@ -157,7 +162,8 @@ def _run_all(specs: list[RunSpec], workers: int
         return results, failed
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
                              initargs=(os.getpid(),)) as pool:
-        futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
+        with workers_start_deaf():      # the workers are forked by the first submit
+            futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
         for name, fut in futures.items():
             while True:
                 try:

@@ -31,6 +31,38 @@ def standalone_handler(signum: int | None = None, frame: object = None) -> None:
     raise KeyboardInterrupt
 
 
+#: the signals a worker process handles itself (and that its start-up must not see)
+WORKER_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextlib.contextmanager
+def workers_start_deaf() -> Iterator[None]:
+    """Around the calls that fork worker processes (a pool's first submit): SIGINT and
+    SIGTERM are blocked in this thread, so a child inherits them blocked and a Ctrl-C that
+    lands during its start-up waits for it to install its own handlers
+    (:func:`worker_listens`) instead of running the parent's handler there (a traceback of
+    multiprocessing's bootstrap).  The parent handles a signal that came meanwhile as soon as
+    this block ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def worker_listens(handler) -> None:
+    """In a worker's initializer: install ``handler`` for SIGINT and SIGTERM, then take the
+    signals that :func:`workers_start_deaf` kept back (one that came meanwhile is handled
+    now, by ``handler``)."""
+    for sig in WORKER_SIGNALS:
+        signal.signal(sig, handler)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, WORKER_SIGNALS)
+
+
 def request_interrupt(signum: int | None = None, frame: object = None) -> None:
     """Signal handler: ask the current run (or writer) to stop when it safely can."""
     _FLAG[0] = True

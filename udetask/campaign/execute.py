@@ -35,7 +35,14 @@ from udetask.campaign.planning import CampaignPlan, configured, identity
 from udetask.campaign.sampling import Sample, iter_samples, sample_at
 from udetask.config import config_from_dict, read_yaml, set_dotted, set_value
 from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
-from udetask.interrupts import as_flag, die_with_parent, interrupted, request_interrupt
+from udetask.interrupts import (
+    as_flag,
+    die_with_parent,
+    interrupted,
+    request_interrupt,
+    worker_listens,
+    workers_start_deaf,
+)
 from udetask.results.metrics import RunMetrics
 
 if TYPE_CHECKING:
@@ -159,8 +166,7 @@ def _init_local_worker(parent: int) -> None:
     only sets the simulation's stop flag, as in ``udetask compare``: the run in progress stops
     at its next step and the worker returns its chunk's finished rows.  A worker never
     outlives the parent."""
-    signal.signal(signal.SIGINT, request_interrupt)
-    signal.signal(signal.SIGTERM, request_interrupt)
+    worker_listens(request_interrupt)
     die_with_parent(parent)
 
 
@@ -252,7 +258,9 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
         with as_flag():
             while chunk is not None or pending:
                 while chunk is not None and len(pending) < limit and not interrupted():
-                    pending[executor.submit(run_chunk, plan_.data, plan_.base_dir, chunk)] = chunk
+                    with workers_start_deaf():     # a local pool forks at its first submit
+                        pending[executor.submit(run_chunk, plan_.data, plan_.base_dir,
+                                                chunk)] = chunk
                     chunk = next(queue, None)
                 if interrupted():
                     outcome.stopped = "interrupted"

@@ -21,6 +21,7 @@ from typing import Any
 
 from udetask.campaign.execute import chunk_size, run_chunk
 from udetask.errors import UdetaskError
+from udetask.interrupts import workers_start_deaf
 from udetask.tune.plan import TunePlan
 
 
@@ -40,9 +41,9 @@ def rounds(plants: int, count: int) -> list[range]:
 
 def _init_worker(parent: int) -> None:
     """Local workers: Ctrl-C is the parent's; a worker never outlives it."""
-    from udetask.interrupts import die_with_parent
+    from udetask.interrupts import die_with_parent, worker_listens
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    worker_listens(signal.SIG_IGN)                 # Ctrl-C is the parent's
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent(parent)
 
@@ -71,9 +72,10 @@ def run_plants(plan_: TunePlan, data: dict[str, Any], executor: Executor, parall
     for part in rounds(len(plan_.plants), plan_.tune.rounds):
         items = [(plan_.plants[i], controller) for i in part]
         step = max(1, min(size, math.ceil(len(items) / max(parallel, 1))))
-        futures: list[Future] = [
-            executor.submit(run_chunk, data, plan_.plants_plan.base_dir, items[k:k + step])
-            for k in range(0, len(items), step)]
+        with workers_start_deaf():             # a local pool forks at its first submit
+            futures: list[Future] = [
+                executor.submit(run_chunk, data, plan_.plants_plan.base_dir, items[k:k + step])
+                for k in range(0, len(items), step)]
         try:
             wait(futures)
             for fut in futures:
