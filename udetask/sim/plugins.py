@@ -36,6 +36,19 @@ def mirror_terms(n: int, m: int, nq: int) -> TaskTerms:
     return terms
 
 
+def _answer(bridge: LawBridge | PlantBridge, call, *args):
+    """``call(*args)``, or the stop the bridge answers instead (module docstring): the
+    message of a BarrierBroken or LinAlgError is kept in ``bridge.stop_message``."""
+    try:
+        return call(*args)
+    except BarrierBroken as exc:
+        bridge.stop_message = str(exc)
+        return STOP_BARRIER
+    except np.linalg.LinAlgError as exc:
+        bridge.stop_message = str(exc)
+        return STOP_SINGULAR
+
+
 class LawBridge:
     """What the engine calls for a Python control law (:class:`Controller.compute`)."""
 
@@ -54,14 +67,10 @@ class LawBridge:
         """τ, ż and the flat signal vector at the state the engine wrote (a signal the law
         leaves out is NaN, as in the Python loop's log)."""
         ctrl = self.controller
-        try:
-            out = ctrl.compute(t, self.terms, self._sample, self.state, want_signals)
-        except BarrierBroken as exc:
-            self.stop_message = str(exc)
-            return STOP_BARRIER
-        except np.linalg.LinAlgError as exc:
-            self.stop_message = str(exc)
-            return STOP_SINGULAR
+        out = _answer(self, ctrl.compute, t, self.terms, self._sample, self.state,
+                      want_signals)
+        if isinstance(out, int):
+            return out
         torque = np.ascontiguousarray(out.torque, dtype=float)
         zdot = np.ascontiguousarray(out.state_derivative, dtype=float)
         if torque.shape != (ctrl.n,) or zdot.shape != self.state.shape:
@@ -94,13 +103,9 @@ class PlantBridge:
     def respond(self) -> tuple[np.ndarray, np.ndarray] | int:
         """(q̈, U(τ)) at the state, torque and τ_d the engine wrote (the engine refuses
         anything but two float64 vectors of n numbers)."""
-        try:
-            a, applied = self.plant.respond(self.terms, self.torque, self.disturbance)
-        except BarrierBroken as exc:
-            self.stop_message = str(exc)
-            return STOP_BARRIER
-        except np.linalg.LinAlgError as exc:
-            self.stop_message = str(exc)
-            return STOP_SINGULAR
+        answer = _answer(self, self.plant.respond, self.terms, self.torque, self.disturbance)
+        if isinstance(answer, int):
+            return answer
+        a, applied = answer
         return (np.ascontiguousarray(a, dtype=float),
                 np.ascontiguousarray(applied, dtype=float))
