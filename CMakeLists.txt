@@ -1,7 +1,8 @@
 # The compiled closed loop, udetask._engine, built by scikit-build-core during `pip install`.
 # Linked against the Pinocchio of the installed `pin` wheel (its CMake config lives under
-# cmeel.prefix).  Without a C++ compiler, or with UDETASK_BUILD_ENGINE=0, nothing is built and
-# udetask runs every simulation in its Python loop (one notice when it starts).
+# cmeel.prefix) and the Boost.Python of the same wheels (a pinocchio.Model crosses into the
+# engine as that object).  udetask's closed loop is this engine: a C++ compiler is required,
+# and without one the install stops, saying so.
 #
 # Reuse.  pip builds every install in a new isolated environment (/tmp/pip-build-env-XXXX), and
 # scikit-build-core then clears CMakeCache.txt and CMakeFiles/ of the persistent build folder
@@ -18,18 +19,12 @@
 cmake_minimum_required(VERSION 3.18...3.31)
 project(udetask LANGUAGES NONE)
 
-if(DEFINED ENV{UDETASK_BUILD_ENGINE} AND "$ENV{UDETASK_BUILD_ENGINE}" STREQUAL "0")
-  message(WARNING "udetask: UDETASK_BUILD_ENGINE=0, the compiled engine is not built; "
-                  "simulations will use the Python loop")
-  return()
-endif()
 include(CheckLanguage)
 check_language(CXX)
 if(NOT CMAKE_CXX_COMPILER)
-  message(WARNING "udetask: no C++ compiler found, the compiled engine is not built; "
-                  "simulations will use the Python loop (install g++: apt-get install g++, "
-                  "then pip install -e . again)")
-  return()
+  # the engine is udetask's closed loop: there is no other, so no compiler, no install
+  message(FATAL_ERROR "udetask: no C++ compiler found; udetask's closed loop is C++ "
+                      "(src/engine): install one (apt-get install g++), then pip install again")
 endif()
 enable_language(CXX)
 set(CMAKE_CXX_STANDARD 17)
@@ -116,9 +111,15 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                 OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE)
 find_package(nanobind CONFIG REQUIRED)
 find_package(pinocchio CONFIG REQUIRED)
+# Boost.Python of the cmeel-boost wheel pin depends on: the engine reads the pinocchio.Model
+# objects of Pinocchio's own bindings (BoostConfig's variant detection refuses the wheel's
+# library, so it is found by name)
+find_library(UDETASK_BOOST_PYTHON
+             NAMES boost_python${Python_VERSION_MAJOR}${Python_VERSION_MINOR}
+             PATHS ${UDETASK_CMEEL_PREFIXES} PATH_SUFFIXES lib NO_DEFAULT_PATH REQUIRED)
 
 nanobind_add_module(_engine NB_STATIC src/engine/module.cpp)
-target_link_libraries(_engine PRIVATE pinocchio::pinocchio_default)
+target_link_libraries(_engine PRIVATE pinocchio::pinocchio_default ${UDETASK_BOOST_PYTHON})
 target_compile_options(_engine PRIVATE ${UDETASK_ENGINE_OPTIONS})
 # at run time the libraries come from the `pin` wheel installed beside udetask
 set_target_properties(_engine PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib"

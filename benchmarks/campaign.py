@@ -2,9 +2,11 @@
 
 A campaign of ``--runs`` runs of the paper's two-link case (the UDE controller, mass scale and
 disturbance amplitude drawn) on the local process pool and on a Dask LocalCluster with as
-many single-threaded worker processes, each after a warm-up.  Prints runs per second and the
-parallel efficiency, time in runs / (workers x wall), where the time in runs is the sum of each
-run's own wall time measured inside its worker (resolve + simulate).
+many single-threaded worker processes, each after a warm-up.  Prints runs per second, the
+machine's load, and the campaign ratio: wall / (sum of the runs' own loop times / workers),
+the loop time being each run's simulation alone (its ``wall_time_s``); 1.0 is a campaign that
+costs nothing but its runs' loops (the target is at most 1.3).  Also the parallel efficiency
+against the runs' whole time in their workers (resolve + simulate).
 """
 
 from __future__ import annotations
@@ -35,8 +37,17 @@ def measure(plan, workers: int, executor=None) -> dict:
     df = campaign.run(plan, executor=executor, workers=workers)
     wall = time.perf_counter() - t0
     busy = float(df["run_wall_s"].sum())
+    loops = float(df["wall_time_s"].sum())
     return {"runs": len(df), "wall_s": wall, "runs_per_s": len(df) / wall,
-            "efficiency": busy / (workers * wall), "ok": int((df["status"] == "ok").sum())}
+            "efficiency": busy / (workers * wall), "ok": int((df["status"] == "ok").sum()),
+            "loops_s": loops, "ratio": wall / (loops / workers)}
+
+
+def report(name: str, r: dict, workers: int) -> None:
+    print(f"{name}: {r['wall_s']:.2f} s wall, {r['runs_per_s']:.1f} runs/s; the runs' own "
+          f"loops {r['loops_s']:.2f} s / {workers} workers = {r['loops_s'] / workers:.2f} s: "
+          f"campaign ratio {r['ratio']:.2f} (target <= 1.3); parallel efficiency "
+          f"{r['efficiency']:.2f}; {r['ok']} ok; load {os.getloadavg()[0]:.2f}", flush=True)
 
 
 def main() -> None:
@@ -50,9 +61,7 @@ def main() -> None:
     print(f"{args.runs} runs of {args.duration:g} s (two-link, UDE), {args.workers} workers, "
           f"{os.cpu_count()} cores, chunks of {chunk_size(plan)} run(s)")
     campaign.run(warm, workers=args.workers)
-    r = measure(plan, args.workers)
-    print(f"local process pool: {r['wall_s']:.2f} s wall, {r['runs_per_s']:.1f} runs/s, "
-          f"parallel efficiency {r['efficiency']:.2f} ({r['ok']} ok)", flush=True)
+    report("local process pool", measure(plan, args.workers), args.workers)
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -63,8 +72,7 @@ def main() -> None:
         executor = client.get_executor()
         campaign.run(warm, executor=executor, workers=args.workers)
         d = measure(plan, args.workers, executor)
-    print(f"Dask LocalCluster:  {d['wall_s']:.2f} s wall, {d['runs_per_s']:.1f} runs/s, "
-          f"parallel efficiency {d['efficiency']:.2f} ({d['ok']} ok)")
+    report("Dask LocalCluster", d, args.workers)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,8 @@ Prints, measured in one run on this machine, the loop time (the engine's own: wa
 ``Simulation.run`` minus nothing, best of a few) of
 
 * the paper case, continuous control, against the same at a 1 ms control period (sampled-data
-  control in the engine), with actuator dynamics, and on the MuJoCo plant (a Python plant
-  called by the engine at every stage);
+  control in the engine), with actuator dynamics, and on the MuJoCo plant (MuJoCo's
+  mj_forward called by the engine through its C API at every stage);
 * ``examples/custom_controller.py``'s task-space PD (a numpy plugin inside the compiled loop)
   against the built-in UDE, per step, on the same arm and duration.
 
@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from udetask.config import load_config  # noqa: E402
+from udetask.loading import load_config  # noqa: E402
 from udetask.spec import resolve  # noqa: E402
 
 CONFIG = ROOT / "configs" / "twolink.yaml"

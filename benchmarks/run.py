@@ -6,14 +6,14 @@ For every config in configs/ and every built-in controller, at the config's own 
   factor (median over repeats, after a warm-up), and where a stage's time goes (Pinocchio's
   calls alone, the rest of the task-space terms, the law, the plant, the integrator, checks,
   logging and Python's part: the reference tables and the recorder);
-* the Python loop on the same run (one repeat), and the ratio python / compiled;
 * the whole `udetask run CONFIG` process (interpreter start, imports, checks, the run, the
-  results folder) with the config's own controller, median of repeats, and which of numba and
-  sympy that process imported;
+  results folder) with the config's own controller, median of repeats, and whether that
+  process imported sympy;
 * `udetask compare` on the paper case, whole process, figures included.
 
-Each run's status and RMS error are printed beside its timings (both loops), so a speed-up
-that changes answers shows.  Figures go to stdout and to a JSON file.
+Each run's status and RMS error are printed beside its timings, so a speed-up that changes
+answers shows (the golden metrics pin them: tests/test_golden_metrics.py).  Figures go to
+stdout and to a JSON file.
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from udetask.config import load_config  # noqa: E402
 from udetask.errors import ConfigError  # noqa: E402
+from udetask.loading import load_config  # noqa: E402
 from udetask.sim import compiled  # noqa: E402
 from udetask.spec import resolve  # noqa: E402
 
@@ -45,7 +45,7 @@ CONTROLLERS = ["ude", "adaptive_nn", "idcsmc"]
 PROBE = ("import sys, runpy; sys.argv = ['udetask'] + sys.argv[1:]; "
          "from udetask.__main__ import main\n"
          "try:\n    main()\nexcept SystemExit:\n    pass\n"
-         "print('IMPORTED', 'numba' in sys.modules, 'sympy' in sys.modules, file=sys.stderr)")
+         "print('IMPORTED', 'sympy' in sys.modules, file=sys.stderr)")
 
 
 def spec_for(config: Path, controller: str):
@@ -89,25 +89,20 @@ def bench_run(spec, repeats: int) -> dict:
     for _ in range(repeats):
         wall, res = timed(sim, sim.run)
         walls.append(wall)
-    assert res.engine == "compiled", res.engine
-    py_wall, py_res = timed(sim, sim.run_python)
     steps = max(1, round(res.t_end / spec.settings.dt))     # a run may stop early
     wall = statistics.median(walls)
     split = stage_split(spec, res)
     per_step = 1e6 * wall / steps
     split["per_step_outside_stages"] = per_step - 4.04 * split["stage"]   # 4 stages + checks
-    m, pm = res.metrics(), py_res.metrics()
+    m = res.metrics()
     return {"wall_s": wall, "steps": steps, "us_per_step": per_step,
-            "real_time_factor": res.t_end / wall,
-            "python_wall_s": py_wall, "python_us_per_step": 1e6 * py_wall / steps,
-            "python_over_compiled": py_wall / wall, "split_us": split,
-            "status": m.status, "python_status": pm.status, "rms_error": m.rms_error,
-            "python_rms_error": pm.rms_error}
+            "real_time_factor": res.t_end / wall, "split_us": split,
+            "status": m.status, "rms_error": m.rms_error}
 
 
 def whole_process(config: Path, repeats: int, *command: str) -> dict:
     """Median wall time of `udetask COMMAND CONFIG --out ... --quiet`, interpreter included,
-    and whether numba and sympy were imported."""
+    and whether sympy was imported."""
     times, imported = [], ""
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
@@ -117,10 +112,9 @@ def whole_process(config: Path, repeats: int, *command: str) -> dict:
                                  text=True, check=False)
             times.append(time.perf_counter() - t0)
             imported = next((ln for ln in out.stderr.splitlines() if ln.startswith("IMPORTED")),
-                            "IMPORTED ? ?")
-    _, numba, sympy = imported.split()
-    return {"wall_s": statistics.median(times), "numba_imported": numba == "True",
-            "sympy_imported": sympy == "True"}
+                            "IMPORTED ?")
+    _, sympy = imported.split()
+    return {"wall_s": statistics.median(times), "sympy_imported": sympy == "True"}
 
 
 def main() -> None:
@@ -129,8 +123,6 @@ def main() -> None:
     ap.add_argument("--configs", default="", help="comma-separated config names (default all)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results.json"))
     args = ap.parse_args()
-    if compiled.engine_module()[0] is None:
-        sys.exit(f"the compiled engine is not built: {compiled.engine_module()[1]}")
     names = [n for n in args.configs.split(",") if n] or sorted(
         p.stem for p in (ROOT / "configs").glob("*.yaml"))
     report = {"machine": {"python": platform.python_version(),
@@ -139,8 +131,7 @@ def main() -> None:
                           "numpy": np.__version__, "load_average": os.getloadavg()},
               "configs": {}}
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; µs per RK4 step "
-          "(4 stages), real-time factor, Python loop on the same run, and a compiled stage's "
-          "parts in µs")
+          "(4 stages), real-time factor, and a stage's parts in µs")
     for name in names:
         config = ROOT / "configs" / f"{name}.yaml"
         entry = report["configs"][name] = {}
@@ -148,23 +139,18 @@ def main() -> None:
             spec = spec_for(config, ctrl)
             if spec is None:
                 continue
-            if spec.simulation().engine() != "compiled":
-                print(f"{name:8s} {ctrl:12s} runs in the Python loop only "
-                      f"({'sampled-data control' if spec.control.sampled else 'by choice'})")
-                continue
             r = entry[ctrl] = bench_run(spec, args.repeats)
             sp = r["split_us"]
             print(f"{name:8s} {ctrl:12s} compiled {r['wall_s']:6.3f} s {r['us_per_step']:6.1f} "
-                  f"us/step {r['real_time_factor']:6.1f}x RT | python {r['python_wall_s']:6.2f} s "
-                  f"{r['python_us_per_step']:6.1f} us/step, ratio {r['python_over_compiled']:4.1f}"
+                  f"us/step {r['real_time_factor']:6.1f}x RT"
                   f" | stage {sp['stage']:.2f} = pinocchio {sp['pinocchio']:.2f} + terms "
                   f"{sp['task_terms_rest']:.2f} + law {sp['law']:.2f} + plant {sp['plant']:.2f};"
                   f" per step outside stages {sp['per_step_outside_stages']:.2f} | "
-                  f"{r['status']}/{r['python_status']} RMS "
+                  f"{r['status']} RMS "
                   f"{', '.join(f'{v:.6f}' for v in r['rms_error'])}", flush=True)
         cold = entry["udetask_run"] = whole_process(config, args.repeats, "run")
-        print(f"{name:8s} whole `udetask run` process: {cold['wall_s']:.2f} s (numba imported: "
-              f"{cold['numba_imported']}, sympy imported: {cold['sympy_imported']})", flush=True)
+        print(f"{name:8s} whole `udetask run` process: {cold['wall_s']:.2f} s (sympy imported: "
+              f"{cold['sympy_imported']})", flush=True)
     paper = ROOT / "configs" / "twolink.yaml"
     cmp_ = report["compare_twolink"] = whole_process(paper, args.repeats, "compare")
     print(f"whole `udetask compare configs/twolink.yaml` process (3 controllers, figures): "

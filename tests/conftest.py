@@ -18,6 +18,12 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+# udetask's loop is the compiled engine: without it the suite fails here (never skips); the
+# error says how to build it
+from udetask.engine import core
+
+core()
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 DATA = Path(__file__).resolve().parent / "data"
@@ -58,7 +64,7 @@ def rng() -> np.random.Generator:
 
 def load(name: str = "twolink.yaml", *overrides: str):
     """A config from configs/ with --set style overrides."""
-    from udetask.config import load_config
+    from udetask.loading import load_config
 
     return load_config(CONFIGS / name, list(overrides))
 

@@ -17,15 +17,17 @@ TOP = "udetask"
 
 #: lowest first; a module may import only from its own layer's unit or lower layers
 LAYERS = [
-    ["errors", "files", "jit", "version"],
-    ["expressions", "interrupts", "linalg", "saturation", "vectors", "yamlsafe"],
+    ["errors", "files", "version"],
+    ["engine",                         # the compiled core (udetask._engine), loaded once
+     "expressions", "interrupts", "settings", "vectors", "yamlsafe"],
     ["derivatives"],
     ["results"],                       # plain data: imports nothing of the loop
     ["references", "data_reference", "robot"],
+    ["config"],                        # the schema: finds controllers through a passed lookup
     ["controllers", "plant"],
+    ["loading"],                       # the schema bound to the controller registry
     ["sim"],
     ["viz"],
-    ["config"],
     ["spec"],
     ["api", "compare", "campaign", "controller"],
     ["tune"],                          # gains searched over a campaign's plants

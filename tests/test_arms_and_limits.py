@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 from conftest import CONFIGS, DATA, load
 
-from udetask.config import config_from_dict
 from udetask.errors import ConfigError
+from udetask.loading import config_from_dict
 from udetask.spec import resolve
 
 

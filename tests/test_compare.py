@@ -9,7 +9,7 @@ import yaml
 from conftest import CONFIGS
 
 from udetask.compare import run_comparison
-from udetask.config import load_config
+from udetask.loading import load_config
 from udetask.results import load_run
 
 

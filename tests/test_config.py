@@ -6,10 +6,11 @@ from __future__ import annotations
 import pytest
 from conftest import CONFIGS, load
 
-from udetask.config import config_from_dict, load_config, read_yaml, set_dotted
+from udetask.config import read_yaml, set_dotted
 from udetask.controllers import IDCSMCParams, UDEParams
 from udetask.errors import ConfigError
-from udetask.sim import SimulationSettings
+from udetask.loading import config_from_dict, load_config
+from udetask.settings import SimulationSettings
 
 
 @pytest.mark.parametrize("override, field", [

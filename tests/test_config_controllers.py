@@ -1,13 +1,18 @@
-"""The config schema finds controllers through the lookup its caller passes (the registry by
-default): the schema imports no controller, so it can validate against any set of them."""
+"""The config schema finds controllers through the lookup its caller must pass: the schema
+imports no controller (nor the integrator), so it validates against any set of them;
+:mod:`udetask.loading` binds udetask's registry for the callers above both."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, ROOT
 from pydantic import BaseModel, ConfigDict
 
-from udetask.config import config_from_dict, load_config, read_yaml
+from udetask import loading
+from udetask.config import Config, config_from_dict, load_config, read_yaml
 from udetask.errors import ControllerError, UnknownParameterError
 
 
@@ -54,6 +59,46 @@ def test_a_name_the_lookup_does_not_know_names_its_field():
     assert later.value.field == "--controller"
 
 
-def test_the_default_lookup_is_the_registry():
-    cfg = load_config(CONFIGS / "twolink.yaml")
+def test_the_schema_has_no_default_lookup():
+    """Without a lookup the schema refuses to validate (it never falls back on the
+    registry), whichever entry point is used."""
+    with pytest.raises(TypeError):
+        load_config(CONFIGS / "twolink.yaml")
+    with pytest.raises(TypeError, match="controller lookup"):
+        config_from_dict(toy_data(), CONFIGS, controllers=None)
+    with pytest.raises(TypeError, match="controller lookup"):
+        Config.model_validate(read_yaml(CONFIGS / "twolink.yaml"))
+
+
+def test_loading_binds_the_registry():
+    cfg = loading.load_config(CONFIGS / "twolink.yaml", ["controller.c2=7"])
     assert type(cfg.params_for("ude")).__name__ == "UDEParams"
+    assert cfg.params_for("ude").c2 == 7
+    assert type(cfg.params_for("idcsmc")).__name__ == "IDCSMCParams"
+    data = toy_data(gain=2)
+    assert loading.config_from_dict(data, CONFIGS, controllers=only_toy).params_for("toy").gain == 2
+    with pytest.raises(ControllerError):       # the registry has no toy
+        loading.config_from_dict(data, CONFIGS)
+
+
+def test_validating_a_config_loads_neither_controllers_nor_the_integrator():
+    """At run time too (the architecture test reads the imports): validating a config with a
+    lookup of its own imports no module of udetask.controllers or udetask.sim."""
+    code = (
+        "import sys\n"
+        "from udetask.config import config_from_dict, read_yaml\n"
+        "class P:\n"
+        "    @staticmethod\n"
+        "    def model_validate(v):\n"
+        "        return v\n"
+        "class T:\n"
+        "    Params = P\n"
+        f"data = read_yaml({str(CONFIGS / 'twolink.yaml')!r})\n"
+        "data['controller'] = {'name': 'toy'}\n"
+        "data['compare'] = {'controllers': ['toy'], 'reference_controller': 'toy'}\n"
+        f"config_from_dict(data, {str(CONFIGS)!r}, controllers=lambda name, field: T)\n"
+        "print(sorted(m for m in sys.modules\n"
+        "             if m.startswith(('udetask.controllers', 'udetask.sim'))))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout
+    assert out.strip() == "[]"

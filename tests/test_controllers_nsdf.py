@@ -1,12 +1,34 @@
-"""The NSDF (eqs. 7-17): every partial against finite differences, and the μ2 sign defect."""
+"""The engine's NSDF (eqs. 7-17), ``udetask._engine.nsdf``: every partial against finite
+differences, and the μ2 sign defect."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from udetask.controllers.nsdf import nsdf
+from udetask.engine import core
 
 K = 0.01
+
+
+class NSDFTerms(NamedTuple):
+    """ζ and its partials in y and t, each an array of length m."""
+
+    zeta: np.ndarray
+    zeta_y: np.ndarray   # μ1 of eq. (12)
+    zeta_t: np.ndarray   # ∂ζ/∂t: -μ2 as printed in eq. (13)
+    zeta_yy: np.ndarray
+    zeta_yt: np.ndarray
+    zeta_tt: np.ndarray
+
+
+def nsdf(K, y, a, a_dot, a_ddot, b, b_dot, b_ddot) -> NSDFTerms:
+    """The engine's scalar NSDF, axis by axis over arrays."""
+    scalar = core().nsdf
+    rows = [scalar(K, *map(float, args))
+            for args in zip(y, a, a_dot, a_ddot, b, b_dot, b_ddot)]
+    return NSDFTerms(*(np.array(col) for col in zip(*rows)))
 
 
 def _funcs():

@@ -104,10 +104,7 @@ print(r.engine, 'numba' in sys.modules, 'sympy' in sys.modules)
 
 @pytest.mark.slow
 def test_a_run_served_by_the_engine_and_the_cache_imports_neither_sympy_nor_numba(tmp_path):
-    from udetask.sim import compiled
-
-    if compiled.engine_module()[0] is None:
-        pytest.skip("udetask._engine is not built")
+    # numba left udetask's dependencies: nothing may import it (where it is still installed)
     env = {**os.environ, "UDETASK_CACHE_DIR": str(tmp_path)}
     cold = subprocess.run([sys.executable, "-c", PROBE, str(CONFIGS / "twolink.yaml")],
                           capture_output=True, text=True, env=env, cwd=ROOT, check=True)
@@ -139,7 +136,7 @@ def test_parameters_are_constants_of_the_expressions(cache):
 
 @pytest.mark.parametrize("name", ["t", "sin", "pi", "abs", "_x", "a-b"])
 def test_a_parameter_cannot_take_a_name_of_the_grammar(name):
-    from udetask.config import load_config
+    from udetask.loading import load_config
 
     with pytest.raises(ConfigError, match="parameters"):
         load_config(CONFIGS / "twolink.yaml", [f"parameters={{'{name}': 1.0}}"])

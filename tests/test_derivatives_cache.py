@@ -97,7 +97,7 @@ def test_a_nan_entry_is_recomputed(cache, monkeypatch):
 def test_nan_entries_do_not_fail_a_valid_config(tmp_path, monkeypatch):
     monkeypatch.setenv("UDETASK_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(derivatives, "_MEMORY", {})
-    args = ["validate", str(CONFIGS / "twolink.yaml"), "--set", "simulation.engine=python"]
+    args = ["validate", str(CONFIGS / "twolink.yaml")]
     assert CliRunner().invoke(main, args).exit_code == 0
     entries = list((tmp_path / "derivatives").iterdir())
     assert entries

@@ -57,7 +57,7 @@ def test_other_arms(tmp_path, arm):
 
 
 def test_smaller_step_moves_table_iii_metrics_by_under_one_percent(tmp_path):
-    from udetask.config import load_config
+    from udetask.loading import load_config
     from udetask.spec import resolve
 
     coarse = resolve(load_config(CONFIGS / "twolink.yaml")).run().metrics()

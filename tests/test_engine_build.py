@@ -1,5 +1,5 @@
 """The compiled engine's build (CMakeLists.txt, cmake/engine_build.py) and what a user sees
-without it (udetask.sim.compiled.engine_module, the numba kernels' first compile)."""
+without it (udetask.engine.core)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,12 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
 
-from udetask import jit
-from udetask.sim import compiled
+from udetask import engine
+from udetask.engine import EngineMissingError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,62 +29,57 @@ def load_helper():
 
 # ---------------------------------------------------------------- without the engine
 
-def test_a_missing_engine_says_how_to_get_it_in_one_line(monkeypatch, capsys):
-    monkeypatch.setattr(compiled, "_LOADED", [])
-    monkeypatch.setattr(compiled, "_NOTICED", [False])
+@pytest.fixture
+def fresh_core():
+    engine.core.cache_clear()
+    yield
+    engine.core.cache_clear()
+
+
+def test_a_missing_engine_is_an_error_saying_how_to_get_it(monkeypatch, fresh_core):
     monkeypatch.setitem(sys.modules, "udetask._engine", None)    # the import fails
-    module, why = compiled.engine_module()
-    assert module is None
-    assert "apt-get install g++" in why and "pip install -e ." in why
-    monkeypatch.setattr(compiled, "why_not_compiled", lambda *closed_loop: None)
-    assert compiled.choose_engine("auto", None, None, None) == "python"
-    assert compiled.choose_engine("auto", None, None, None) == "python"
-    err = capsys.readouterr().err
-    notice = [line for line in err.splitlines() if "compiled engine is not available" in line]
-    assert len(notice) == 1 and "apt-get install g++" in notice[0], err
+    with pytest.raises(EngineMissingError) as caught:
+        engine.core()
+    text = str(caught.value)
+    assert "not installed" in text and "apt-get install g++" in text
+    assert "pip install -e ." in text and "\n" not in text
+    assert caught.value.exit_code == 2
 
 
-def test_an_engine_that_does_not_load_is_not_called_unbuilt(monkeypatch):
+def test_an_engine_that_does_not_load_is_not_called_unbuilt(monkeypatch, fresh_core):
     def broken(name):
         raise ImportError("libpinocchio_default.so.4.1.0: cannot open shared object file")
 
-    monkeypatch.setattr(compiled, "_LOADED", [])
-    monkeypatch.setattr(compiled.importlib, "import_module", broken)
-    module, why = compiled.engine_module()
-    assert module is None
-    assert "does not load" in why and "libpinocchio_default" in why
-    assert "reinstall with pip install -e ." in why
+    monkeypatch.setattr(engine.importlib, "import_module", broken)
+    with pytest.raises(EngineMissingError, match=r"does not load .*libpinocchio_default"):
+        engine.core()
 
 
-KERNEL_SCRIPT = textwrap.dedent("""
-    import sys
-    sys.path.insert(0, sys.argv[1])
-    import kernel_module
-    print(kernel_module.twice(21.0))
-""")
-KERNEL_MODULE = textwrap.dedent("""
-    from udetask.jit import njit
-
-    @njit(cache=True)
-    def twice(x):
-        return 2.0 * x
-""")
+def test_the_command_line_says_so_in_one_line_and_exits_2(tmp_path):
+    probe = ("import sys; sys.modules['udetask._engine'] = None; "
+             "from udetask.__main__ import main; sys.argv = ['udetask', 'run', sys.argv[1], "
+             "'--out', sys.argv[2]]; main()")
+    done = subprocess.run([sys.executable, "-c", probe, str(ROOT / "configs" / "twolink.yaml"),
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "apt-get install g++" in lines[0], done.stderr
+    assert not (tmp_path / "out").exists()
 
 
-def test_the_first_kernel_compile_says_so_and_a_warm_cache_says_nothing(tmp_path):
-    (tmp_path / "kernel_module.py").write_text(KERNEL_MODULE)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
-    env.pop("NUMBA_DISABLE_JIT", None)
-
-    def run():
-        done = subprocess.run([sys.executable, "-c", KERNEL_SCRIPT, str(tmp_path)], env=env,
-                              capture_output=True, text=True, timeout=300, check=True)
-        assert done.stdout.strip() == "42.0"
-        return done.stderr
-
-    first, second = run(), run()
-    assert first.count(jit.COMPILING_NOTICE) == 1, first
-    assert jit.COMPILING_NOTICE not in second, second      # loaded from numba's cache
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
+def test_without_a_compiler_the_build_stops_saying_so(tmp_path):
+    source = tmp_path / "src"
+    for part in ("CMakeLists.txt", "cmake", "src/engine"):
+        copy = shutil.copytree if (ROOT / part).is_dir() else shutil.copy2
+        (source / part).parent.mkdir(parents=True, exist_ok=True)
+        copy(ROOT / part, source / part)
+    env = {**os.environ, "CXX": str(tmp_path / "no-such-compiler")}
+    done = subprocess.run(["cmake", "-S", str(source), "-B", str(tmp_path / "build"),
+                           f"-DPython_EXECUTABLE={sys.executable}"], capture_output=True,
+                          text=True, timeout=300, env=env, start_new_session=True)
+    assert done.returncode != 0
+    assert "no C++ compiler found" in done.stderr and "apt-get install g++" in done.stderr
 
 
 # ---------------------------------------------------------------- the build's helper

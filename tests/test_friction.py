@@ -1,6 +1,7 @@
 """Plant friction with its parameters per joint or one number for all, smoothing included:
 τ_f,i = b_i q̇_i + f_c,i tanh(q̇_i / v_s,i), checked against numbers worked out by hand in the
-Python loop's plant (tests/test_sim_compiled.py runs a per-joint v_s in both loops)."""
+plant's respond, which the engine answers (tests/test_sim_compiled.py runs a per-joint v_s
+through the engine and its numpy oracle)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, closed_form
 
-from udetask.config import load_config
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.plant import Friction
 from udetask.spec import resolve
 
@@ -22,8 +23,7 @@ TAU_F = np.array([0.01 + 0.3 * 0.9640275800758169, -0.02 - 0.1 * 0.4621171572600
 
 
 def _spec(*overrides):
-    return resolve(load_config(CONFIGS / "twolink.yaml",
-                               ["simulation.engine=python", *overrides]))
+    return resolve(load_config(CONFIGS / "twolink.yaml", list(overrides)))
 
 
 def test_per_joint_smoothing_gives_the_hand_computed_torque():
@@ -32,7 +32,7 @@ def test_per_joint_smoothing_gives_the_hand_computed_torque():
     np.testing.assert_allclose(friction.torque(V), TAU_F, rtol=1e-15)
 
 
-def test_the_python_loops_plant_feels_per_joint_friction(twolink):
+def test_the_engines_plant_feels_per_joint_friction(twolink):
     """q̈ of the scaled plant (unit scales) = M⁻¹ (U(τ) + τ_d − τ_f − C q̇ − G), with the
     closed forms of section 4.1 and the hand-computed τ_f."""
     spec = _spec(PER_JOINT, "plant.uncertainty={type: scaled, inertia: 1, coriolis: 1, "

@@ -14,8 +14,6 @@ HERE = Path(__file__).resolve().parent / "golden"
 sys.path.insert(0, str(HERE))
 import regenerate  # noqa: E402
 
-from udetask.sim import compiled  # noqa: E402
-
 GOLDEN = json.loads((HERE / "metrics.json").read_text())
 CASES = [pytest.param(k, marks=[pytest.mark.slow] if v["slow"] else [])
          for k, v in GOLDEN.items() if not k.startswith("_")]
@@ -25,19 +23,14 @@ def test_the_golden_file_lists_every_case_of_the_script():
     assert set(regenerate.CASES) == {k for k in GOLDEN if not k.startswith("_")}
 
 
-@pytest.mark.parametrize("engine, rtol", [("python", 1e-12), ("compiled", 1e-9)])
 @pytest.mark.parametrize("case", CASES)
-def test_metrics_equal_the_golden_file(case, engine, rtol):
-    # the Python loop wrote the file; the compiled loop agrees to 1e-9 (its sums run in
-    # another order, and the literal UDE's wind-up amplifies that to ~1e-12)
-    if engine == "compiled" and compiled.engine_module()[0] is None:
-        pytest.skip("udetask._engine is not built")
+def test_metrics_equal_the_golden_file(case):
     expected = GOLDEN[case]["metrics"]
-    got = regenerate.run_case(case, engine)
+    got = regenerate.run_case(case)
     assert set(got) == set(expected)
     for key, value in expected.items():
         if isinstance(value, (str, int)) or value is None:
             assert got[key] == value, key
         else:
             np.testing.assert_allclose(np.array(got[key], float), np.array(value, float),
-                                       rtol=rtol, atol=1e-15, err_msg=key)
+                                       rtol=1e-12, atol=1e-15, err_msg=key)

@@ -10,18 +10,22 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, ready_workers, wait_until
 
-from udetask.config import load_config
+from udetask.loading import load_config
 from udetask.results import load_run
 from udetask.spec import resolve
 
+#: a run far longer than any test waits (1e8 steps of the engine): a Ctrl-C sent once its loop
+#: is under way always finds it running; it ends at the interrupt, not at the duration
+LONG = "simulation.duration=1e5"
+
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config, overrides, engine", [
-    ("twolink.yaml", ["simulation.duration=400", "simulation.engine=python"], "python"),
-    ("panda.yaml", ["simulation.duration=1000"], "compiled"),
+@pytest.mark.parametrize("config, overrides", [
+    ("twolink.yaml", [LONG]),
+    ("panda.yaml", ["simulation.duration=1000"]),
 ])
 def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, udetask_command, config,
-                                                       overrides, engine):
+                                                       overrides):
     out = tmp_path / "run"
     sets = [x for o in overrides for x in ("--set", o)]
     cmd = udetask_command("run", str(CONFIGS / config), *sets, "--out", str(out))
@@ -32,7 +36,7 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, udetask_command
     assert "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "interrupted" in metrics["reason"]
-    assert metrics["engine"] == engine
+    assert metrics["engine"] == "compiled"
     duration = float(overrides[0].split("=")[1])
     assert 0 < metrics["t_end"] < duration
     res = load_run(out)
@@ -44,8 +48,7 @@ def test_sigint_during_run_keeps_an_interrupted_prefix(tmp_path, udetask_command
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_sigint_during_compare_keeps_every_prefix(tmp_path, udetask_command):
     out = tmp_path / "cmp"
-    cmd = udetask_command("compare", str(CONFIGS / "twolink.yaml"), "--set",
-                          "simulation.duration=400", "--set", "simulation.engine=python",
+    cmd = udetask_command("compare", str(CONFIGS / "twolink.yaml"), "--set", LONG,
                           "--out", str(out), "--quiet")
     # one worker per controller, each ready to stop its run at the Ctrl-C
     wait_until(lambda: len(ready_workers(cmd.pid)) >= 3, "three ready workers")

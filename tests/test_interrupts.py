@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import sys
 
 import pytest
@@ -18,6 +19,10 @@ from conftest import CONFIGS, children, imported, ready_workers, wait_until
 pytestmark = pytest.mark.slow
 
 RUN_400_S = ["run", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400"]
+#: a run far longer than any test waits (1e8 steps of the engine): a signal sent once its loop
+#: is under way always finds it running
+LONG_S = 1e5
+RUN_LONG = ["run", str(CONFIGS / "twolink.yaml"), "--set", f"simulation.duration={LONG_S:g}"]
 
 
 def _complete_or_absent(out):
@@ -69,14 +74,13 @@ def test_sigint_during_the_run_keeps_its_prefix(tmp_path, udetask_command):
 
 def test_sigterm_keeps_the_prefix(tmp_path, udetask_command):
     out = tmp_path / "run"
-    cmd = udetask_command(*RUN_400_S, "--set", "simulation.engine=python", "--out", str(out),
-                          cwd=tmp_path)
+    cmd = udetask_command(*RUN_LONG, "--out", str(out), cwd=tmp_path)
     cmd.wait_for_run()
     cmd.signal(signal.SIGTERM, group=False)
     code, err = cmd.finish()
     assert code == 1 and "Traceback" not in err, err
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["status"] == "interrupted" and 0 < metrics["t_end"] < 400
+    assert metrics["status"] == "interrupted" and 0 < metrics["t_end"] < LONG_S
 
 
 COMPARE_400_S = ["compare", str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=400",
@@ -116,8 +120,8 @@ def _alive(pid):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_killing_compares_parent_leaves_no_worker(tmp_path, udetask_command):
-    cmd = udetask_command(*COMPARE_400_S, "--set", "simulation.engine=python", "--out",
-                          str(tmp_path / "cmp"), cwd=tmp_path)
+    cmd = udetask_command(*COMPARE_400_S, "--set", f"simulation.duration={LONG_S:g}",
+                          "--out", str(tmp_path / "cmp"), cwd=tmp_path)
     def three_ready():
         workers = ready_workers(cmd.pid)
         return workers if len(workers) >= 3 else []
@@ -133,3 +137,33 @@ def test_killing_compares_parent_leaves_no_worker(tmp_path, udetask_command):
         for w in survivors:                   # started by this test: do not leave them
             os.kill(w, signal.SIGKILL)
         pytest.fail(f"workers outlived compare: {survivors} (of {workers})")
+
+
+UNRAISABLE = """
+import signal, sys
+from udetask import interrupts
+interrupts.STANDALONE[0] = True
+signal.signal(signal.SIGINT, interrupts.standalone_handler)
+sys.unraisablehook = interrupts.interrupt_again
+
+class Finaliser:      # a KeyboardInterrupt where Python cannot raise it (a finaliser)
+    def __del__(self):
+        raise KeyboardInterrupt
+
+import time
+try:
+    Finaliser()
+    deadline = time.monotonic() + 60     # the work that goes on after it
+    while time.monotonic() < deadline:
+        pass
+    print("not interrupted")
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+def test_a_ctrl_c_that_lands_in_a_finaliser_is_raised_again_not_printed_and_lost():
+    done = subprocess.run([sys.executable, "-c", UNRAISABLE], capture_output=True, text=True,
+                          timeout=120)
+    assert done.stdout.strip() == "interrupted", (done.stdout, done.stderr)
+    assert "Exception ignored" not in done.stderr and "Traceback" not in done.stderr

@@ -1,11 +1,12 @@
-"""The compiled small-matrix helpers against numpy, near rank deficiency included."""
+"""The oracles' small-matrix helpers (tests/oracles/linalg.py, which the task-space oracle
+uses) against numpy, near rank deficiency included: the oracle's own check (the engine's
+terms are pinned to that oracle in test_oracles.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from udetask.linalg import mtv, mv, smallest_singular_value, spd_inverse
+from oracles.linalg import smallest_singular_value, spd_inverse
 
 
 @pytest.mark.parametrize("n", range(1, 8))
@@ -42,9 +43,3 @@ def test_smallest_singular_value_of_a_rank_deficient_jacobian_is_zero():
     J = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0]])
     assert smallest_singular_value(J) < 1e-7
 
-
-def test_products_equal_numpy(rng):
-    A = rng.standard_normal((3, 7))
-    x, y = rng.standard_normal(7), rng.standard_normal(3)
-    np.testing.assert_allclose(mv(A, x), A @ x, rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(mtv(A, y), A.T @ y, rtol=1e-14, atol=1e-14)

@@ -1,4 +1,5 @@
-"""Both plants against independent forward dynamics, saturation, the disturbance table."""
+"""Both plants (answering through the engine) against independent forward dynamics, the
+saturation U(τ) they report, the disturbance table."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ from conftest import closed_form
 
 from udetask.plant import InertialPlant, ScaledPlant
 from udetask.references import TimeFunctions
-from udetask.saturation import saturate
 
 LIMIT = np.array([15.0, 5.0])
 
@@ -58,9 +58,17 @@ def test_scaling_every_body_scales_m_c_g_together(twolink, rng):
                                    scaled.respond(terms, tau, tau_d)[0], rtol=1e-9, atol=1e-9)
 
 
-def test_saturation_clips_each_joint_to_its_limit():
-    np.testing.assert_array_equal(saturate(np.array([20.0, -7.0]), LIMIT), [15.0, -5.0])
-    np.testing.assert_array_equal(saturate(np.array([1.0, -1.0]), LIMIT), [1.0, -1.0])
+def test_saturation_clips_each_joint_to_its_limit(twolink, rng):
+    # U(τ) of eq. (2) comes from the engine: respond reports it and accelerates with it
+    plant = ScaledPlant(LIMIT)
+    _, _, terms = _state(twolink, rng)
+    zero = np.zeros(2)
+    for tau, expected in (([20.0, -7.0], [15.0, -5.0]), ([1.0, -1.0], [1.0, -1.0]),
+                          ([-15.5, 5.0], [-15.0, 5.0])):
+        a, applied = plant.respond(terms, np.array(tau), zero)
+        np.testing.assert_array_equal(applied, expected)
+        np.testing.assert_allclose(a, plant.respond(terms, np.array(expected), zero)[0],
+                                   rtol=1e-14, atol=1e-14)
 
 
 def test_the_disturbance_is_a_property_of_the_plant():

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
-from udetask.config import load_config
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.plant import InertialPlant
 from udetask.robot import KNOWN_ROBOTS, Robot, example_robot_data_dir
 from udetask.spec import load_robot, resolve
@@ -115,11 +115,10 @@ def test_a_urdfs_own_mujoco_compiler_settings_do_not_change_the_arm(tmp_path, tw
 
 
 def test_the_panda_on_mujoco_gives_the_pinocchio_plants_metrics():
-    # both on the Python loop: only the true arm differs
+    # both in the engine: only the true arm differs
     # (the max error and the disturbance figures from 0.05 s: after the shipped 2 s they
     # would be NaN on both)
-    common = ["simulation.duration=0.2", "metrics.max_error_after=0.05",
-              "simulation.engine=python", INERTIAL]
+    common = ["simulation.duration=0.2", "metrics.max_error_after=0.05", INERTIAL]
     pin_run = resolve(load_config(CONFIGS / "panda.yaml", common)).run()
     mj_run = resolve(load_config(CONFIGS / "panda.yaml", [*common, "plant.engine=mujoco"])
                      ).run()

@@ -17,7 +17,7 @@ import pytest
 import yaml
 from conftest import CONFIGS, ROOT
 
-from udetask.config import load_config, read_yaml
+from udetask.config import read_yaml
 from udetask.data_reference import (
     LISTED_COLUMNS,
     MAX_OFFSET,
@@ -26,6 +26,7 @@ from udetask.data_reference import (
     read_columns,
 )
 from udetask.errors import ConfigError, InfeasibleStartError
+from udetask.loading import load_config
 from udetask.references import Reference
 from udetask.spec import resolve
 
@@ -503,14 +504,9 @@ def test_the_paper_case_from_a_csv_equals_the_expressions_short(paper_csv):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ["python", "compiled"])
-def test_the_paper_case_from_a_csv_gives_table_iii_of_the_expressions(paper_csv, engine):
-    from udetask.sim import compiled
-
-    if engine == "compiled" and compiled.engine_module()[0] is None:
-        pytest.skip("udetask._engine is not built")
-    expressions, data = _paper_metrics(paper_csv, 20.0, engine)
-    assert expressions.engine == data.engine == engine
+def test_the_paper_case_from_a_csv_gives_table_iii_of_the_expressions(paper_csv):
+    expressions, data = _paper_metrics(paper_csv, 20.0, "compiled")
+    assert expressions.engine == data.engine == "compiled"
     _assert_same_table_iii(expressions, data)
 
 

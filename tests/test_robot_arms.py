@@ -95,7 +95,7 @@ def test_a_user_urdf_runs_after_changing_only_the_robot_section(tmp_path):
     data["simulation"]["duration"] = 0.5
     path = tmp_path / "mine.yaml"
     path.write_text(yaml.safe_dump(data))
-    from udetask.config import load_config
+    from udetask.loading import load_config
 
     res = resolve(load_config(path)).run()
     assert res.status == "ok"

@@ -1,9 +1,10 @@
-"""The compiled loop (udetask._engine) against the Python loop: the same runs to 1e-9.
+"""udetask's loop (the compiled engine, udetask._engine) against its numpy oracle
+(tests/oracles/loop.py, the Python loop it replaced): the same runs to 1e-9.
 
-Both loops exist (the Python one runs plugins and is the readable reference; the compiled one
-is the fast path of the built-in laws), so every built-in law, every config, both plants, the
+Every built-in law, every config, both plants, friction, actuators, sampled-data control, the
 posture variants and every way a run can stop are run through both and compared: the series,
-the metrics, the status, the reason and the warnings.
+the metrics, the status, the reason and the warnings.  The oracle is plain numpy (slow), so the
+runs are short; the golden metrics (tests/test_golden_metrics.py) pin whole runs.
 """
 
 from __future__ import annotations
@@ -13,29 +14,26 @@ import sys
 import numpy as np
 import pytest
 from conftest import CONFIGS
+from oracles import loop as oracle_loop
 
-from udetask.config import load_config
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.sim import compiled
 from udetask.spec import resolve
-
-pytestmark = pytest.mark.skipif(compiled.engine_module()[0] is None,
-                                reason="udetask._engine is not built")
 
 CONTROLLERS = ("ude", "adaptive_nn", "idcsmc")
 TOL = 1e-9
 
 
 def both(config: str, *overrides: str, controller: str | None = None):
-    """The same resolved run through the compiled loop and the Python loop."""
+    """The same resolved run through the engine and through the numpy oracle."""
     spec = resolve(load_config(CONFIGS / config, list(overrides)), controller)
     sim = spec.simulation()
-    assert sim.engine() == "compiled"
-    return sim.run(), sim.run_python()
+    return sim.run(), oracle_loop.run(sim)
 
 
 def assert_same(fast, slow, tol: float = TOL) -> None:
-    assert fast.engine == "compiled" and slow.engine == "python"
+    assert fast.engine == "compiled" and slow.engine == "oracle"
     assert (fast.status, fast.reason) == (slow.status, slow.reason)
     assert fast.warnings == slow.warnings
     assert fast.t_end == slow.t_end
@@ -69,8 +67,8 @@ CASES = [(c.name, k) for c in sorted(CONFIGS.glob("*.yaml")) for k in CONTROLLER
 
 
 @pytest.mark.parametrize("config, controller", CASES)
-def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, controller):
-    overrides = ["simulation.duration=0.6"]
+def test_every_config_and_controller_gives_the_same_run_as_the_oracle(config, controller):
+    overrides = ["simulation.duration=0.3"]
     try:
         resolve(load_config(CONFIGS / config, overrides), controller)
     except ConfigError as exc:   # refused at this dt: compare the unstable run itself
@@ -104,11 +102,11 @@ def test_every_config_and_controller_gives_the_same_run_in_both_loops(config, co
         "log-every-3", "check-every-7", "friction-scaled", "friction-inertial",
         "friction-smoothing-per-joint", "actuator", "actuator-rate-limit", "sampled",
         "sampled-delay-noise-quantised", "delay-noise-every-step", "sampled-actuator-inertial"])
-def test_the_variants_of_the_paper_case_are_the_same_in_both_loops(overrides):
-    assert_same(*both("twolink.yaml", "simulation.duration=1.5", *overrides))
+def test_the_variants_of_the_paper_case_are_the_same_as_the_oracle(overrides):
+    assert_same(*both("twolink.yaml", "simulation.duration=1.0", *overrides))
 
 
-def test_a_run_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch):
+def test_a_run_over_several_engine_blocks_is_the_same_as_the_oracle(monkeypatch):
     # blocks of 300 steps: tables, quarter steps, log rows and the accuracy checks all cross
     # block boundaries that are not multiples of the log or check stride
     from udetask.sim import settings
@@ -118,7 +116,7 @@ def test_a_run_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch)
                       "simulation.accuracy_check_every=13"))
 
 
-def test_sampled_control_over_several_engine_blocks_is_the_same_in_both_loops(monkeypatch):
+def test_sampled_control_over_several_engine_blocks_is_the_same_as_the_oracle(monkeypatch):
     # control instants, the delay's history and the noise stream across block boundaries
     from udetask.sim import settings
 
@@ -133,8 +131,8 @@ def test_sampled_control_over_several_engine_blocks_is_the_same_in_both_loops(mo
     ("panda.yaml", ["task.posture={stiffness: 100, damping: 20, limit_avoidance: 0}"]),
     ("z1.yaml", ["task.posture={stiffness: 400, damping: 40, limit_band: 0.4}"]),
 ], ids=["ur5-free", "panda-no-limits", "z1-wide-band"])
-def test_the_posture_variants_are_the_same_in_both_loops(config, overrides):
-    assert_same(*both(config, "simulation.duration=0.6", *overrides))
+def test_the_posture_variants_are_the_same_as_the_oracle(config, overrides):
+    assert_same(*both(config, "simulation.duration=0.4", *overrides))
 
 
 @pytest.mark.parametrize("config, overrides, controller, status", [
@@ -157,7 +155,7 @@ def test_the_posture_variants_are_the_same_in_both_loops(config, overrides):
     ("twolink.yaml", ["robot.damping_threshold=0.5"], None, "ok"),
 ], ids=["too-fast", "too-much-torque", "singular", "box-left", "box-left-continue",
         "joint-limit-stop", "joint-limit-warn", "unstable", "inaccurate", "damped"])
-def test_every_way_a_run_stops_or_warns_is_the_same_in_both_loops(config, overrides,
+def test_every_way_a_run_stops_or_warns_is_the_same_as_the_oracle(config, overrides,
                                                                    controller, status):
     fast, slow = both(config, "simulation.duration=1.5", *overrides, controller=controller)
     assert fast.status == status, fast.reason
@@ -168,7 +166,7 @@ def test_every_way_a_run_stops_or_warns_is_the_same_in_both_loops(config, overri
     assert_same(fast, slow)
 
 
-def test_the_adaptive_nn_barrier_is_refused_by_both_laws():
+def test_the_adaptive_nn_barrier_is_refused_by_the_law_and_its_derivative():
     from udetask.controllers.base import BarrierBroken
     from udetask.references import ReferenceSample
 
@@ -234,8 +232,7 @@ def test_a_subclass_that_changes_the_law_runs_it_inside_the_compiled_loop():
     spec.controller.__class__ = Softer
     assert compiled.compiled_law(spec.controller) is None
     sim = spec.simulation()
-    assert sim.engine() == "compiled"
-    fast, slow = sim.run(), sim.run_python()
+    fast, slow = sim.run(), oracle_loop.run(sim)
     assert (fast.engine, fast.law) == ("compiled", "python")
     assert calls                          # the Python law ran, called by the engine
     assert_same(fast, slow)
@@ -254,35 +251,19 @@ def test_a_python_plant_runs_inside_the_compiled_loop():
     spec.plant.__class__ = Windy
     assert compiled.compiled_plant(spec.plant) is None
     sim = spec.simulation()
-    fast, slow = sim.run(), sim.run_python()
+    fast, slow = sim.run(), oracle_loop.run(sim)
     assert (fast.engine, fast.law) == ("compiled", "compiled")
     assert_same(fast, slow)
 
 
-def test_python_is_forced_by_the_setting_and_by_the_environment(monkeypatch):
-    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2",
-                                                          "simulation.engine=python"]))
-    assert spec.run().engine == "python"
-    monkeypatch.setenv(compiled.ENGINE_VARIABLE, "python")
-    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
-    assert spec.run().metrics().engine == "python"
-    monkeypatch.setenv(compiled.ENGINE_VARIABLE, "fast")
-    with pytest.raises(ConfigError, match="UDETASK_ENGINE"):
-        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
-
-
-def test_without_the_extension_runs_fall_back_to_python_with_one_notice(monkeypatch, capsys):
-    monkeypatch.setattr(compiled, "_LOADED", [])
-    monkeypatch.setattr(compiled, "_NOTICED", [False])
-    monkeypatch.setitem(sys.modules, "udetask._engine", None)    # import fails
-    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.2"]))
-    first, second = spec.run(), spec.run()
-    assert first.engine == second.engine == "python" and first.status == "ok"
-    err = capsys.readouterr().err
-    assert err.count("compiled engine is not available") == 1, err
-    assert len(err.strip().splitlines()) == 1
-    with pytest.raises(ConfigError, match=r"simulation\.engine"):
-        resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.engine=compiled"]))
+def test_the_python_loop_is_refused_naming_the_key():
+    with pytest.raises(ConfigError, match="the Python loop left udetask") as caught:
+        load_config(CONFIGS / "twolink.yaml", ["simulation.engine=python"])
+    assert caught.value.field == "simulation.engine"
+    for accepted in ("auto", "compiled"):
+        spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.05",
+                                                              f"simulation.engine={accepted}"]))
+        assert spec.run().engine == "compiled"
 
 
 def test_the_example_plugin_runs_inside_the_compiled_loop():
@@ -291,10 +272,9 @@ def test_the_example_plugin_runs_inside_the_compiled_loop():
         import custom_controller  # noqa: F401  (registers task_pi)
     finally:
         sys.path.pop(0)
-    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.5",
-                                                          "simulation.engine=compiled"]),
+    spec = resolve(load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.5"]),
                    "task_pi")
     sim = spec.simulation()
-    fast, slow = sim.run(), sim.run_python()
+    fast, slow = sim.run(), oracle_loop.run(sim)
     assert (fast.engine, fast.law) == ("compiled", "python")
     assert_same(fast, slow)

@@ -1,4 +1,4 @@
-"""Continuous joints and URDF limits in the closed loop (both engines).
+"""Continuous joints and URDF limits in the closed loop (the engine).
 
 * A continuous joint's angle is defined modulo 2π: an arm whose posture reference puts a
   continuous joint at π tracks exactly as its twin whose joint zero is turned by π (the same
@@ -16,10 +16,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from udetask.config import config_from_dict
+from udetask.loading import config_from_dict
 from udetask.spec import resolve
-
-ENGINES = ["python", "compiled"]
 
 LINK = """
   <link name="{name}">
@@ -56,7 +54,7 @@ def planar_arm(path, third_zero_turned: bool, velocity_limit: float = 100.0) -> 
     return str(path)
 
 
-def _config(urdf: str, q0, centre, engine: str, radius: float = 0.02, **simulation):
+def _config(urdf: str, q0, centre, radius: float = 0.02, **simulation):
     return config_from_dict({          # y is the tip relative to its start (task.origin)
         "robot": {"urdf": urdf, "end_effector": "tip"},
         "task": {"axes": ["x", "z"], "origin": list(centre)},
@@ -68,8 +66,7 @@ def _config(urdf: str, q0, centre, engine: str, radius: float = 0.02, **simulati
                                   "gravity": 0.9},
                   "torque_limit": [100.0, 100.0, 100.0]},
         "controller": {"name": "ude"},
-        "simulation": {"duration": 2.0, "dt": 1e-3, "log_interval": 0.01, "engine": engine,
-                       **simulation},
+        "simulation": {"duration": 2.0, "dt": 1e-3, "log_interval": 0.01, **simulation},
         "metrics": {"max_error_after": 0.5},
     })
 
@@ -84,16 +81,15 @@ def _tip(urdf: str, q) -> tuple[float, float]:
     return float(p[0]), float(p[2])
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_continuous_joint_at_pi_tracks_as_its_turned_twin(tmp_path, engine):
+def test_a_continuous_joint_at_pi_tracks_as_its_turned_twin(tmp_path):
     at_pi = planar_arm(tmp_path / "at_pi.urdf", third_zero_turned=False)
     twin = planar_arm(tmp_path / "twin.urdf", third_zero_turned=True)
     q0, q0_twin = [0.3, 1.2, math.pi], [0.3, 1.2, 0.0]
     centre = _tip(at_pi, q0)
     np.testing.assert_allclose(_tip(twin, q0_twin), centre, atol=1e-12)
-    a = resolve(_config(at_pi, q0, centre, engine)).run()
-    b = resolve(_config(twin, q0_twin, centre, engine)).run()
-    assert a.engine == b.engine == engine
+    a = resolve(_config(at_pi, q0, centre)).run()
+    b = resolve(_config(twin, q0_twin, centre)).run()
+    assert a.engine == b.engine == "compiled"
     assert b.status == "ok", b.reason
     assert a.status == "ok", a.reason
     q3 = a.series["q"][:, 2]
@@ -104,26 +100,30 @@ def test_a_continuous_joint_at_pi_tracks_as_its_turned_twin(tmp_path, engine):
     assert max(a.metrics().max_error) < 1e-3
 
 
-def test_the_posture_error_is_taken_modulo_two_pi():
+def test_the_posture_error_is_taken_modulo_two_pi(twolink):
     from udetask.controllers.base import PostureTask
 
-    task = PostureTask(1.0, 0.0, np.array([math.pi, math.pi]), lambda q: q,
+    # at rest, with no damping and no limit push, the engine's τ0 = M K_p e + G: e read back
+    # from τ0 is the posture error, modulo 2π on the continuous joint only
+    k_p = 2.0
+    task = PostureTask(k_p, 0.0, np.array([math.pi, math.pi]), lambda q: q,
                        continuous=np.array([True, False]))
     angles = np.array([-math.pi + 0.1, -math.pi + 0.1])
-    np.testing.assert_allclose(task.error(angles), [-0.1, 2 * math.pi - 0.1], atol=1e-15)
+    terms = twolink.evaluate(twolink.configuration(angles), np.zeros(2))
+    error = np.linalg.solve(terms.M, task.torque(terms, twolink) - terms.g) / k_p
+    np.testing.assert_allclose(error, [-0.1, 2 * math.pi - 0.1], atol=1e-12)
 
 
-def _limited_run(tmp_path, engine, on_joint_limit):
+def _limited_run(tmp_path, on_joint_limit):
     urdf = planar_arm(tmp_path / "slow.urdf", third_zero_turned=False, velocity_limit=0.05)
     q0 = [0.3, 1.2, 0.8]
-    return resolve(_config(urdf, q0, _tip(urdf, q0), engine, radius=0.03,
+    return resolve(_config(urdf, q0, _tip(urdf, q0), radius=0.03,
                            on_joint_limit=on_joint_limit)).run()
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_run_beyond_a_velocity_limit_does_not_end_ok(tmp_path, engine):
-    res = _limited_run(tmp_path, engine, "warn")
-    assert res.engine == engine
+def test_a_run_beyond_a_velocity_limit_does_not_end_ok(tmp_path):
+    res = _limited_run(tmp_path, "warn")
+    assert res.engine == "compiled"
     assert res.status == "joint_limit_exceeded"
     assert res.t_end == pytest.approx(2.0)                  # it ran to the end
     m = res.metrics()
@@ -144,12 +144,11 @@ def test_a_run_beyond_a_velocity_limit_does_not_end_ok(tmp_path, engine):
     assert res.reason.startswith("joint 'j1' beyond its URDF velocity limit")
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_ignore_leaves_ok_and_stop_stops(tmp_path, engine):
-    ignored = _limited_run(tmp_path, engine, "ignore")
+def test_ignore_leaves_ok_and_stop_stops(tmp_path):
+    ignored = _limited_run(tmp_path, "ignore")
     assert ignored.status == "ok"
     assert not any("limit" in w for w in ignored.warnings)
-    stopped = _limited_run(tmp_path, engine, "stop")
+    stopped = _limited_run(tmp_path, "stop")
     assert stopped.status == "joint_limit"
     assert stopped.t_end < 2.0
 
@@ -169,8 +168,7 @@ GANTRY = """<?xml version="1.0"?>
 """
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_prismatic_joints_are_reported_in_metres(tmp_path, engine):
+def test_prismatic_joints_are_reported_in_metres(tmp_path):
     path = tmp_path / "gantry.urdf"
     path.write_text(GANTRY)
     cfg = config_from_dict({
@@ -181,7 +179,7 @@ def test_prismatic_joints_are_reported_in_metres(tmp_path, engine):
         "initial": {"q": [0.0, 0.0], "velocity": [0.0, 0.0]},
         "plant": {"torque_limit": [200.0, 200.0]},
         "controller": {"name": "ude"},
-        "simulation": {"duration": 1.0, "engine": engine},
+        "simulation": {"duration": 1.0},
     })
     spec = resolve(cfg)
     assert spec.robot.joint_kinds == ["prismatic", "prismatic"]

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from conftest import DATA, load
 
-from udetask.config import config_from_dict
 from udetask.controllers import Block, Controller, ControllerParams, ControlOutput, register
+from udetask.loading import config_from_dict
 from udetask.spec import resolve
 
 

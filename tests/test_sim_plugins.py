@@ -1,20 +1,18 @@
 """Python laws and plants inside the compiled loop (udetask.sim.plugins and the engine's
-bridge): what a plugin returns is checked, its stops end the run in the Python loop's words,
-and what the engine cannot honour runs in the Python loop."""
+bridge): what a plugin returns is checked, its stops end the run in the words of the numpy
+oracle loop (tests/oracles/loop.py), and what the engine computes itself a plugin may not
+change."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from conftest import CONFIGS
+from oracles import loop as oracle_loop
 
-from udetask.config import load_config
 from udetask.errors import ContractError
-from udetask.sim import compiled
+from udetask.loading import load_config
 from udetask.spec import resolve
-
-pytestmark = pytest.mark.skipif(compiled.engine_module()[0] is None,
-                                reason="udetask._engine is not built")
 
 
 def _spec(*overrides):
@@ -67,7 +65,7 @@ def test_an_initial_state_of_the_wrong_size_is_a_contract_error():
         spec.run()
 
 
-def test_a_python_plant_that_finds_a_singular_matrix_ends_the_run_as_the_python_loop_does():
+def test_a_python_plant_that_finds_a_singular_matrix_ends_the_run_as_the_oracle_does():
     from udetask.plant.scaled import ScaledPlant
 
     spec = _spec()
@@ -80,14 +78,14 @@ def test_a_python_plant_that_finds_a_singular_matrix_ends_the_run_as_the_python_
 
     spec.plant.__class__ = Breaks
     sim = spec.simulation()
-    fast, slow = sim.run(), sim.run_python()
+    fast, slow = sim.run(), oracle_loop.run(sim)
     assert fast.engine == "compiled"
     assert fast.status == slow.status == "singular"
     assert fast.reason == slow.reason and "mass matrix is singular" in fast.reason
     assert fast.t_end == slow.t_end < 0.3
 
 
-def test_a_plant_that_changes_respond_with_runs_in_the_python_loop():
+def test_a_plant_that_changes_respond_with_is_refused():
     from udetask.plant.scaled import ScaledPlant
 
     spec = _spec("plant.actuator={time_constant: 0.005}")
@@ -98,8 +96,8 @@ def test_a_plant_that_changes_respond_with_runs_in_the_python_loop():
             return a, applied, np.zeros_like(torque)
 
     spec.plant.__class__ = Instant
-    assert "respond_with" in compiled.why_not_compiled(spec.robot, spec.plant, spec.controller)
-    assert spec.run().engine == "python"
+    with pytest.raises(ContractError, match="defines respond_with"):
+        spec.run()
 
 
 def test_a_law_that_rebinds_the_terms_it_is_given_is_refused():
@@ -117,7 +115,7 @@ def test_a_law_that_rebinds_the_terms_it_is_given_is_refused():
         spec.run()
 
 
-def test_a_signal_a_law_leaves_out_is_nan_in_both_loops():
+def test_a_signal_a_law_leaves_out_is_nan_as_in_the_oracle():
     from udetask.controllers.ude import UDEController
 
     spec = _spec()
@@ -131,7 +129,7 @@ def test_a_signal_a_law_leaves_out_is_nan_in_both_loops():
 
     spec.controller.__class__ = Quiet
     sim = spec.simulation()
-    fast, slow = sim.run(), sim.run_python()
+    fast, slow = sim.run(), oracle_loop.run(sim)
     assert fast.law == "python"
     assert np.isnan(fast.series["D_hat"]).all() and np.isnan(slow.series["D_hat"]).all()
     np.testing.assert_allclose(fast.series["eta1"], slow.series["eta1"], rtol=1e-9, atol=1e-9)

@@ -1,10 +1,14 @@
-"""The RK4 step alone, on linear ODEs with known solutions."""
+"""RK4: the oracle's step alone (tests/oracles/rk4.py, the numpy step tests/oracles/loop.py
+integrates with) on linear ODEs with known solutions, and the engine's closed loop converging
+at fourth order in dt."""
 
 from __future__ import annotations
 
 import numpy as np
+from conftest import load
+from oracles.rk4 import rk4_step, tuple_combine
 
-from udetask.sim.rk4 import rk4_step, tuple_combine
+from udetask.spec import resolve
 
 A = np.array([[0.0, 1.0], [-25.0, -1.0]])   # a damped oscillator, ω = 5 rad/s
 
@@ -69,3 +73,39 @@ def test_a_tuple_state_with_its_own_advance_matches_the_vector_form():
 
     split = rk4_step(f_split, (x[:1], x[1:]), 0.05, advance, tuple_combine)
     np.testing.assert_array_equal(np.concatenate(split), rk4_step(_linear, x, 0.05))
+
+
+# ------------------------------------------------------------------ the engine's order
+#: the paper's case, smooth everywhere: a torque limit the law never reaches (U(τ) = τ: no
+#: kink of the clip, which would cost RK4 its order), logged every 20 ms (a multiple of every
+#: step size below)
+SMOOTH = ("simulation.duration=0.2", "simulation.log_interval=0.02",
+          "plant.torque_limit=[1000, 1000]")
+
+
+def _engine_run(dt: float):
+    res = resolve(load("twolink.yaml", *SMOOTH, f"simulation.dt={dt!r}")).run()
+    assert res.engine == "compiled" and res.status == "ok", res.reason
+    return res
+
+
+def _state(res) -> np.ndarray:
+    """The logged arm and controller state (q, q̇, the UDE's D̂), one row per log sample."""
+    return np.hstack([res.series[k] for k in ("q", "dq", "D_hat")])
+
+
+def test_the_engines_closed_loop_converges_at_fourth_order():
+    # global error against a run 16x finer than the finest: each halving of dt must divide
+    # it by about 2⁴ = 16 (the classical RK4 of the engine's loop), not 2 or 4 (a stage taken
+    # at the wrong time, or a term frozen over the step, drops the order).  Measured: 13.9,
+    # 15.0, 15.5 (the UDE's filter mode, 1/T ≈ 71/s, keeps dt = 1 ms a little short of the
+    # asymptote; from 4 ms to 2 ms: 62)
+    steps = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+    fine = _state(_engine_run(steps[-1] / 16))
+    errors = []
+    for dt in steps:
+        got = _state(_engine_run(dt))
+        assert got.shape == fine.shape
+        errors.append(np.abs(got - fine).max())
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all((ratios > 12) & (ratios < 20)), (errors, ratios)

@@ -8,13 +8,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import CONFIGS
+from oracles.rk4 import rk4_step
 
-from udetask.config import load_config
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.plant import Friction, ScaledPlant
-from udetask.sim.rk4 import rk4_step
+from udetask.settings import ControlSettings
 from udetask.sim.sampled import Measurement
-from udetask.sim.settings import ControlSettings
 from udetask.spec import resolve
 
 EVERY_STEP = ["simulation.log_interval=0.001"]
@@ -142,14 +142,33 @@ def test_bad_control_and_friction_settings_name_their_field(overrides, field):
     assert info.value.field == field, info.value
 
 
-def test_actuator_rates_follow_the_saturated_command_and_their_limit():
+def _actuator_rate(twolink, actuator, tau, tau_a):
+    """τ̇_a the engine's plant gives for the command ``tau`` with the actuators at ``tau_a``."""
+    from udetask.engine import core
+    from udetask.plant.base import plant_params
+
+    plant = ScaledPlant(np.array([15.0, 5.0]))
+    plant.actuator = actuator
+    params, model = plant_params(plant, 2, "scaled")
+    terms = twolink.evaluate(twolink.configuration([0.3, 0.5]), np.zeros(2))
+    _, applied, rate = core().Plant(params, 2, model).respond_with(terms, tau, np.zeros(2),
+                                                                    tau_a)
+    np.testing.assert_array_equal(applied, tau_a)       # the actuators' torque acts
+    return rate
+
+
+def test_actuator_rates_follow_the_saturated_command_and_their_limit(twolink):
     from udetask.plant import Actuator
 
+    tau, tau_a = np.array([1.0, 1.0]), np.array([0.0, 0.9])
     lag = Actuator(0.01, np.array([5.0, 50.0]))
-    rate = lag.rate(np.array([1.0, 1.0]), np.array([0.0, 0.9]))
+    rate = _actuator_rate(twolink, lag, tau, tau_a)
     np.testing.assert_allclose(rate, [5.0, 10.0])       # joint 1 at its limit, 2 on the lag
-    free = Actuator(0.01).rate(np.array([1.0, 1.0]), np.array([0.0, 0.9]))
+    free = _actuator_rate(twolink, Actuator(0.01), tau, tau_a)
     np.testing.assert_allclose(free, [100.0, 10.0])
+    # the lag follows U(τ), not τ: joint 2 saturates at 5 N m
+    saturated = _actuator_rate(twolink, Actuator(0.01), np.array([1.0, 9.0]), tau_a)
+    np.testing.assert_allclose(saturated, [100.0, 410.0])
 
 
 def test_a_run_with_actuators_lags_and_respects_the_rate_limit():

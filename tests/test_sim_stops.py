@@ -1,6 +1,6 @@
-"""The figures taken at every step (udetask.sim.stops.step_checks, and the engine's copy): the
-torque peaks include the step a run diverges at, and the smallest margin to the box is taken
-over every step, not only the log grid."""
+"""The figures the engine takes at every step: the torque peaks include the step a run
+diverges at, and the smallest margin to the box is taken over every step, not only the log
+grid."""
 
 from __future__ import annotations
 
@@ -10,15 +10,12 @@ from conftest import load
 
 from udetask.spec import resolve
 
-ENGINES = ["python", "compiled"]
 
-
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_diverged_run_reports_the_torque_it_stopped_at(engine):
+def test_a_diverged_run_reports_the_torque_it_stopped_at():
     # the UDE commands about 66 N m at the start of the paper case: beyond max_torque
-    res = resolve(load("twolink.yaml", "simulation.duration=0.5", "simulation.max_torque=40",
-                       f"simulation.engine={engine}")).run()
-    assert res.engine == engine
+    res = resolve(load("twolink.yaml", "simulation.duration=0.5",
+                       "simulation.max_torque=40")).run()
+    assert res.engine == "compiled"
     assert res.status == "diverged" and "exceeds simulation.max_torque" in res.reason
     logged = np.abs(res.series["tau_cmd"]).max(axis=0)
     peak = np.asarray(res.metrics().tau_commanded_max)
@@ -26,9 +23,8 @@ def test_a_diverged_run_reports_the_torque_it_stopped_at(engine):
     assert peak.max() > 40
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_the_smallest_margin_is_taken_at_every_step(engine):
-    args = ("twolink.yaml", "simulation.duration=1", f"simulation.engine={engine}")
+def test_the_smallest_margin_is_taken_at_every_step():
+    args = ("twolink.yaml", "simulation.duration=1")
     coarse = resolve(load(*args, "simulation.log_interval=0.05")).run().metrics()
     every = resolve(load(*args, "simulation.log_interval=0.001")).run()
     fine = every.metrics()

@@ -21,16 +21,14 @@ def test_a_short_run_is_checked_whole_before_it_starts():
     assert info.value.field == "reference.desired[0]"
 
 
-@pytest.mark.parametrize("engine", ["python", "compiled"])
-def test_a_long_run_checks_the_rest_as_it_goes(monkeypatch, engine):
+def test_a_long_run_checks_the_rest_as_it_goes(monkeypatch):
     monkeypatch.setattr(spec_module, "VALIDATED_POINTS", 2 * 4096 + 1)   # one table block
-    spec = resolve(load("twolink.yaml", "simulation.duration=8", SHRINKING,
-                        f"simulation.engine={engine}"))
+    spec = resolve(load("twolink.yaml", "simulation.duration=8", SHRINKING))
     horizon = validated_until(spec.settings)
     assert horizon == pytest.approx(4.096)
     assert any("checked before the run up to t=4.096" in w for w in spec.warnings)
     res = spec.run()
-    assert res.engine == engine
+    assert res.engine == "compiled"
     assert res.status == "infeasible"
     assert "Assumption 3" in res.reason and "reference.desired[0]" in res.reason
     # the run stopped at the block where it fails, keeping what it computed before

@@ -14,8 +14,9 @@ from conftest import CONFIGS, ROOT
 
 from udetask import tune
 from udetask.cli import main
-from udetask.config import TuneObjective, load_config
+from udetask.config import TuneObjective
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.tune.evaluate import rounds
 from udetask.tune.folder import default_storage, prepare
 from udetask.tune.objective import Objectives, objectives_of, ok_rate_bound, run_value

@@ -15,7 +15,7 @@ from conftest import CONFIGS, ROOT
 
 import udetask.viz
 from udetask.cli import main
-from udetask.config import load_config
+from udetask.loading import load_config
 from udetask.spec import load_robot
 
 BASE = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())

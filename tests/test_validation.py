@@ -262,7 +262,7 @@ def test_validate_judges_the_run_and_warns_about_the_other_compared_controllers(
     assert ": ok (" in res.output and "1 with a warning" in res.output
     _check(runner.invoke(main, ["validate", cfg, "--compare", *over]),
            "error: compare: adaptive_nn: simulation.dt: ")
-    from udetask.config import load_config
+    from udetask.loading import load_config
     from udetask.spec import resolve
 
     resolve(load_config(cfg, over[1:]))     # what `run` checks before it simulates: passes

@@ -11,24 +11,15 @@ The names below are imported on first use, so ``import udetask`` (and the comman
 ``--help``) stays fast and a Ctrl-C during start-up stays a clean exit.
 """
 
-import os as _os  # (already loaded by Python's start-up: this module imports nothing new)
-
 from udetask.version import __version__  # noqa: F401  (the one definition)
 
-# numba caches compiled kernels next to the sources; where the package folder is read-only
-# (a system install), use the user cache instead of recompiling in every process
-if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_os.path.dirname(__file__),
-                                                            _os.W_OK):
-    _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(
-        _os.environ.get("XDG_CACHE_HOME", _os.path.expanduser("~/.cache")), "udetask", "numba")
-
 _PUBLIC = {
-    "Config": "udetask.config", "load_config": "udetask.config",
+    "Config": "udetask.config", "load_config": "udetask.loading",
     "ConfigError": "udetask.errors", "UdetaskError": "udetask.errors",
     "Robot": "udetask.robot", "TaskTerms": "udetask.robot",
     "RunMetrics": "udetask.results", "SimResult": "udetask.results",
     "load_run": "udetask.results",
-    "Simulation": "udetask.sim", "SimulationSettings": "udetask.sim",
+    "Simulation": "udetask.sim", "SimulationSettings": "udetask.settings",
     "RunSpec": "udetask.spec", "resolve": "udetask.spec", "resolve_many": "udetask.spec",
     "prepare": "udetask.api", "simulate": "udetask.api",
 }

@@ -9,13 +9,14 @@ import sys
 def main() -> None:
     """Entry point of the ``udetask`` command."""
     try:
-        from udetask.interrupts import STANDALONE, standalone_handler
+        from udetask.interrupts import STANDALONE, interrupt_again, standalone_handler
 
         STANDALONE[0] = True
         import signal
 
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, standalone_handler)
+            sys.unraisablehook = interrupt_again
         from udetask.cli import main as cli
     except KeyboardInterrupt:
         import signal

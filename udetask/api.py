@@ -11,7 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from udetask.config import Config, load_config
+from udetask.config import Config
+from udetask.loading import load_config
 from udetask.results.result import SimResult
 from udetask.spec import RunSpec, resolve
 

@@ -245,7 +245,7 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         as_json: bool, viz: bool, open_browser: bool, html: Path | None, host: str | None,
         overrides: tuple[str, ...], debug: bool) -> None:
     """Simulate CONFIG and write metrics.json, timeseries.csv and config.yaml."""
-    from udetask.config import load_config
+    from udetask.loading import load_config
     from udetask.results.folders import check_out, write_run
     from udetask.spec import resolve
 
@@ -297,7 +297,7 @@ def validate(config: Path, for_compare: bool, overrides: tuple[str, ...], debug:
     """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating: exit 0
     when `udetask run CONFIG` would start."""
     from udetask.compare import named_for_compare
-    from udetask.config import load_config
+    from udetask.loading import load_config
     from udetask.spec import resolve_each
 
     cfg = load_config(config, overrides)
@@ -344,7 +344,7 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
             debug: bool) -> None:
     """Run several controllers on the same plant and write Table III, Figs. 1-4, a report."""
     from udetask.compare import print_comparison, run_comparison
-    from udetask.config import load_config
+    from udetask.loading import load_config
 
     cfg = load_config(config, overrides)
     out = out or _default_out(config, "compare")
@@ -615,7 +615,8 @@ def _check_viewer(serve: bool, open_browser: bool, html: Path | None, host: str 
 def view(results: Path, html: Path | None, serve: bool | None, open_browser: bool,
          host: str | None, debug: bool) -> None:
     """Show a finished run (a results folder) in meshcat: serve it, or write --html."""
-    from udetask.config import config_from_dict, read_yaml
+    from udetask.config import read_yaml
+    from udetask.loading import config_from_dict
     from udetask.results.folders import load_run
     from udetask.spec import load_robot
     from udetask.viz import LOOPBACK, show_result

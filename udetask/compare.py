@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import json
 import os
+import threading
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +37,7 @@ from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
 from udetask.results.plots import comparison_figures
+from udetask.results.plots import preload as preload_figures
 from udetask.results.result import SimResult
 from udetask.spec import RunSpec, resolve_many
 
@@ -149,11 +152,13 @@ def _simulate(spec: RunSpec) -> SimResult:
     return spec.run()
 
 
-def _run_all(specs: list[RunSpec], workers: int
+def _run_all(specs: list[RunSpec], workers: int,
+             while_running: Callable[[], None] | None = None
              ) -> tuple[dict[str, SimResult], dict[str, str]]:
-    """Run the specs (in worker processes when ``workers`` > 1).  Ctrl-C reaches the workers
-    too (one process group): each stops its run with status ``interrupted`` and returns its
-    prefix, which is collected here instead of being lost."""
+    """Run the specs (in worker processes when ``workers`` > 1; ``while_running`` is called
+    once they are started).  Ctrl-C reaches the workers too (one process group): each stops
+    its run with status ``interrupted`` and returns its prefix, which is collected here
+    instead of being lost."""
     results: dict[str, SimResult] = {}
     failed: dict[str, str] = {}
     if workers <= 1 or len(specs) <= 1:
@@ -164,6 +169,8 @@ def _run_all(specs: list[RunSpec], workers: int
                              initargs=(os.getpid(),)) as pool:
         with workers_start_deaf():      # the workers are forked by the first submit
             futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
+        if while_running is not None:   # (after the forks: no thread is copied into them)
+            while_running()
         for name, fut in futures.items():
             while True:
                 try:
@@ -220,8 +227,12 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     cfg = cfg.model_copy(update={"simulation": settings})
     specs = resolve_many(cfg, names)   # every run checked before any starts
     jobs = jobs or os.cpu_count() or 1
-    # every run starts at once (so Ctrl-C reaches all of them), up to two per core
-    results, failed = _run_all(specs, min(2 * jobs, len(specs)))
+    # every run starts at once (so Ctrl-C reaches all of them), up to two per core; while
+    # they run, this process loads what the figures need
+    preloading = threading.Thread(target=preload_figures, name="udetask-figures", daemon=True)
+    results, failed = _run_all(specs, min(2 * jobs, len(specs)), preloading.start)
+    if preloading.ident is not None:     # started (not when the runs ran in this process)
+        preloading.join()
     if not results:
         raise KeyboardInterrupt
     clear()                    # the runs have said whether they were interrupted
@@ -232,16 +243,20 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     extra = {"versions": versions or {}, "config_file": str(config_file)}
     target = atomic_folder(out, force, checked=True)     # checked above, before the runs
     with as_flag(reset=False), target as tmp:   # Ctrl-C waits for the folder
-        for spec in specs:
-            name = spec.controller_name
-            if name not in results:
-                continue
-            (tmp / name).mkdir()
-            (tmp / name / MARKER).write_text("written by udetask\n")
-            cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config, extra)
-            cmp.results[name] = results[name]
+        done = [spec for spec in specs if spec.controller_name in results]
+        for spec in done:
+            cmp.results[spec.controller_name] = results[spec.controller_name]
+
+        def write_runs() -> None:    # (while a forked child draws half of the figures)
+            for spec in done:
+                name = spec.controller_name
+                (tmp / name).mkdir()
+                (tmp / name / MARKER).write_text("written by udetask\n")
+                cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config,
+                                                    extra)
+
+        figures = comparison_figures(cmp.results, tmp, meanwhile=write_runs)
         (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))
-        figures = comparison_figures(cmp.results, tmp)
         (tmp / "report.md").write_text(_report(cmp, figures, cfg.dump()))
     cmp.folder = target.written
     return cmp

@@ -28,7 +28,7 @@ from pydantic import (
 )
 
 from udetask.errors import ConfigError, ControllerError, UnknownKeyError, UnknownParameterError
-from udetask.sim.settings import ControlSettings, SimulationSettings
+from udetask.settings import ControlSettings, SimulationSettings
 from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
 
 Expr = str | float
@@ -39,14 +39,20 @@ NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 #: how validation finds a controller: ``controllers(name, field)`` is the class registered as
 #: ``name`` (its ``Params`` a pydantic model of the controller's parameters), or raises a
 #: :class:`ControllerError` naming ``field``.  The caller of :func:`load_config` or
-#: :func:`config_from_dict` passes it (default :func:`registered_controllers`); the schema
-#: itself imports no controller.
+#: :func:`config_from_dict` must pass it: the schema sits below the controllers and imports
+#: none of them (:mod:`udetask.loading` binds the registry, ``get_controller``, for the
+#: callers above both).
 ControllerLookup = Callable[[str, str], Any]
 
 
 def _controllers_of(info: ValidationInfo) -> ControllerLookup:
     """The lookup the caller passed to validation (pydantic's validation context)."""
-    return (info.context or {}).get("controllers") or registered_controllers
+    lookup = (info.context or {}).get("controllers")
+    if lookup is None:
+        raise TypeError("a Config is validated with a controller lookup: use load_config or "
+                        "config_from_dict(..., controllers=...) (udetask.loading binds the "
+                        "registry), not Config.model_validate alone")
+    return lookup
 
 
 class _Strict(BaseModel):
@@ -625,9 +631,11 @@ class Config(_Strict):
         ``controller`` section when it names it, else ``compare.params[name]``, else its
         defaults (Table II)."""
         if name not in self._params:
-            self._params[name] = _validate_params(self._controllers or registered_controllers,
-                                                  name, {}, f"compare.params.{name}",
-                                                  "--controller")
+            if self._controllers is None:
+                raise TypeError("this Config was not validated with a controller lookup "
+                                "(load_config or config_from_dict)")
+            self._params[name] = _validate_params(self._controllers, name, {},
+                                                  f"compare.params.{name}", "--controller")
         return self._params[name]
 
     @property
@@ -750,15 +758,6 @@ def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseMo
     return error(name, msg)
 
 
-def registered_controllers(name: str, field: str) -> Any:
-    """The default :data:`ControllerLookup`: udetask's controller registry (the built-in
-    controllers, those registered in this process and the entry-point plugins), imported on
-    the first lookup only."""
-    from udetask.controllers.registry import get_controller
-
-    return get_controller(name, field)
-
-
 def _validate_params(controllers: ControllerLookup, name: str, values: dict[str, Any],
                      prefix: str, name_field: str) -> Any:
     """``values`` validated by controller ``name``'s Params (errors under ``prefix``)."""
@@ -827,23 +826,25 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
-                controllers: ControllerLookup | None = None) -> Config:
-    """Read, override and validate a config file (controllers found by ``controllers``,
-    default :func:`registered_controllers`)."""
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = (), *,
+                controllers: ControllerLookup) -> Config:
+    """Read, override and validate a config file (controllers found by ``controllers``;
+    :func:`udetask.loading.load_config` passes udetask's registry)."""
     data = read_yaml(path)
     for item in overrides:
         set_dotted(data, item)
     return config_from_dict(data, base_dir=Path(path).resolve().parent, controllers=controllers)
 
 
-def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."),
-                     controllers: ControllerLookup | None = None) -> Config:
+def config_from_dict(data: dict[str, Any], base_dir: Path = Path("."), *,
+                     controllers: ControllerLookup) -> Config:
     """Validate plain data as a :class:`Config` (relative paths against ``base_dir``;
-    controllers found by ``controllers``, default :func:`registered_controllers`)."""
+    controllers found by ``controllers``; :func:`udetask.loading.config_from_dict` passes
+    udetask's registry)."""
+    if controllers is None:
+        raise TypeError("config_from_dict needs the controller lookup (controllers=...)")
     try:
-        cfg = Config.model_validate(
-            data, context={"controllers": controllers or registered_controllers})
+        cfg = Config.model_validate(data, context={"controllers": controllers})
     except ValidationError as exc:
         raise format_validation_error(exc, Config) from None
     cfg._base_dir = Path(base_dir)

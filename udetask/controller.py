@@ -44,10 +44,12 @@ from typing import Any
 
 import numpy as np
 
-from udetask.config import Config, load_config
+from udetask.config import Config
+from udetask.engine import core
 from udetask.errors import ConfigError, ControlLawError, StepInputError
+from udetask.loading import load_config
 from udetask.references import ReferenceSample
-from udetask.sim.compiled import engine_module, law_arguments, why_not_compiled
+from udetask.sim.compiled import check_loop_parts, law_arguments
 from udetask.spec import RunSpec, resolve
 
 __all__ = ["ControllerState", "SampledController", "from_spec", "load"]
@@ -103,15 +105,9 @@ class SampledController:
             raise ConfigError("control.period", "is required for a controller in your own loop "
                               "(its rate: the states advance by one period per step); set it, "
                               "e.g. --set control.period=0.001")
-        module, missing = engine_module()
-        if module is None:
-            raise ConfigError("udetask._engine", f"the controller runs in the compiled engine, "
-                              f"which cannot be used: {missing}")
+        module = core()
         robot, ctrl = spec.robot, spec.controller
-        reason = why_not_compiled(robot, spec.plant, ctrl)
-        if reason is not None:
-            raise ConfigError("controller", f"the engine cannot evaluate this controller: "
-                              f"{reason}")
+        check_loop_parts(robot, spec.plant, ctrl)
         self.spec = spec
         self.robot, self.law_object = robot, ctrl
         self.name: str = ctrl.name
@@ -119,13 +115,10 @@ class SampledController:
         self.n, self.m = robot.n, robot.m
         self.torque_limit = np.asarray(ctrl.setup.torque_limit, float).copy()
         self.joint_names: tuple[str, ...] = tuple(robot.model.names[1:])
-        law_name, law, posture, self._bridge = law_arguments(robot, ctrl)
+        law_params, layout, posture, self._bridge = law_arguments(robot, ctrl)
         self.law = "python" if self._bridge is not None else "compiled"
-        self._engine = module.ControlInstant(
-            robot.model.saveToString(), int(robot.frame_id), [int(a) for a in robot.axes],
-            np.asarray(robot.origin, float), robot.damping_threshold, robot.damping,
-            law_name, law, posture, self.period,
-            False if self._bridge is None else self._bridge)
+        self._engine = module.ControlInstant(robot.arm, law_params, layout, posture,
+                                             self.period, self._bridge)
         self._codes = module.StepCode
         ignored = [name for name, on in (("control.delay", spec.control.delay > 0),
                                          ("control.noise", spec.control.noise.q > 0

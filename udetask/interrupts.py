@@ -31,6 +31,26 @@ def standalone_handler(signum: int | None = None, frame: object = None) -> None:
     raise KeyboardInterrupt
 
 
+def interrupt_again(unraisable) -> None:
+    """``sys.unraisablehook`` of the ``udetask`` command: the KeyboardInterrupt that
+    :func:`standalone_handler` raised inside a callback Python cannot raise from (an import's
+    module-lock cleanup, a finaliser) would be printed as "Exception ignored" and lost; it is
+    delivered again instead, where the main thread can raise it.  Anything else goes to the
+    default hook."""
+    import _thread
+    import sys
+
+    if issubclass(unraisable.exc_type, KeyboardInterrupt) and STANDALONE[0]:
+        signal.signal(signal.SIGINT, standalone_handler)
+        # from another thread, a moment later: delivered once this hook has returned (a
+        # signal raised here would be raised inside the hook, and ignored again)
+        later = threading.Timer(0.01, _thread.interrupt_main, args=(signal.SIGINT,))
+        later.daemon = True
+        later.start()
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 #: the signals a worker process handles itself (and that its start-up must not see)
 WORKER_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 

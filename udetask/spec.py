@@ -28,8 +28,8 @@ from udetask.references import Reference, TimeFunctions
 from udetask.results.result import SimResult
 from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
 from udetask.robot.model import Robot
+from udetask.settings import ControlSettings, SimulationSettings
 from udetask.sim.loop import Simulation
-from udetask.sim.settings import ControlSettings, SimulationSettings
 from udetask.sim.stability import fastest_mode
 from udetask.vectors import as_vector
 
@@ -248,7 +248,7 @@ def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.
         raise ConfigError("task.orientation", f"'hold' needs joints beyond the {m} task axes "
                           f"(the arm has {n}); use 'free'")
     field = "controller" if name == cfg.controller.name else f"compare.params.{name}"
-    setup = ControlSetup(n, m, limit, posture, field)
+    setup = ControlSetup(n, m, limit, posture, field, robot)
     return get_controller(name)(setup, cfg.params_for(name))
 
 
@@ -306,20 +306,108 @@ def _reference(cfg: Config, robot: Robot) -> tuple[Reference, list[str]]:
                      parameters=cfg.parameters), warnings
 
 
-def _check(cfg: Config, load_visuals: bool) -> _Checked:
+class Parts:
+    """What a campaign worker resolves once and reuses for every run that does not change it
+    (the robot, and the reference with its checks of Assumptions 2-3 over the run's grid):
+    each kept under the exact text of everything it is made of (its config sections as JSON,
+    the config's folder, and the size and modification time of every file it reads), so a
+    sample that changes any of it resolves it again.  At most :attr:`KEEP` of each kind."""
+
+    KEEP = 8
+
+    def __init__(self) -> None:
+        self._robots: dict[str, Robot] = {}
+        self._references: dict[str, tuple[Reference, list[str], list, dict[str, Any]]] = {}
+
+    @staticmethod
+    def _key(*parts: Any) -> str:
+        import json
+
+        return json.dumps(parts, sort_keys=True, default=str)
+
+    @staticmethod
+    def _stat(path: Any) -> list[int]:
+        import os
+
+        try:
+            st = os.stat(path)
+        except OSError:
+            return [-1, -1]
+        return [st.st_size, st.st_mtime_ns]
+
+    def _keep(self, table: dict, key: str, value: Any) -> Any:
+        if len(table) >= self.KEEP:
+            table.pop(next(iter(table)))
+        table[key] = value
+        return value
+
+    def robot(self, cfg: Config, load_visuals: bool) -> tuple[Robot, str]:
+        """:func:`load_robot` of ``cfg`` and the text it is kept under, reused while its robot
+        and task are the same."""
+        rc = cfg.robot
+        files = [] if rc.urdf is None else [self._stat(cfg.resolve(rc.urdf))]
+        key = self._key(rc.model_dump(mode="json"), list(cfg.task.axes),
+                        cfg.task.origin, str(cfg.base_dir), load_visuals, files)
+        robot = self._robots.get(key)
+        if robot is None:
+            robot = self._keep(self._robots, key, load_robot(cfg, load_visuals=load_visuals))
+        return robot, key
+
+    def reference(self, cfg: Config, robot: Robot, robot_key: str
+                  ) -> tuple[Reference, list[str], list]:
+        """The checked reference of ``cfg`` on ``robot`` (:func:`_reference` and the checks of
+        Assumptions 2-3), reused while the reference, parameters and time grid are the same."""
+        import re
+
+        files = [self._stat(cfg.resolve(part.file)) for part in
+                 cfg.reference.data_parts().values() if getattr(part, "file", None)]
+        section = cfg.reference.model_dump(mode="json")
+        # the parameters the reference can read: every one whose name appears in its text (a
+        # campaign varying a disturbance amplitude keeps the reference)
+        words = set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", self._key(section)))
+        used = {k: v for k, v in (cfg.parameters or {}).items() if k in words}
+        key = self._key(section, used, cfg.simulation.model_dump(mode="json"),
+                        str(cfg.base_dir), robot_key, files)
+        held = self._references.get(key)
+        if held is None:
+            reference, warnings = _reference(cfg, robot)
+            closest = _check_assumptions(cfg, reference, robot)
+            read = {name: part._read_sha256 for name, part in cfg.reference.data_parts().items()
+                    if hasattr(part, "_read_sha256")}
+            held = self._keep(self._references, key, (reference, warnings, closest, read))
+        reference, warnings, closest, read = held
+        for name, part in cfg.reference.data_parts().items():   # what config.yaml records
+            if name in read:
+                part._read_sha256 = read[name]
+        return reference, list(warnings), list(closest)
+
+
+def _check_assumptions(cfg: Config, reference: Reference, robot: Robot) -> list:
+    """Assumptions 2-3 over the run's time grid (bounded blocks); the closest approach of
+    y_d to a bound (:func:`_near_bound`)."""
+    closest: list = [np.inf]
+    for grid in grid_blocks(cfg.simulation):
+        reference.check_assumptions(grid, robot.axis_names)
+        _near_bound(reference, grid, closest)
+    return closest
+
+
+def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Checked:
     """Everything of a run but its controller, checked (the expensive part: the whole time
-    grid is checked for Assumptions 2-3, in bounded blocks)."""
-    robot = load_robot(cfg, load_visuals=load_visuals)
+    grid is checked for Assumptions 2-3, in bounded blocks); with ``parts``, what it already
+    holds is reused."""
+    if parts is None:
+        robot = load_robot(cfg, load_visuals=load_visuals)
+        reference, data_warnings = _reference(cfg, robot)
+        closest = _check_assumptions(cfg, reference, robot)
+    else:
+        robot, robot_key = parts.robot(cfg, load_visuals)
+        reference, data_warnings, closest = parts.reference(cfg, robot, robot_key)
     m = robot.m
-    reference, data_warnings = _reference(cfg, robot)
     settings = cfg.simulation
     limit = _torque_limit(cfg, robot)
     plant = _plant(cfg, robot, limit)
     q0, v0 = _initial_state(cfg, robot)
-    closest: list = [np.inf]
-    for grid in grid_blocks(settings):
-        reference.check_assumptions(grid, robot.axis_names)
-        _near_bound(reference, grid, closest)
     warnings = list(data_warnings)
     checked = validated_until(settings)
     if np.isfinite(checked):
@@ -356,18 +444,19 @@ def _check(cfg: Config, load_visuals: bool) -> _Checked:
     return _Checked(robot, reference, limit, plant, q0, v0, tuple(warnings))
 
 
-def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False
-            ) -> RunSpec:
-    """Check everything for one run of ``controller`` (default ``cfg.controller.name``)."""
+def resolve(cfg: Config, controller: str | None = None, *, load_visuals: bool = False,
+            parts: Parts | None = None) -> RunSpec:
+    """Check everything for one run of ``controller`` (default ``cfg.controller.name``);
+    ``parts``: what a campaign worker reuses across runs (:class:`Parts`)."""
     return resolve_many(cfg, [controller or cfg.controller.name],
-                        load_visuals=load_visuals)[0]
+                        load_visuals=load_visuals, parts=parts)[0]
 
 
-def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = False
-                 ) -> list[RunSpec]:
+def resolve_many(cfg: Config, controllers: list[str], *, load_visuals: bool = False,
+                 parts: Parts | None = None) -> list[RunSpec]:
     """One :class:`RunSpec` per controller, on exactly the same checked robot, plant,
     reference and start (the checks are made once)."""
-    c = _check(cfg, load_visuals)
+    c = _check(cfg, load_visuals, parts)
     return [_resolve_controller(cfg, name, c) for name in controllers]
 
 
@@ -393,26 +482,23 @@ def _resolve_controller(cfg: Config, name: str, c: _Checked) -> RunSpec:
     spec = RunSpec(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, cfg.simulation,
                    cfg.metrics.max_error_after, cfg.dump_for(name), c.warnings,
                    cfg.control, cfg.seed, validated_until(cfg.simulation))
-    engine = spec.simulation().engine()   # refuses simulation.engine=compiled it can't do
-    _check_step(cfg, name, c, ctrl, spec if engine == "compiled" else None)
+    _check_step(cfg, name, c, ctrl, spec)
     return spec
 
 
-def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller,
-                compiled: RunSpec | None = None) -> None:
+def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller, spec: RunSpec
+                ) -> None:
     """Refuse a ``simulation.dt`` beyond RK4's stability limit for the fastest closed-loop
-    mode at the start (:mod:`udetask.sim.stability`); with ``compiled``, the closed loop's
-    derivative is the compiled engine's (the run's own)."""
+    mode at the start (:mod:`udetask.sim.stability`), linearising the compiled loop's own
+    derivative."""
     dt = cfg.simulation.dt
     if not cfg.simulation.check_step or cfg.control.sampled:
         # with sampled control the controller is not part of the ODE RK4 integrates: the
         # plant under a held torque is, and the accuracy monitor watches it
         return
-    derivative = None
-    if compiled is not None:
-        from udetask.sim.compiled import derivative_function
+    from udetask.sim.compiled import derivative_function
 
-        derivative = derivative_function(compiled.simulation())
+    derivative = derivative_function(spec.simulation())
     mode = fastest_mode(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, derivative)
     if mode is None or dt <= mode.max_stable_dt:
         return

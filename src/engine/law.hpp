@@ -2,34 +2,17 @@
 // state and signal block offsets of the Python class's declared layout.
 #pragma once
 
-#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "seam.hpp"
 #include "terms.hpp"
 
 namespace udetask {
 
-using Params = std::map<std::string, std::vector<double>>;
-
 // Rows of a tabulated reference sample (udetask.references): (9, m) row-major.
 enum RefRow { YD, YD_DOT, YD_DDOT, LOWER, LOWER_DOT, LOWER_DDOT, UPPER, UPPER_DOT, UPPER_DDOT };
-
-inline const std::vector<double>& entry(const Params& p, const std::string& key) {
-  auto it = p.find(key);
-  if (it == p.end()) throw std::invalid_argument("missing engine parameter " + key);
-  return it->second;
-}
-inline VectorXd vec(const Params& p, const std::string& key) {
-  const auto& v = entry(p, key);
-  return Eigen::Map<const VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
-}
-inline double num(const Params& p, const std::string& key) { return entry(p, key).at(0); }
-inline std::vector<int> ints(const Params& p, const std::string& key) {
-  const auto& v = entry(p, key);
-  return std::vector<int>(v.begin(), v.end());
-}
 
 // A barrier of the law was crossed (the Python law raises BarrierBroken).
 struct BarrierCrossed {
@@ -43,12 +26,13 @@ struct Output {
 
 class Law {
  public:
-  Law(const Params& p, int n_, int m_) : n(n_), m(m_) {
-    so = ints(p, "state_offsets");
-    go = ints(p, "signal_offsets");
-    state_size = static_cast<int>(num(p, "state_size"));
-    signal_size = static_cast<int>(num(p, "signal_size"));
-    limit = vec(p, "torque_limit");
+  Law(const LawLayout& layout, int n_, int m_) : n(n_), m(m_) {
+    layout.check(n);
+    so = layout.state_offsets;
+    go = layout.signal_offsets;
+    state_size = layout.state_size;
+    signal_size = layout.signal_size;
+    limit = layout.torque_limit;
   }
   virtual ~Law() = default;
   virtual void initial_state(const Terms& t, VectorXd& z) { z.setZero(state_size); }

@@ -3,7 +3,7 @@
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
-#include <nanobind/stl/map.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/pair.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
@@ -12,12 +12,13 @@
 #include <optional>
 #include <stdexcept>
 
-#include <pinocchio/serialization.hpp>
+#include <boost/python.hpp>
 
 #include "closed_loop.hpp"
 #include "control_instant.hpp"
 
 namespace nb = nanobind;
+namespace bp = boost::python;
 using namespace udetask;
 
 using Table = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
@@ -34,104 +35,121 @@ struct Busy {
   bool& flag;
 };
 
-std::unique_ptr<Law> make_law(const std::string& name, const Params& p, int n, int m,
+// The pinocchio.Model behind a Python object (Pinocchio's own bindings, Boost.Python): the
+// model crosses the seam as itself, never as text.
+const pinocchio::Model& pinocchio_model(nb::handle obj, const char* what) {
+  bp::object held{bp::handle<>(bp::borrowed(obj.ptr()))};
+  bp::extract<const pinocchio::Model&> model(held);
+  if (!model.check())
+    throw nb::type_error((std::string(what) + " must be a pinocchio.Model").c_str());
+  return model();
+}
+
+// A robot's nominal model as the engine holds it (udetask.robot.model.Robot.arm): the
+// Pinocchio model with the task's frame and axes, and one set of terms for evaluate().
+struct BoundArm {
+  Arm arm;
+  Terms terms;
+  BoundArm(const pinocchio::Model& model, int frame_id, std::vector<int> axes, VectorXd origin,
+           double threshold, double damping)
+      : arm(model, frame_id, std::move(axes), std::move(origin), threshold, damping) {
+    terms.resize(arm.n(), arm.m());
+    terms.q.setZero(arm.model.nq);
+  }
+};
+
+// The compiled law of a typed parameter struct (seam.hpp), or a Python law's bridge when
+// ``params`` is None.
+std::unique_ptr<Law> make_law(nb::handle params, const LawLayout& layout, int n, int m,
                               nb::object plugin) {
-  if (name == "python") return std::make_unique<PythonLaw>(p, n, m, std::move(plugin));
-  if (name == "ude") return std::make_unique<UDELaw>(p, n, m);
-  if (name == "adaptive_nn") return std::make_unique<AdaptiveNNLaw>(p, n, m);
-  if (name == "idcsmc") return std::make_unique<IDCSMCLaw>(p, n, m);
-  throw std::invalid_argument("no compiled law named " + name);
+  if (params.is_none()) {
+    if (!plugin.is_valid() || plugin.is_none())
+      throw std::invalid_argument("a Python law needs its bridge");
+    return std::make_unique<PythonLaw>(layout, n, m, std::move(plugin));
+  }
+  UDEParams* ude = nullptr;
+  AdaptiveNNParams* nn = nullptr;
+  IDCSMCParams* idcsmc = nullptr;
+  if (nb::try_cast(params, ude)) return std::make_unique<UDELaw>(layout, *ude, n, m);
+  if (nb::try_cast(params, nn)) return std::make_unique<AdaptiveNNLaw>(layout, *nn, n, m);
+  if (nb::try_cast(params, idcsmc)) return std::make_unique<IDCSMCLaw>(layout, *idcsmc, n, m);
+  throw nb::type_error("a law's parameters are UDEParams, AdaptiveNNParams or IDCSMCParams");
 }
 
-Posture make_posture(const Params& p) {
-  Posture post;
-  if (p.empty()) return post;
-  post.active = true;
-  post.stiffness = num(p, "stiffness");
-  post.damping = num(p, "damping");
-  post.reference = vec(p, "reference");
-  post.continuous = vec(p, "continuous");
-  post.limit_gain = num(p, "limit_gain");
-  post.has_edges = num(p, "has_edges") != 0.0;
-  if (post.has_edges) {
-    post.low = vec(p, "low");
-    post.high = vec(p, "high");
+Posture checked_posture(const std::optional<Posture>& given, int n) {
+  Posture posture;
+  if (given) {
+    posture = *given;
+    posture.active = true;
+    posture.check(n);
   }
-  post.hold = num(p, "hold") != 0.0;
-  if (post.hold) {
-    const VectorXd R = vec(p, "target");  // row-major 3 x 3
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) post.target(i, j) = R[3 * i + j];
-    post.hold_stiffness = num(p, "hold_stiffness");
-    post.hold_damping = num(p, "hold_damping");
-  }
-  return post;
+  return posture;
 }
 
-ClosedLoop* make_loop(const std::string& model_text, int frame_id, std::vector<int> axes,
-                      VectorXd origin, double damping_threshold, double damping,
-                      const std::string& law_name, const Params& law_params,
-                      const Params& posture_params, const std::string& plant_kind,
-                      const Params& plant_params, const std::string& plant_model_text,
-                      const Params& settings, VectorXd lower, VectorXd upper,
-                      VectorXd velocity, nb::object law_plugin, nb::object plant_plugin) {
-  Arm arm(model_text, frame_id, std::move(axes), std::move(origin), damping_threshold,
-          damping);
-  const int n = arm.n(), m = arm.m();
-  Plant plant;
-  plant.limit = vec(plant_params, "torque_limit");
-  if (plant_kind == "scaled") {
-    plant.kind = Plant::SCALED;
-    plant.s_inertia = num(plant_params, "inertia");
-    plant.s_coriolis = num(plant_params, "coriolis");
-    plant.s_gravity = num(plant_params, "gravity");
-  } else if (plant_kind == "inertial") {
-    plant.kind = Plant::INERTIAL;
-    plant.model.loadFromString(plant_model_text);
-    plant.data = pinocchio::Data(plant.model);
-  } else if (plant_kind == "python") {
-    plant.attach(std::move(plant_plugin));
-  } else {
-    throw std::invalid_argument("no compiled plant named " + plant_kind);
+// A compiled law on terms a Python caller gives (the oracle tests' one law step, a Python
+// subclass's super().compute()): τ, U(τ), ż, the signals and a crossed barrier (axis < 0:
+// none).
+struct BoundLaw {
+  BoundArm arm;
+  std::unique_ptr<Law> law;
+  Posture posture;
+  Output out;
+  BoundLaw(const BoundArm& arm_, nb::handle params, const LawLayout& layout,
+           const std::optional<Posture>& posture_)
+      : arm(arm_), law(make_law(params, layout, arm_.arm.n(), arm_.arm.m(), nb::object())),
+        posture(checked_posture(posture_, arm_.arm.n())) {
+    posture.resize(arm.arm.n());
+    law->resize(out);
   }
-  if (plant_params.count("viscous")) {
-    plant.friction = true;
-    plant.viscous = vec(plant_params, "viscous");
-    plant.coulomb = vec(plant_params, "coulomb");
-    plant.smoothing = vec(plant_params, "smoothing");
-    if (plant.smoothing.size() == 1) plant.smoothing = VectorXd::Constant(n, plant.smoothing[0]);
+  void read(nb::handle terms) { TermsMirror(nb::borrow(terms)).read(arm.terms); }
+};
+
+// ``fn()``, with the law's and the plugins' stops as a ValueError saying which (a singular
+// matrix stays a SingularMatrixError; a plugin's own exception is raised as itself).
+template <class Fn>
+auto stopped_as_value_error(Fn&& fn) -> decltype(fn()) {
+  try {
+    return fn();
+  } catch (const BarrierCrossed&) {
+    throw nb::value_error("a barrier of the control law is crossed");
+  } catch (const PluginStopped&) {
+    throw nb::value_error("the Python plugin stopped the run here");
+  } catch (const PluginFailed&) {
+    throw nb::python_error();
   }
-  if (plant_params.count("time_constant")) {
-    plant.actuator = true;
-    plant.time_constant = num(plant_params, "time_constant");
-    if (plant_params.count("rate_limit")) {
-      plant.rate_limited = true;
-      plant.rate_limit = vec(plant_params, "rate_limit");
-    }
+}
+
+Settings checked(const Settings& s) {
+  require(std::isfinite(s.dt) && s.dt > 0, "Settings.dt", "must be a positive number");
+  require(s.steps >= 0 && s.log_stride >= 1 && s.check_every >= 1, "Settings",
+          "steps >= 0, log_stride >= 1 and check_every >= 1");
+  require(s.on_joint_limit >= 0 && s.on_joint_limit <= 2, "Settings.on_joint_limit",
+          "is 0 (ignore), 1 (warn) or 2 (stop)");
+  if (s.sampled)
+    require(s.period >= 1 && s.delay >= 0, "Settings", "period >= 1 and delay >= 0 steps");
+  return s;
+}
+
+std::tuple<VectorXd, VectorXd, VectorXd, VectorXd, int, double> law_answer(
+    BoundLaw& b, double t, nb::handle terms, Table ref, const VectorXd& z, bool want_signals) {
+  const int m = b.arm.arm.m();
+  if (ref.size() != 9 * static_cast<size_t>(m))
+    throw nb::value_error(("the reference row needs 9 x " + std::to_string(m) + " numbers")
+                              .c_str());
+  if (z.size() != b.law->state_size)
+    throw nb::value_error(("the law's state needs " + std::to_string(b.law->state_size) +
+                           " numbers").c_str());
+  b.read(terms);
+  b.law->time = t;
+  b.law->want_signals = want_signals;
+  const VectorXd* tau0 = nullptr;
+  if (b.posture.active && b.arm.arm.n() > m) tau0 = &b.posture.torque(b.arm.arm, b.arm.terms);
+  try {
+    b.law->compute(b.arm.terms, ref.data(), z, tau0, b.out);
+  } catch (const BarrierCrossed& crossed) {
+    return {VectorXd(), VectorXd(), VectorXd(), VectorXd(), crossed.axis, crossed.value};
   }
-  Settings opt;
-  opt.dt = num(settings, "dt");
-  opt.max_velocity = num(settings, "max_velocity");
-  opt.max_torque = num(settings, "max_torque");
-  opt.singular_threshold = num(settings, "singular_threshold");
-  opt.accuracy_tolerance = num(settings, "accuracy_tolerance");
-  opt.steps = static_cast<long>(num(settings, "steps"));
-  opt.log_stride = static_cast<long>(num(settings, "log_stride"));
-  opt.check_every = static_cast<long>(num(settings, "check_every"));
-  opt.strict = num(settings, "strict") != 0.0;
-  opt.on_joint_limit = static_cast<int>(num(settings, "on_joint_limit"));
-  if (settings.count("period")) {  // sampled-data control
-    opt.sampled = true;
-    opt.period = static_cast<long>(num(settings, "period"));
-    opt.delay = static_cast<long>(num(settings, "delay"));
-    opt.noise_q = num(settings, "noise_q") != 0.0;
-    opt.noise_dq = num(settings, "noise_dq") != 0.0;
-    opt.quantization = num(settings, "quantization");
-  }
-  return new ClosedLoop(std::move(arm), make_law(law_name, law_params, n, m,
-                                                std::move(law_plugin)),
-                        make_posture(posture_params), std::move(plant), opt, std::move(lower),
-                        std::move(upper), std::move(velocity));
+  return {b.out.tau, b.out.applied, b.out.zdot, b.out.sig, -1, 0.0};
 }
 
 }  // namespace
@@ -156,74 +174,281 @@ NB_MODULE(_engine, mod) {
       .value("INTERRUPTED", INTERRUPTED)
       .value("PLUGIN_BARRIER", PLUGIN_BARRIER)
       .value("PLUGIN_LINALG", PLUGIN_LINALG);
-  nb::class_<ClosedLoop>(mod, "ClosedLoop")
-      .def("__init__",
-           [](ClosedLoop* self, const std::string& model_text, int frame_id,
-              std::vector<int> axes, VectorXd origin, double damping_threshold, double damping,
-              const std::string& law_name, const Params& law_params,
-              const Params& posture_params, const std::string& plant_kind,
-              const Params& plant_params, const std::string& plant_model_text,
-              const Params& settings, VectorXd lower, VectorXd upper, VectorXd velocity,
-              nb::object law_plugin, nb::object plant_plugin) {
-             ClosedLoop* made = make_loop(model_text, frame_id, std::move(axes),
-                                          std::move(origin), damping_threshold, damping,
-                                          law_name, law_params, posture_params, plant_kind,
-                                          plant_params, plant_model_text, settings,
-                                          std::move(lower), std::move(upper),
-                                          std::move(velocity), std::move(law_plugin),
-                                          std::move(plant_plugin));
-             new (self) ClosedLoop(std::move(*made));
-             delete made;
+
+  // M or the task-space inertia is not positive definite: a numpy LinAlgError, as numpy's
+  // own inverse would raise (udetask's Python catches that type, never a message)
+  nb::exception<SingularMatrix>(mod, "SingularMatrixError",
+                                nb::module_::import_("numpy.linalg").attr("LinAlgError"));
+  // the NSDF of eqs. (8)-(15) and its partial derivatives at one (K, y, a(t), b(t)) and the
+  // boundaries' time derivatives: (ζ, ζ_y, ζ_t, ζ_yy, ζ_yt, ζ_tt)
+  mod.def("nsdf", [](double K, double y, double a, double a_dot, double a_ddot, double b,
+                     double b_dot, double b_ddot) {
+    const NSDF r = nsdf_scalar(K, y, a, a_dot, a_ddot, b, b_dot, b_ddot);
+    return std::make_tuple(r.zeta, r.zeta_y, r.zeta_t, r.zeta_yy, r.zeta_yt, r.zeta_tt);
+  });
+
+  // ---- the typed seam (seam.hpp): one struct per law, the posture, the plant, the loop
+  nb::class_<LawLayout>(mod, "LawLayout")
+      .def(nb::init<>())
+      .def_rw("state_offsets", &LawLayout::state_offsets)
+      .def_rw("signal_offsets", &LawLayout::signal_offsets)
+      .def_rw("state_size", &LawLayout::state_size)
+      .def_rw("signal_size", &LawLayout::signal_size)
+      .def_rw("torque_limit", &LawLayout::torque_limit);
+  nb::class_<UDEParams>(mod, "UDEParams")
+      .def(nb::init<>())
+      .def_rw("c1", &UDEParams::c1)
+      .def_rw("c2", &UDEParams::c2)
+      .def_rw("inv_T", &UDEParams::inv_T)
+      .def_rw("K", &UDEParams::K)
+      .def_rw("robust", &UDEParams::robust)
+      .def_rw("sign", &UDEParams::sign)
+      .def_rw("literal", &UDEParams::literal);
+  nb::class_<AdaptiveNNParams>(mod, "AdaptiveNNParams")
+      .def(nb::init<>())
+      .def_rw("K1", &AdaptiveNNParams::K1)
+      .def_rw("K2", &AdaptiveNNParams::K2)
+      .def_rw("P1", &AdaptiveNNParams::P1)
+      .def_rw("P2", &AdaptiveNNParams::P2)
+      .def_rw("L_inv", &AdaptiveNNParams::L_inv)
+      .def_rw("Mx_bar", &AdaptiveNNParams::Mx_bar)
+      .def_rw("Mx_bar_inv", &AdaptiveNNParams::Mx_bar_inv)
+      .def_rw("input_scale", &AdaptiveNNParams::input_scale)
+      .def_rw("centers", &AdaptiveNNParams::centers)
+      .def_rw("inv_width2", &AdaptiveNNParams::inv_width2)
+      .def_rw("inv_norm4", &AdaptiveNNParams::inv_norm4)
+      .def_rw("Gamma1", &AdaptiveNNParams::Gamma1)
+      .def_rw("Gamma2", &AdaptiveNNParams::Gamma2)
+      .def_rw("delta1", &AdaptiveNNParams::delta1)
+      .def_rw("delta2", &AdaptiveNNParams::delta2)
+      .def_rw("lambda_tau", &AdaptiveNNParams::lambda_tau)
+      .def_rw("lambda1", &AdaptiveNNParams::lambda1)
+      .def_rw("lambda2", &AdaptiveNNParams::lambda2)
+      .def_rw("beta", &AdaptiveNNParams::beta);
+  nb::class_<IDCSMCParams>(mod, "IDCSMCParams")
+      .def(nb::init<>())
+      .def_rw("Kp", &IDCSMCParams::Kp)
+      .def_rw("Kd", &IDCSMCParams::Kd)
+      .def_rw("Ks", &IDCSMCParams::Ks)
+      .def_rw("k1", &IDCSMCParams::k1)
+      .def_rw("inv_eps", &IDCSMCParams::inv_eps);
+  nb::class_<Posture>(mod, "Posture")
+      .def(nb::init<>())
+      .def_rw("stiffness", &Posture::stiffness)
+      .def_rw("damping", &Posture::damping)
+      .def_rw("reference", &Posture::reference)
+      .def_rw("continuous", &Posture::continuous)
+      .def_rw("limit_gain", &Posture::limit_gain)
+      .def_rw("has_edges", &Posture::has_edges)
+      .def_rw("low", &Posture::low)
+      .def_rw("high", &Posture::high)
+      .def_rw("hold", &Posture::hold)
+      .def_rw("target", &Posture::target)
+      .def_rw("hold_stiffness", &Posture::hold_stiffness)
+      .def_rw("hold_damping", &Posture::hold_damping);
+  nb::enum_<PlantKind>(mod, "PlantKind")
+      .value("SCALED", PlantKind::SCALED)
+      .value("INERTIAL", PlantKind::INERTIAL)
+      .value("MUJOCO", PlantKind::MUJOCO)
+      .value("PYTHON", PlantKind::PYTHON);
+  nb::class_<MujocoHandles>(mod, "MujocoHandles")
+      .def(nb::init<>())
+      .def_rw("forward", &MujocoHandles::forward)
+      .def_rw("model", &MujocoHandles::model)
+      .def_rw("data", &MujocoHandles::data)
+      .def_rw("qpos", &MujocoHandles::qpos)
+      .def_rw("qvel", &MujocoHandles::qvel)
+      .def_rw("qacc", &MujocoHandles::qacc)
+      .def_rw("qfrc_applied", &MujocoHandles::qfrc_applied)
+      .def_rw("angle_q", &MujocoHandles::angle_q)
+      .def_rw("continuous", &MujocoHandles::continuous)
+      .def_rw("qposadr", &MujocoHandles::qposadr)
+      .def_rw("dofadr", &MujocoHandles::dofadr);
+  nb::class_<PlantParams>(mod, "PlantParams")
+      .def(nb::init<>())
+      .def_rw("kind", &PlantParams::kind)
+      .def_rw("torque_limit", &PlantParams::torque_limit)
+      .def_rw("inertia", &PlantParams::inertia)
+      .def_rw("coriolis", &PlantParams::coriolis)
+      .def_rw("gravity", &PlantParams::gravity)
+      .def_rw("friction", &PlantParams::friction)
+      .def_rw("viscous", &PlantParams::viscous)
+      .def_rw("coulomb", &PlantParams::coulomb)
+      .def_rw("smoothing", &PlantParams::smoothing)
+      .def_rw("actuator", &PlantParams::actuator)
+      .def_rw("time_constant", &PlantParams::time_constant)
+      .def_rw("rate_limited", &PlantParams::rate_limited)
+      .def_rw("rate_limit", &PlantParams::rate_limit)
+      .def_rw("mujoco", &PlantParams::mujoco);
+  nb::class_<Settings>(mod, "Settings")
+      .def(nb::init<>())
+      .def_rw("dt", &Settings::dt)
+      .def_rw("max_velocity", &Settings::max_velocity)
+      .def_rw("max_torque", &Settings::max_torque)
+      .def_rw("singular_threshold", &Settings::singular_threshold)
+      .def_rw("accuracy_tolerance", &Settings::accuracy_tolerance)
+      .def_rw("steps", &Settings::steps)
+      .def_rw("log_stride", &Settings::log_stride)
+      .def_rw("check_every", &Settings::check_every)
+      .def_rw("strict", &Settings::strict)
+      .def_rw("on_joint_limit", &Settings::on_joint_limit)
+      .def_rw("sampled", &Settings::sampled)
+      .def_rw("period", &Settings::period)
+      .def_rw("delay", &Settings::delay)
+      .def_rw("noise_q", &Settings::noise_q)
+      .def_rw("noise_dq", &Settings::noise_dq)
+      .def_rw("quantization", &Settings::quantization);
+  // a run's exact per-step figures (read-only)
+  nb::class_<Stats>(mod, "Stats")
+      .def_ro("peak_commanded", &Stats::peak_commanded)
+      .def_ro("peak_applied", &Stats::peak_applied)
+      .def_ro("saturated_steps", &Stats::saturated_steps)
+      .def_ro("steps", &Stats::steps)
+      .def_prop_ro("limit_worst", [](const Stats& s) {
+        return std::vector<double>(s.limit_worst, s.limit_worst + 8); })
+      .def_prop_ro("limit_steps", [](const Stats& s) {
+        return std::vector<long>(s.limit_steps, s.limit_steps + 2); })
+      .def_ro("max_local_error", &Stats::max_local_error)
+      .def_ro("max_local_error_time", &Stats::max_local_error_time)
+      .def_prop_ro("margin", [](const Stats& s) {
+        return std::vector<double>(s.margin, s.margin + 3); })
+      .def_prop_ro("damped", [](const Stats& s) {
+        return std::vector<double>(s.damped, s.damped + 2); })
+      .def_prop_ro("violation", [](const Stats& s) {
+        return std::vector<double>(s.violation, s.violation + 5); });
+
+  // ---- the parts, one function each (what the product's Python calls, and what the numpy
+  // oracles of tests/oracles are checked against)
+  nb::class_<BoundArm>(mod, "Arm")
+      .def(nb::new_([](nb::handle model, int frame_id, std::vector<int> axes, VectorXd origin,
+                       double threshold, double damping) {
+             return new BoundArm(pinocchio_model(model, "Arm's model"), frame_id,
+                                 std::move(axes), std::move(origin), threshold, damping);
+           }),
+           nb::arg("model"), nb::arg("frame_id"), nb::arg("axes"), nb::arg("origin"),
+           nb::arg("damping_threshold"), nb::arg("damping"))
+      .def_prop_ro("n", [](const BoundArm& a) { return a.arm.n(); })
+      .def_prop_ro("m", [](const BoundArm& a) { return a.arm.m(); })
+      .def_prop_ro("nq", [](const BoundArm& a) { return static_cast<int>(a.arm.model.nq); })
+      // the terms at (q, q̇) into a Python TaskTerms (udetask.robot.task_space); ValueError
+      // where M or J M⁻¹ Jᵀ is not positive definite
+      .def("evaluate",
+           [](BoundArm& a, const VectorXd& q, const VectorXd& v, nb::handle out) {
+             if (q.size() != a.arm.model.nq || v.size() != a.arm.n())
+               throw nb::value_error(("evaluate needs q of size " +
+                                      std::to_string(a.arm.model.nq) + " and q̇ of size " +
+                                      std::to_string(a.arm.n())).c_str());
+             TermsMirror mirror(nb::borrow(out));
+             a.arm.evaluate(q, v, a.terms);   // SingularMatrix: SingularMatrixError
+             mirror.fill(a.terms);
            })
-      .def_ro("width", &ClosedLoop::width)
+      .def("angles", [](const BoundArm& a, const VectorXd& q) {
+        VectorXd out(a.arm.n());
+        a.arm.angles(q, out);
+        return out;
+      });
+  nb::class_<BoundLaw>(mod, "Law")
+      .def(nb::new_([](const BoundArm& arm, nb::handle params, const LawLayout& layout,
+                       std::optional<Posture> posture) {
+             if (params.is_none()) throw nb::type_error("Law takes a compiled law's parameters");
+             return new BoundLaw(arm, params, layout, posture);
+           }),
+           nb::arg("arm"), nb::arg("params"), nb::arg("layout"), nb::arg("posture").none())
+      .def_prop_ro("state_size", [](const BoundLaw& b) { return b.law->state_size; })
       .def("initial_state",
+           [](BoundLaw& b, nb::handle terms) {
+             b.read(terms);
+             VectorXd z;
+             b.law->initial_state(b.arm.terms, z);
+             return z;
+           })
+      // (τ, U(τ), ż, signals, barrier axis, barrier value) at the Python terms ``terms``
+      .def("compute", &law_answer, nb::arg("t"), nb::arg("terms"), nb::arg("ref"),
+           nb::arg("z"), nb::arg("want_signals"));
+  // τ0 of the null-space posture at the Python terms (a Python law's posture term)
+  mod.def("posture_torque", [](const BoundArm& arm, Posture posture, nb::handle terms) {
+    posture.active = true;
+    posture.check(arm.arm.n());
+    posture.resize(arm.arm.n());
+    Terms t;
+    t.resize(arm.arm.n(), arm.arm.m());
+    t.q.setZero(arm.arm.model.nq);
+    TermsMirror(nb::borrow(terms)).read(t);
+    return VectorXd(posture.torque(arm.arm, t));
+  });
+  // one plant evaluation: (q̈, the torque on the joints, τ̇_a) at the Python terms
+  nb::class_<Plant>(mod, "Plant")
+      .def(nb::new_([](const PlantParams& params, int n, nb::handle model, nb::object owner) {
+             const pinocchio::Model* true_model =
+                 model.is_none() ? nullptr : &pinocchio_model(model, "the plant's model");
+             if (params.kind == PlantKind::PYTHON)
+               throw nb::type_error("Plant is a compiled plant (SCALED, INERTIAL or MUJOCO)");
+             return new Plant(params, n, true_model, std::move(owner));
+           }),
+           nb::arg("params"), nb::arg("n"), nb::arg("model").none(),
+           nb::arg("owner").none() = nb::none())
+      .def("respond_with",
+           [](Plant& plant, nb::handle terms, const VectorXd& tau, const VectorXd& tau_d,
+              const VectorXd& torque) {
+             const int n = static_cast<int>(plant.limit.size());
+             if (tau.size() != n || tau_d.size() != n ||
+                 torque.size() != (plant.actuator ? n : 0))
+               throw nb::value_error("respond_with needs τ, τ_d (and τ_a with actuators) of "
+                                     "the arm's size");
+             nb::object obj = nb::borrow(terms);
+             Terms t;
+             t.resize(n, static_cast<int>(nb::len(nb::object(obj.attr("x")))));
+             t.q.setZero(static_cast<Eigen::Index>(nb::len(nb::object(obj.attr("q")))));
+             TermsMirror(obj).read(t);
+             VectorXd a(n), applied(n), rate = VectorXd::Zero(plant.actuator ? n : 0);
+             plant.respond_with(t, tau, tau_d.data(), torque, a, applied, rate);
+             return std::make_tuple(a, applied, rate);
+           });
+  nb::class_<ClosedLoop>(mod, "ClosedLoop")
+      .def(nb::new_([](const BoundArm& arm, nb::handle law_params, const LawLayout& layout,
+                       std::optional<Posture> posture, const PlantParams& plant_params,
+                       nb::handle plant_model, const Settings& settings, VectorXd lower,
+                       VectorXd upper, VectorXd velocity, nb::object law_plugin,
+                       nb::object plant_plugin) {
+             const int n = arm.arm.n(), m = arm.arm.m();
+             const pinocchio::Model* true_model =
+                 plant_model.is_none() ? nullptr
+                                       : &pinocchio_model(plant_model, "the plant's model");
+             if (lower.size() != n || upper.size() != n || velocity.size() != n)
+               throw nb::value_error("the joint limits need one entry per joint");
+             return new ClosedLoop(arm.arm, make_law(law_params, layout, n, m,
+                                                     std::move(law_plugin)),
+                                   checked_posture(posture, n),
+                                   Plant(plant_params, n, true_model, std::move(plant_plugin)),
+                                   checked(settings), std::move(lower), std::move(upper),
+                                   std::move(velocity));
+           }),
+           nb::arg("arm"), nb::arg("law_params").none(), nb::arg("layout"),
+           nb::arg("posture").none(), nb::arg("plant_params"), nb::arg("plant_model").none(),
+           nb::arg("settings"), nb::arg("lower"), nb::arg("upper"), nb::arg("velocity"),
+           nb::arg("law_plugin").none(), nb::arg("plant_plugin").none())
+      .def_ro("width", &ClosedLoop::width)
+      .def("initial_state",   // SingularMatrix: SingularMatrixError
            [](ClosedLoop& c, const VectorXd& q0, const VectorXd& v0) {
-             try {
-               return c.initial_state(q0, v0);
-             } catch (const SingularMatrix& e) {
-               throw nb::value_error(e.what());
-             }
+             return c.initial_state(q0, v0);
            })
       .def("derivative",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
               const VectorXd& p, Table ref, Table dist) {
-             try {
-               return c.derivative(q, v, z, p, ref.data(), dist.data());
-             } catch (const SingularMatrix& e) {
-               throw nb::value_error(e.what());
-             } catch (const BarrierCrossed&) {
-               throw nb::value_error("a barrier of the control law is crossed");
-             } catch (const PluginStopped&) {
-               throw nb::value_error("the Python plugin stopped the run here");
-             } catch (const PluginFailed&) {
-               throw nb::python_error();
-             }
+             return stopped_as_value_error(
+                 [&] { return c.derivative(q, v, z, p, ref.data(), dist.data()); });
            })
       .def("initial_actuator",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
               Table ref) {
-             try {
-               return c.initial_actuator(q, v, z, ref.data());
-             } catch (const SingularMatrix& e) {
-               throw nb::value_error(e.what());
-             } catch (const BarrierCrossed&) {
-               throw nb::value_error("a barrier of the control law is crossed");
-             } catch (const PluginStopped&) {
-               throw nb::value_error("the Python plugin stopped the run here");
-             } catch (const PluginFailed&) {
-               throw nb::python_error();
-             }
+             return stopped_as_value_error(
+                 [&] { return c.initial_actuator(q, v, z, ref.data()); });
            })
       .def("time_parts",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z,
               Table ref, Table dist, int repeats) {
-             try {
-               return c.time_parts(q, v, z, ref.data(), dist.data(), repeats);
-             } catch (const PluginStopped&) {
-               throw nb::value_error("the Python plugin stopped the run here");
-             } catch (const PluginFailed&) {
-               throw nb::python_error();
-             }
+             return stopped_as_value_error(
+                 [&] { return c.time_parts(q, v, z, ref.data(), dist.data(), repeats); });
            })
       .def("set_state",
            [](ClosedLoop& c, const VectorXd& q, const VectorXd& v, const VectorXd& z) {
@@ -258,22 +483,7 @@ NB_MODULE(_engine, mod) {
              }
              return std::make_tuple(static_cast<Code>(s.code), s.info, rows, k_end);
            })
-      .def("stats", [](ClosedLoop& c) {
-        const Stats& s = c.stats;
-        nb::dict d;
-        d["peak_commanded"] = VectorXd(s.peak_commanded);
-        d["peak_applied"] = VectorXd(s.peak_applied);
-        d["saturated_steps"] = s.saturated_steps;
-        d["steps"] = s.steps;
-        d["limit_worst"] = std::vector<double>(s.limit_worst, s.limit_worst + 8);
-        d["margin"] = std::vector<double>(s.margin, s.margin + 3);
-        d["limit_steps"] = std::vector<long>(s.limit_steps, s.limit_steps + 2);
-        d["max_local_error"] = s.max_local_error;
-        d["max_local_error_time"] = s.max_local_error_time;
-        d["damped"] = std::vector<double>(s.damped, s.damped + 2);
-        d["violation"] = std::vector<double>(s.violation, s.violation + 5);
-        return d;
-      });
+      .def("stats", [](ClosedLoop& c) { return c.stats; });
   // One control instant for a user's own loop (udetask.controller; control_instant.hpp).
   // step() and reset() answer a StepCode (0: ok); the laws' stops are codes too:
   // STEP_SINGULAR, STEP_BARRIER (bad_index: the axis), STEP_PLUGIN_* (the bridge's message).
@@ -294,19 +504,15 @@ NB_MODULE(_engine, mod) {
       .value("PLUGIN_BARRIER", STEP_PLUGIN_BARRIER)
       .value("PLUGIN_LINALG", STEP_PLUGIN_LINALG);
   nb::class_<ControlInstant>(mod, "ControlInstant")
-      .def("__init__",
-           [](ControlInstant* self, const std::string& model_text, int frame_id,
-              std::vector<int> axes, VectorXd origin, double damping_threshold, double damping,
-              const std::string& law_name, const Params& law_params,
-              const Params& posture_params, double period, nb::object law_plugin) {
-             Arm arm(model_text, frame_id, std::move(axes), std::move(origin),
-                     damping_threshold, damping);
-             const int n = arm.n(), m = arm.m();
-             new (self) ControlInstant(std::move(arm),
-                                       make_law(law_name, law_params, n, m,
-                                                std::move(law_plugin)),
-                                       make_posture(posture_params), period);
-           })
+      .def(nb::new_([](const BoundArm& arm, nb::handle law_params, const LawLayout& layout,
+                       std::optional<Posture> posture, double period, nb::object law_plugin) {
+             const int n = arm.arm.n(), m = arm.arm.m();
+             return new ControlInstant(arm.arm, make_law(law_params, layout, n, m,
+                                                         std::move(law_plugin)),
+                                       checked_posture(posture, n), period);
+           }),
+           nb::arg("arm"), nb::arg("law_params").none(), nb::arg("layout"),
+           nb::arg("posture").none(), nb::arg("period"), nb::arg("law_plugin").none())
       .def_ro("n", &ControlInstant::n)
       .def_ro("m", &ControlInstant::m)
       .def_ro("state_size", &ControlInstant::nz)

@@ -6,14 +6,56 @@
 #include <pinocchio/algorithm/aba.hpp>
 
 #include "python_plugins.hpp"
+#include "seam.hpp"
 #include "terms.hpp"
 
 namespace udetask {
 
 struct Plant {
-  enum Kind { SCALED, INERTIAL, PYTHON } kind = SCALED;
-  // PYTHON: a Python plant (udetask.sim.plugins.PlantBridge; the MuJoCo plant), which
-  // saturates, adds τ_d and its own friction itself
+  enum Kind { SCALED, INERTIAL, MUJOCO, PYTHON } kind = SCALED;
+
+  Plant() = default;
+  // From the typed constants (seam.hpp); ``true_model``: the perturbed copy of an INERTIAL
+  // plant; ``bridge``: a PYTHON plant's udetask.sim.plugins.PlantBridge.
+  Plant(const PlantParams& p, int n, const pinocchio::Model* true_model, nb::object bridge_) {
+    p.check(n);
+    limit = p.torque_limit;
+    if (p.kind == PlantKind::SCALED) {
+      kind = SCALED;
+      s_inertia = p.inertia;
+      s_coriolis = p.coriolis;
+      s_gravity = p.gravity;
+    } else if (p.kind == PlantKind::INERTIAL) {
+      if (true_model == nullptr || true_model->nv != n)
+        throw std::invalid_argument("PlantParams: an inertial plant needs its model, with " +
+                                    std::to_string(n) + " velocities");
+      kind = INERTIAL;
+      model = *true_model;
+      data = pinocchio::Data(model);
+    } else if (p.kind == PlantKind::MUJOCO) {
+      kind = MUJOCO;
+      mujoco = p.mujoco;
+      owner = std::move(bridge_);   // the Python plant, which owns mjModel and mjData
+    } else {
+      if (!bridge_.is_valid() || bridge_.is_none())
+        throw std::invalid_argument("PlantParams: a Python plant needs its bridge");
+      attach(std::move(bridge_));
+    }
+    friction = p.friction;
+    if (friction) {
+      viscous = p.viscous;
+      coulomb = p.coulomb;
+      smoothing = p.smoothing;
+    }
+    actuator = p.actuator;
+    if (actuator) {
+      time_constant = p.time_constant;
+      rate_limited = p.rate_limited;
+      if (rate_limited) rate_limit = p.rate_limit;
+    }
+  }
+  // PYTHON: a Python plant (udetask.sim.plugins.PlantBridge; a user's), which saturates,
+  // adds τ_d and its own friction itself
   nb::object bridge, call;
   TermsMirror mirror;
   double *tau_in = nullptr, *tau_d_in = nullptr;
@@ -41,6 +83,9 @@ struct Plant {
   bool rate_limited = false;
   VectorXd rate_limit;
   VectorXd rhs, ext, command;
+  // MUJOCO: MuJoCo's own forward dynamics, called through its C API
+  MujocoHandles mujoco;
+  nb::object owner;
 
   // τ_d - τ_f(q̇)
   const double* external(const VectorXd& v, const double* tau_d) {
@@ -83,6 +128,24 @@ struct Plant {
     saturate(tau, limit, applied);
     rhs.resize(n);
     tau_d = external(t.v, tau_d);
+    if (kind == MUJOCO) {  // q̈ = MuJoCo's mj_forward at (q, q̇) with U(τ) + τ_d - τ_f applied
+      using Forward = void (*)(const void*, void*);
+      auto* qpos = reinterpret_cast<double*>(mujoco.qpos);
+      auto* qvel = reinterpret_cast<double*>(mujoco.qvel);
+      auto* qfrc = reinterpret_cast<double*>(mujoco.qfrc_applied);
+      const auto* qacc = reinterpret_cast<const double*>(mujoco.qacc);
+      for (int j = 0; j < n; ++j) {
+        const int iq = mujoco.angle_q[j];
+        qpos[mujoco.qposadr[j]] = mujoco.continuous[j] ? std::atan2(t.q[iq + 1], t.q[iq])
+                                                       : t.q[iq];
+        qvel[mujoco.dofadr[j]] = t.v[j];
+        qfrc[mujoco.dofadr[j]] = applied[j] + tau_d[j];
+      }
+      reinterpret_cast<Forward>(mujoco.forward)(reinterpret_cast<const void*>(mujoco.model),
+                                                reinterpret_cast<void*>(mujoco.data));
+      for (int j = 0; j < n; ++j) a[j] = qacc[mujoco.dofadr[j]];
+      return;
+    }
     if (kind == SCALED) {  // q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0)
       for (int i = 0; i < n; ++i)
         rhs[i] = applied[i] + tau_d[i] - s_coriolis * t.Cv[i] - s_gravity * t.g[i];

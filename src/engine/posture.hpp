@@ -6,23 +6,43 @@
 
 #include <pinocchio/spatial/explog.hpp>
 
+#include "seam.hpp"
 #include "terms.hpp"
 
 namespace udetask {
 
 struct Posture {
   bool active = false;
-  double stiffness = 0.0, damping = 0.0, limit_gain = 0.0;
+  double stiffness = UNSET, damping = UNSET, limit_gain = 0.0;
   VectorXd reference;
   VectorXd continuous;  // 1 for a continuous joint: its posture error is wrapped to (-π, π]
   bool has_edges = false;
   VectorXd low, high;  // the limit bands' inner edges
   bool hold = false;
   Eigen::Matrix3d target = Eigen::Matrix3d::Identity();
-  double hold_stiffness = 0.0, hold_damping = 0.0;
+  double hold_stiffness = UNSET, hold_damping = UNSET;
   // scratch
   VectorXd angles, a, tau0;
   MatrixXd N, JwN, pinv;
+
+  // The constants Python gives (udetask.controllers.base.PostureTask.compiled_parameters):
+  // sizes and finiteness, each refused naming its field.
+  void check(int n) const {
+    require_number(stiffness, "Posture.stiffness");
+    require_number(damping, "Posture.damping");
+    require_number(limit_gain, "Posture.limit_gain");
+    require_size(reference, n, "Posture.reference");
+    require_size(continuous, n, "Posture.continuous");
+    if (has_edges) {
+      require_size(low, n, "Posture.low");
+      require_size(high, n, "Posture.high");
+    }
+    if (hold) {
+      require(target.allFinite(), "Posture.target", "is not finite");
+      require_number(hold_stiffness, "Posture.hold_stiffness");
+      require_number(hold_damping, "Posture.hold_damping");
+    }
+  }
 
   void resize(int n) {
     angles.setZero(n);

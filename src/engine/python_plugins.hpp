@@ -1,5 +1,5 @@
 // Python plugins inside the compiled loop: a control law or a plant written in Python (a
-// Controller or Plant subclass without a compiled counterpart, or the MuJoCo plant) is called
+// Controller or Plant subclass without a compiled counterpart) is called
 // from the C++ loop at every stage, with the GIL held for its own part only.  The engine fills
 // a Python TaskTerms (udetask.robot.task_space) whose numpy arrays it holds, then calls the
 // plugin's bridge (udetask.sim.plugins): the plugin sees the same terms as in Python, and the
@@ -10,6 +10,7 @@
 #include <nanobind/ndarray.h>
 
 #include <algorithm>
+#include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
@@ -59,6 +60,10 @@ class TermsMirror {
   // The terms of ``t`` into the Python object (call with the GIL held).
   void fill(const Terms& t) {
     check();
+    if (!sizes_checked) {
+      check_sizes(t);
+      sizes_checked = true;
+    }
     const int n = t.n, m = t.m;
     std::copy(t.q.data(), t.q.data() + t.q.size(), q);
     std::copy(t.v.data(), t.v.data() + n, v);
@@ -77,7 +82,57 @@ class TermsMirror {
     obj.attr("damped") = t.damped;
   }
 
+  // The terms of the Python object into ``t`` (sized n, m; call with the GIL held): what a
+  // Python caller gives a compiled law, posture or plant (a subclass's super().compute()).
+  // Arrays of other sizes are refused naming the attribute.
+  void read(Terms& t) const {
+    const int n = t.n, m = t.m;
+    check_sizes(t);
+    t.q = Eigen::Map<const VectorXd>(q, t.q.size());
+    t.v = Eigen::Map<const VectorXd>(v, n);
+    unrows(M, t.M); unrows(M_inv, t.M_inv); unrows(C, t.C);
+    t.Cv = Eigen::Map<const VectorXd>(Cv, n);
+    t.g = Eigen::Map<const VectorXd>(g, n);
+    unrows(J, t.J); unrows(J_dot, t.J_dot);
+    t.x = Eigen::Map<const VectorXd>(x, m);
+    unrows(Lam, t.Lam); unrows(Lam_inv, t.Lam_inv); unrows(force_map, t.force_map);
+    VectorXd* five[5] = {&t.J_dot_v, &t.x_dot, &t.mu, &t.g_x, &t.lamdot_xdot};
+    for (int r = 0; r < 5; ++r) *five[r] = Eigen::Map<const VectorXd>(vec + r * m, m);
+    unrows(J6, t.J6);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) t.R(i, j) = R[3 * i + j];
+    t.sigma = nb::cast<double>(obj.attr("sigma_min"));
+    t.damped = nb::cast<bool>(obj.attr("damped"));
+    t.p.noalias() = t.Lam * t.x_dot;   // the task momentum, as Arm::evaluate forms it
+  }
+
  private:
+  std::vector<std::pair<const char*, size_t>> sizes;   // each array's number of entries
+  bool sizes_checked = false;
+
+  // Every array of the Python terms has the size of ``t``'s (refused naming the first that
+  // has not: a TaskTerms of another arm is never read or written past its end).
+  void check_sizes(const Terms& t) const {
+    const int n = t.n, m = t.m;
+    expect("q", t.q.size()); expect("v", n); expect("M", n * n); expect("M_inv", n * n);
+    expect("C", n * n); expect("Cv", n); expect("g", n); expect("J", m * n);
+    expect("J_dot", m * n); expect("x", m); expect("task_inertia", m * m);
+    expect("task_inertia_inv", m * m); expect("force_map", m * n); expect("vec", 5 * m);
+    expect("frame_jacobian", 6 * n); expect("rotation", 9);
+  }
+  void expect(const char* name, Eigen::Index size) const {
+    for (const auto& [held_name, held_size] : sizes)
+      if (std::string(held_name) == name && held_size != static_cast<size_t>(size))
+        throw std::invalid_argument(std::string("TaskTerms.") + name + " has " +
+                                    std::to_string(held_size) + " entries, the arm needs " +
+                                    std::to_string(size));
+  }
+  template <class Mat>
+  static void unrows(const double* in, Mat& A) {
+    for (Eigen::Index i = 0; i < A.rows(); ++i)
+      for (Eigen::Index j = 0; j < A.cols(); ++j) A(i, j) = in[i * A.cols() + j];
+  }
+
   nb::object obj;
   double *q = nullptr, *v = nullptr, *M = nullptr, *M_inv = nullptr, *C = nullptr;
   double *Cv = nullptr, *g = nullptr, *J = nullptr, *J_dot = nullptr, *x = nullptr;
@@ -89,7 +144,9 @@ class TermsMirror {
   double* data(const char* name) {
     nb::object array = obj.attr(name);
     held.emplace_back(name, array);
-    return nb::cast<PyArray>(array).data();
+    PyArray a = nb::cast<PyArray>(array);
+    sizes.emplace_back(name, a.size());
+    return a.data();
   }
   template <class Mat>
   static void rows(const Mat& A, double* out) {
@@ -131,8 +188,8 @@ inline void copy_out(const nb::handle& array, VectorXd& to, const char* what) {
 // A control law written in Python (udetask.sim.plugins.LawBridge): τ, ż and the signals.
 class PythonLaw : public Law {
  public:
-  PythonLaw(const Params& p, int n_, int m_, nb::object bridge_)
-      : Law(p, n_, m_), bridge(std::move(bridge_)) {
+  PythonLaw(const LawLayout& layout, int n_, int m_, nb::object bridge_)
+      : Law(layout, n_, m_), bridge(std::move(bridge_)) {
     nb::gil_scoped_acquire gil;
     mirror = TermsMirror(bridge.attr("terms"));
     z_in = nb::cast<PyArray>(bridge.attr("state")).data();

@@ -113,11 +113,20 @@ struct Arm {
   double damping_threshold = 1e-2, damping = 1e-3;
 
   Arm() = default;
-  Arm(const std::string& text, int frame_id, std::vector<int> axes_, VectorXd origin_,
+  // ``model_``: the Robot's own pinocchio.Model (it crosses the binding as that object and is
+  // copied here); ``frame_id``: the end-effector's frame; ``axes``: the task's rows of the
+  // frame's position (0 x, 1 y, 2 z) and ``origin`` their zero.
+  Arm(const pinocchio::Model& model_, int frame_id, std::vector<int> axes_, VectorXd origin_,
       double threshold, double damping_)
-      : axes(std::move(axes_)), origin(std::move(origin_)), damping_threshold(threshold),
-        damping(damping_) {
-    model.loadFromString(text);
+      : model(model_), axes(std::move(axes_)), origin(std::move(origin_)),
+        damping_threshold(threshold), damping(damping_) {
+    if (frame_id < 0 || frame_id >= static_cast<int>(model.nframes))
+      throw std::invalid_argument("Arm: frame " + std::to_string(frame_id) +
+                                  " is not a frame of the model");
+    if (axes.empty() || axes.size() > 3 || origin.size() != static_cast<Eigen::Index>(axes.size()))
+      throw std::invalid_argument("Arm: 1 to 3 task axes, with one origin entry each");
+    for (int a : axes)
+      if (a < 0 || a > 2) throw std::invalid_argument("Arm: a task axis is 0, 1 or 2");
     data = pinocchio::Data(model);
     frame = static_cast<pinocchio::FrameIndex>(frame_id);
     q_neutral = pinocchio::neutral(model);

@@ -53,16 +53,15 @@ KEYS = ("status", "t_end", "samples", "rms_error", "max_error", "constraint_viol
         "disturbance_rms")
 
 
-def run_case(name: str, engine: str = "python") -> dict:
-    """The pinned metrics of one case, as plain JSON data (the file is written from the Python
-    loop, the reference; the test checks the compiled loop against it too)."""
+def run_case(name: str) -> dict:
+    """The pinned metrics of one case, as plain JSON data (udetask's one loop: the engine)."""
     sys.path.insert(0, str(ROOT))
     from udetask.api import simulate
 
     config, overrides, controller, _ = CASES[name]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        metrics = simulate(ROOT / "configs" / config, [*overrides, f"simulation.engine={engine}"],
+        metrics = simulate(ROOT / "configs" / config, overrides,
                            controller=controller).metrics()
     data = metrics.to_json()
     return {k: data[k] for k in KEYS if k in data}

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import itertools
 import math
 import os
@@ -33,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 from udetask.campaign.planning import CampaignPlan, configured, identity
 from udetask.campaign.sampling import Sample, iter_samples, sample_at
-from udetask.config import config_from_dict, read_yaml, set_dotted, set_value
+from udetask.config import read_yaml, set_dotted, set_value
 from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
 from udetask.interrupts import (
     as_flag,
@@ -43,10 +44,12 @@ from udetask.interrupts import (
     worker_listens,
     workers_start_deaf,
 )
+from udetask.loading import config_from_dict
 from udetask.results.metrics import RunMetrics
 
 if TYPE_CHECKING:
     from udetask.campaign.store import Store
+    from udetask.spec import Parts
 
 #: the least estimated work per chunk, seconds
 CHUNK_SECONDS = 0.1
@@ -128,6 +131,15 @@ def row_of(metrics: RunMetrics) -> dict[str, Any]:
     return row
 
 
+@functools.cache
+def worker_parts() -> Parts:
+    """This process's :class:`~udetask.spec.Parts`: the robot and the checked reference that
+    the samples of a campaign share are resolved once per worker, not once per run."""
+    from udetask.spec import Parts
+
+    return Parts()
+
+
 def run_one(data: dict[str, Any], base_dir: str, sample: Sample, controller: str
             ) -> dict[str, Any]:
     """One run's row; never raises (an invalid sample or an exception becomes the row)."""
@@ -136,7 +148,8 @@ def run_one(data: dict[str, Any], base_dir: str, sample: Sample, controller: str
     t0 = time.perf_counter()
     row: dict[str, Any] = identity(sample, controller)
     try:
-        spec = resolve(config_from_dict(configured(data, sample), Path(base_dir)), controller)
+        spec = resolve(config_from_dict(configured(data, sample), Path(base_dir)), controller,
+                       parts=worker_parts())
         row.update(row_of(spec.run().metrics()))
     except UdetaskError as exc:
         field_ = getattr(exc, "field", "")

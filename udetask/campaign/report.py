@@ -140,7 +140,7 @@ def kept_runs(df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
 
 def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
     """Compute again and write the kept runs' folders under ``runs/``."""
-    from udetask.config import config_from_dict
+    from udetask.loading import config_from_dict
     from udetask.results.folders import write_run
     from udetask.spec import resolve
 

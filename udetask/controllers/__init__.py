@@ -1,13 +1,16 @@
 """Controllers: the paper's UDE controller and its two baselines, as plugins.
 
-One file per controller; :mod:`.base` is the contract, :mod:`.registry` finds one by name,
-:mod:`.nsdf` is the output-constraint function the UDE controller uses.
+One file per controller; :mod:`.base` is the contract, :mod:`.registry` finds one by name.
+The built-in laws themselves are the compiled engine's (``src/engine/controllers``, the NSDF of
+the output constraints in ``nsdf.hpp``): each class here declares its parameters, state and
+signals and hands the engine its constants (:class:`~udetask.controllers.base.CompiledController`).
 """
 
 from udetask.controllers.adaptive_nn import AdaptiveNNController, AdaptiveNNParams
 from udetask.controllers.base import (
     BarrierBroken,
     Block,
+    CompiledController,
     Controller,
     ControllerParams,
     ControlOutput,
@@ -30,6 +33,7 @@ __all__ = [
     "AdaptiveNNParams",
     "BarrierBroken",
     "Block",
+    "CompiledController",
     "ControlOutput",
     "ControlSetup",
     "Controller",

@@ -26,8 +26,10 @@ from typing import Annotated, Any, ClassVar, Generic, NamedTuple, TypeVar, cast
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from udetask.engine import core, typed
+from udetask.errors import ContractError
 from udetask.references import ReferenceSample
-from udetask.robot.task_space import NO_POSTURE, TaskTerms
+from udetask.robot.task_space import TaskTerms
 from udetask.vectors import as_vector
 
 #: a positive gain given as one number for every task axis or as one number per axis
@@ -79,15 +81,6 @@ class PostureTask:
     orientation: OrientationHold | None = None
     continuous: np.ndarray | None = None      # (n,) True for continuous joints
 
-    def error(self, angles: np.ndarray) -> np.ndarray:
-        """q_ref - q, wrapped to (-π, π] on continuous joints (whose angles are equal modulo
-        2π: a plain difference would jump by 2π where the angle crosses ±π)."""
-        difference = self.reference - angles
-        if self.continuous is None or not self.continuous.any():
-            return difference
-        wrapped = difference - 2 * np.pi * np.ceil((difference - np.pi) / (2 * np.pi))
-        return np.where(self.continuous, wrapped, difference)
-
     def __post_init__(self) -> None:
         edges = None
         if self.limit_gain > 0 and self.lower is not None and self.upper is not None \
@@ -96,60 +89,39 @@ class PostureTask:
             edges = (self.lower + self.limit_band * span, self.upper - self.limit_band * span)
         object.__setattr__(self, "_edges", edges)
 
-    def compiled_parameters(self) -> dict[str, Any]:
-        """This task's constants for the compiled loop (src/engine/posture.hpp)."""
+    def compiled_parameters(self) -> Any:
+        """This task's constants as the engine's ``Posture`` (src/engine/posture.hpp)."""
         edges = self._edges  # type: ignore[attr-defined]
-        out: dict[str, Any] = {"stiffness": self.stiffness, "damping": self.damping,
-                               "reference": self.reference, "limit_gain": self.limit_gain,
-                               "continuous": (np.zeros(self.reference.size)
-                                              if self.continuous is None
-                                              else self.continuous.astype(float)),
-                               "has_edges": float(edges is not None), "hold": 0.0}
+        n = self.reference.size
+        fields: dict[str, Any] = {
+            "stiffness": float(self.stiffness), "damping": float(self.damping),
+            "reference": np.asarray(self.reference, float),
+            "limit_gain": float(self.limit_gain),
+            "continuous": (np.zeros(n) if self.continuous is None
+                           else np.asarray(self.continuous, float)),
+            "has_edges": edges is not None, "hold": self.orientation is not None}
         if edges is not None:
-            out["low"], out["high"] = edges
+            fields["low"], fields["high"] = (np.asarray(e, float) for e in edges)
         if self.orientation is not None:
-            out.update(hold=1.0, target=np.asarray(self.orientation.target).ravel(),
-                       hold_stiffness=self.orientation.stiffness,
-                       hold_damping=self.orientation.damping)
-        return out
+            fields.update(target=np.asarray(self.orientation.target, float),
+                          hold_stiffness=float(self.orientation.stiffness),
+                          hold_damping=float(self.orientation.damping))
+        return typed("Posture", **fields)
 
-    def acceleration(self, terms: TaskTerms) -> np.ndarray:
-        """a0 at the state of ``terms``."""
-        angles = self.angles(terms.q)
-        a = self.stiffness * self.error(angles) - self.damping * terms.v
-        edges = self._edges  # type: ignore[attr-defined]
-        if edges is not None:    # push back from the band next to each position limit
-            low, high = edges
-            a = a + self.limit_gain * (np.maximum(low - angles, 0.0)
-                                       - np.maximum(angles - high, 0.0))
-        if self.orientation is not None:
-            import pinocchio as pin
-
-            hold = self.orientation
-            # what the controller applies is Nᵀ M a0, so the joints accelerate by N a0
-            # (N = I - J̄ J): the orientation task is solved through J_ω N
-            N = np.eye(terms.v.size) - terms.force_map.T @ terms.J
-            JwN = terms.frame_jacobian[3:6] @ N
-            error = pin.log3(hold.target @ terms.rotation.T)        # world frame
-            omega = terms.frame_jacobian[3:6] @ terms.v
-            gram = JwN @ JwN.T + 1e-6 * np.eye(3)
-            pinv = JwN.T @ np.linalg.inv(gram)
-            a = pinv @ (hold.stiffness * error - hold.damping * omega) + a - pinv @ (JwN @ a)
-        return a
-
-    def torque(self, terms: TaskTerms) -> np.ndarray:
-        """τ0 = M a0 + C q̇ + G at the state of ``terms`` (the nominal model's).  The controller
-        applies it through Nᵀ, so Nᵀ(C q̇ + G) completes the task law's J̄ᵀ-part of the
-        compensation: without it gravity would act on the null-space motion uncompensated."""
-        return terms.M @ self.acceleration(terms) + terms.Cv + terms.g
+    def torque(self, terms: TaskTerms, robot: Any) -> np.ndarray:
+        """τ0 = M a0 + C q̇ + G at the state of ``terms`` (the nominal model's), computed by
+        the engine on ``robot``'s model.  The controller applies it through Nᵀ, so Nᵀ(C q̇ + G)
+        completes the task law's J̄ᵀ-part of the compensation: without it gravity would act on
+        the null-space motion uncompensated."""
+        return np.asarray(core().posture_torque(robot.arm, self.compiled_parameters(), terms))
 
 
 @dataclass(frozen=True)
 class ControlSetup:
     """What a controller knows of the loop besides its parameters.
 
-    ``field`` is where its parameters live in the config (``controller`` or
-    ``compare.params.NAME``), so an error names the right place.
+    ``robot`` is the arm's nominal model; ``field`` is where its parameters live in the config
+    (``controller`` or ``compare.params.NAME``), so an error names the right place.
     """
 
     n_joints: int
@@ -157,6 +129,9 @@ class ControlSetup:
     torque_limit: np.ndarray          # U_m of eq. (2), (n,)
     posture: PostureTask | None = None
     field: str = "controller"
+    #: the nominal model (a :class:`~udetask.robot.model.Robot`): a compiled law and the
+    #: posture term are evaluated by the engine on it
+    robot: Any = None
 
 
 class BarrierBroken(Exception):
@@ -300,9 +275,68 @@ class Controller(ABC, Generic[P]):
         """The null-space posture τ0, for arms with more joints than task axes."""
         if self.setup.posture is None or self.n == self.m:
             return None
-        return self.setup.posture.torque(terms)
+        return self.setup.posture.torque(terms, self._robot())
 
-    def posture_for_kernel(self, terms: TaskTerms) -> np.ndarray:
-        """τ0 for a compiled kernel: an empty array stands for "no posture term"."""
-        posture = self.posture_torque(terms)
-        return NO_POSTURE if posture is None else posture
+    def _robot(self) -> Any:
+        robot = self.setup.robot
+        if robot is None:
+            raise ContractError(f"controller {self.name!r} was set up without its robot "
+                                "(ControlSetup.robot): the engine evaluates its terms on it")
+        return robot
+
+    @staticmethod
+    def barrier_reason(axis: int, value: float, t: float) -> str:
+        """Why the run stops where the law's barrier is crossed on task axis ``axis``."""
+        return f"a barrier of the control law is crossed on axis {axis + 1} ({value:.4g}) at " \
+               f"t={t:.4g}"
+
+
+def law_layout(controller: Controller) -> Any:
+    """The engine's ``LawLayout`` of ``controller``: its declared state and signal blocks
+    and U_m of eq. (2)."""
+    states, signals = controller.state_layout, controller.signal_layout
+    return typed("LawLayout", state_offsets=[int(o) for o in states.offsets],
+                 signal_offsets=[int(o) for o in signals.offsets], state_size=states.size,
+                 signal_size=signals.size,
+                 torque_limit=np.asarray(controller.setup.torque_limit, float).ravel())
+
+
+class CompiledController(Controller[P]):
+    """A built-in controller: its law is the engine's (src/engine/controllers), reached through
+    :meth:`compiled_parameters`, the engine's typed struct of this law's constants.
+    :meth:`compute` and :meth:`initial_state` call it, so a Python subclass's
+    ``super().compute(...)`` runs the compiled law on the terms it is given; in a simulation a
+    subclass that overrides nothing runs the compiled law inside the compiled loop."""
+
+    @abstractmethod
+    def compiled_parameters(self) -> Any:
+        """This law's constants as the engine's struct (``UDEParams``, ...)."""
+
+    def _law(self) -> Any:
+        law = self.__dict__.get("_engine_law")
+        if law is None:
+            robot = self._robot()
+            posture = self.setup.posture
+            law = core().Law(robot.arm, self.compiled_parameters(), law_layout(self),
+                             posture.compiled_parameters()
+                             if posture is not None and self.n > self.m else None)
+            self.__dict__["_engine_law"] = law
+        return law
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "_engine_law"}
+
+    def initial_state(self, terms: TaskTerms, ref: ReferenceSample) -> np.ndarray:
+        """z(0) of the compiled law at the terms of t = 0."""
+        return np.asarray(self._law().initial_state(terms), float)
+
+    def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
+                want_signals: bool = False) -> ControlOutput:
+        """τ and ż of the compiled law at ``terms`` (its posture term included); a crossed
+        barrier raises :class:`BarrierBroken`."""
+        tau, _applied, zdot, sig, axis, value = self._law().compute(
+            t, terms, np.ascontiguousarray(ref.row, dtype=float),
+            np.ascontiguousarray(state, dtype=float), want_signals)
+        if axis >= 0:
+            raise BarrierBroken(self.barrier_reason(axis, value, t))
+        return ControlOutput(tau, zdot, self.signal_layout.split(sig) if want_signals else None)

@@ -18,15 +18,13 @@ has no saturation or constraint handling by design: the paper reports that it vi
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
+
 from pydantic import Field
 
-from udetask.controllers.base import Block, Controller, ControllerParams, ControlOutput, Gain
+from udetask.controllers.base import Block, CompiledController, ControllerParams, Gain
 from udetask.controllers.registry import register
-from udetask.jit import njit
-from udetask.linalg import mtv, mv
-from udetask.references import YD, YD_DDOT, YD_DOT, ReferenceSample
-from udetask.robot.task_space import TaskTerms, joint_torque
+from udetask.engine import typed
 
 
 class IDCSMCParams(ControllerParams):
@@ -41,7 +39,7 @@ class IDCSMCParams(ControllerParams):
 
 
 @register
-class IDCSMCController(Controller[IDCSMCParams]):
+class IDCSMCController(CompiledController[IDCSMCParams]):
     """Inverse dynamics + continuous sliding-mode disturbance estimate (reconstruction of [42])."""
 
     name = "idcsmc"
@@ -57,30 +55,10 @@ class IDCSMCController(Controller[IDCSMCParams]):
         self.Kp, self.Kd, self.Ks = self.per_axis("Kp", "Kd", "Ks")
         self.inv_eps = 1.0 / self.params.epsilon
 
-    def compute(self, t: float, terms: TaskTerms, ref: ReferenceSample, state: np.ndarray,
-                want_signals: bool = False) -> ControlOutput:
-        """The quoted IDCSMC law and the estimate's derivative."""
-        tau, d_hat_dot, s = idcsmc_law(
-            terms.x, terms.x_dot, terms.J, terms.J_dot_v, terms.task_inertia, terms.force_map,
-            terms.Cv, terms.g, ref.row, state, self.Kp, self.Kd, self.Ks, self.params.k1,
-            self.inv_eps, self.posture_for_kernel(terms))
-        signals = {"d_hat": state.copy(), "sliding_surface": s} if want_signals else None
-        return ControlOutput(tau, d_hat_dot, signals)
-
     compiled_law = "idcsmc"
 
-    def compiled_parameters(self) -> dict[str, np.ndarray]:
-        """The law's constants for the compiled loop (src/engine/controllers/idcsmc.hpp)."""
-        return {"Kp": self.Kp, "Kd": self.Kd, "Ks": self.Ks, "k1": self.params.k1,
-                "inv_eps": self.inv_eps}
-
-
-@njit(cache=True)
-def idcsmc_law(x, x_dot, J, J_dot_v, Lam, force_map, Cv, g, ref, d_hat, Kp, Kd, Ks, k1,
-               inv_eps, posture):
-    """τ = Jᵀ Λ (ÿ_d - J̇q̇ + K_s s) + C0 q̇ + G0 - d̂ (+ Nᵀ τ0) and d̂̇ = -k1 Jᵀ Λ tanh(s/ε)."""
-    s = Kd * (ref[YD_DOT] - x_dot) + Kp * (ref[YD] - x)
-    # Jᵀ Λ is M0 J⁻¹ when J is square
-    tau = joint_torque(J, force_map, mv(Lam, ref[YD_DDOT] - J_dot_v + Ks * s), posture) + Cv \
-        + g - d_hat
-    return tau, -k1 * mtv(J, mv(Lam, np.tanh(s * inv_eps))), s
+    def compiled_parameters(self) -> Any:
+        """The law's constants as the engine's ``IDCSMCParams``
+        (src/engine/controllers/idcsmc.hpp: the quoted law and the estimate's derivative)."""
+        return typed("IDCSMCParams", Kp=self.Kp, Kd=self.Kd, Ks=self.Ks, k1=self.params.k1,
+                     inv_eps=self.inv_eps)

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
+from udetask.engine import core, typed
 from udetask.errors import ConfigError
 from udetask.references import TimeFunctions
 from udetask.robot.task_space import TaskTerms
@@ -56,11 +58,6 @@ class Actuator:
     time_constant: float
     rate_limit: np.ndarray | None = None
 
-    def rate(self, command: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """τ̇_a for the saturated command U(τ) and the actuators' torque τ_a."""
-        r = (command - torque) / self.time_constant
-        return r if self.rate_limit is None else np.clip(r, -self.rate_limit, self.rate_limit)
-
 
 class Plant(ABC):
     """Forward dynamics of the true arm, whose actuators saturate at ``torque_limit``; an
@@ -73,24 +70,6 @@ class Plant(ABC):
         self.friction = friction
         #: the actuators' dynamics (set by the spec; None: the torque acts at once)
         self.actuator: Actuator | None = None
-
-    def actuator_state(self, tau0: np.ndarray) -> np.ndarray:
-        """The plant's own state at t = 0: τ_a(0) = U(τ(0)) with actuators, else empty."""
-        if self.actuator is None:
-            return np.zeros(0)
-        return np.minimum(np.maximum(tau0, -self.torque_limit), self.torque_limit)
-
-    def respond_with(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray,
-                     torque: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q̈, the torque acting on the joints, τ̇_a): :meth:`respond` when there are no
-        actuator dynamics (``torque`` empty), else the arm driven by the actuators' torque
-        ``torque`` = τ_a, which follows U(τ) (:class:`Actuator`)."""
-        if self.actuator is None:
-            a, applied = self.respond(terms, tau, tau_d)
-            return a, applied, torque
-        command = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
-        a, applied = self.respond(terms, torque, tau_d)
-        return a, applied, self.actuator.rate(command, torque)
 
     def external(self, v: np.ndarray, tau_d: np.ndarray) -> np.ndarray:
         """τ_d - τ_f(q̇): what acts on the joints besides the applied torque."""
@@ -107,3 +86,59 @@ class Plant(ABC):
                 ) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, U(τ)) for the state of ``terms``: eq. (1) with the commanded torque ``tau``
         saturated by eq. (2) and the external disturbance ``tau_d`` added."""
+
+
+def plant_params(plant: Plant, n: int, kind: str | None, with_actuator: bool = True
+                 ) -> tuple[Any, Any]:
+    """The engine's ``PlantParams`` of ``plant`` and the true model it integrates (a
+    ``pinocchio.Model`` or None): ``kind`` is the compiled plant ("scaled", "inertial",
+    "mujoco") or None for a Python plant; friction and (``with_actuator``) the actuators
+    included."""
+    fields: dict[str, Any] = {"torque_limit": np.asarray(plant.torque_limit, float).ravel()}
+    model = None
+    PlantKind = core().PlantKind
+    if kind is None:
+        fields["kind"] = PlantKind.PYTHON
+    elif kind == "inertial":
+        fields["kind"] = PlantKind.INERTIAL
+        model = plant.model  # type: ignore[attr-defined]
+    elif kind == "mujoco":
+        fields.update(kind=PlantKind.MUJOCO, **plant.compiled_parameters())  # type: ignore
+    else:
+        fields.update(kind=PlantKind.SCALED, **plant.compiled_parameters())  # type: ignore
+    if plant.friction is not None:
+        f = plant.friction
+        fields.update(friction=True, viscous=np.asarray(f.viscous, float).ravel(),
+                      coulomb=np.asarray(f.coulomb, float).ravel(),
+                      smoothing=np.broadcast_to(np.asarray(f.smoothing, float), (n,)).copy())
+    if with_actuator and plant.actuator is not None:
+        fields.update(actuator=True, time_constant=float(plant.actuator.time_constant))
+        if plant.actuator.rate_limit is not None:
+            fields.update(rate_limited=True, rate_limit=np.broadcast_to(
+                np.asarray(plant.actuator.rate_limit, float), (n,)).copy())
+    return typed("PlantParams", **fields), model
+
+
+class CompiledPlant(Plant):
+    """A built-in plant: the engine integrates it (src/engine/plants.hpp), and :meth:`respond`
+    asks the engine too, so a Python subclass's ``super().respond(...)`` gets the compiled
+    plant's answer (friction included, actuators not: they act on the torque given)."""
+
+    #: the engine's plant ("scaled", "inertial", "mujoco")
+    compiled_plant: ClassVar[str] = ""
+
+    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, U(τ)) of eq. (1) with τ saturated by eq. (2), τ_d and friction added."""
+        plant = self.__dict__.get("_engine_plant")
+        if plant is None:
+            n = self.torque_limit.size
+            params, model = plant_params(self, n, self.compiled_plant, with_actuator=False)
+            plant = core().Plant(params, n, model)
+            self.__dict__["_engine_plant"] = plant
+        a, applied, _ = plant.respond_with(terms, np.asarray(tau, float),
+                                           np.asarray(tau_d, float), np.zeros(0))
+        return a, applied
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "_engine_plant"}

@@ -8,13 +8,11 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from udetask.plant.base import Friction, Plant
+from udetask.plant.base import CompiledPlant, Friction
 from udetask.references import TimeFunctions
-from udetask.robot.task_space import TaskTerms
-from udetask.saturation import saturate
 
 
-class InertialPlant(Plant):
+class InertialPlant(CompiledPlant):
     """A copy of the nominal model with perturbed inertial parameters, integrated by ABA.
 
     ``mass_scale`` (one number or one per moving body) multiplies each body's mass and
@@ -45,7 +43,7 @@ class InertialPlant(Plant):
         self.data = true_model.createData()
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "data"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("data", "_engine_plant")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -54,13 +52,6 @@ class InertialPlant(Plant):
     compiled_plant = "inertial"
 
     def compiled_parameters(self) -> dict[str, float]:
-        """Nothing but the model (:attr:`model`), which the engine reads from its text."""
+        """Nothing but the model (:attr:`model`, which the engine copies as a pinocchio.Model
+        and integrates by ABA: q̈ = ABA(q, q̇, U(τ) + τ_d))."""
         return {}
-
-    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """q̈ = ABA(q, q̇, U(τ) + τ_d) on the true model."""
-        applied = saturate(tau, self.torque_limit)
-        a = pin.aba(self.model, self.data, terms.q, terms.v,
-                    applied + self.external(terms.v, tau_d))
-        return np.array(a, dtype=float).reshape(-1), applied

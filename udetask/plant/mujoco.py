@@ -10,6 +10,10 @@ the URDF's ``<dynamics damping friction>`` that MuJoCo's importer reads are zero
 models and Pinocchio's plants do not: rotor inertia on the joint axis and viscous damping.
 Masses and rotational inertias are scaled per body like :class:`InertialPlant`'s.
 
+The engine calls MuJoCo through its C API (``mj_forward`` of the wheel's ``libmujoco``, on this
+plant's ``mjModel`` and ``mjData``: src/engine/plants.hpp), so a MuJoCo run never enters Python
+during the loop; :meth:`MujocoPlant.respond` asks the engine too.
+
 MuJoCo reads the URDF as :func:`dynamics_urdf` rewrites it, the arm Pinocchio's model
 describes and nothing else: no ``<visual>`` or ``<collision>`` (the dynamics need no mesh, so
 ``package://`` paths MuJoCo cannot open do not matter), each of ``robot.locked_joints`` turned
@@ -30,10 +34,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from udetask.engine import typed
 from udetask.errors import ConfigError, RobotError
-from udetask.plant.base import Friction, Plant
+from udetask.plant.base import CompiledPlant, Friction
 from udetask.references import TimeFunctions
-from udetask.robot.task_space import TaskTerms
 
 #: what MuJoCo's compiler is told: inertia from <inertial> only, fixed-joint bodies fused
 COMPILER = {"inertiafromgeom": "false", "fusestatic": "true", "balanceinertia": "false",
@@ -115,7 +119,7 @@ def dynamics_urdf(text: str | bytes, locked_joints: Mapping[str, float] | None =
     return ET.tostring(root, encoding="unicode")
 
 
-class MujocoPlant(Plant):
+class MujocoPlant(CompiledPlant):
     """The true arm in MuJoCo (module docstring)."""
 
     def __init__(self, urdf: str | Path, robot, torque_limit: np.ndarray,
@@ -181,7 +185,6 @@ class MujocoPlant(Plant):
                 model.body_inertia[body] *= scale_of_body[ancestor]
         self.model = model
         self.data = mujoco.MjData(model)
-        self._qpos, self._dofs = np.array(self.qpos), np.array(self.dofs)
         # q (Pinocchio's configuration) -> joint angles, as Robot.joint_angles, without a
         # Pinocchio call per stage: plain coordinates, and atan2 for continuous joints
         jm = robot.model
@@ -194,29 +197,43 @@ class MujocoPlant(Plant):
             else:                             # continuous: (cos, sin)
                 turn_v.append(joint.idx_v)
                 turn_q.append(joint.idx_q)
-        self._plain = (np.array(plain_v, int), np.array(plain_q, int))
-        self._turn = (np.array(turn_v, int), np.array(turn_q, int))
-        self._angles = np.zeros(n)
+        self._angle_q = [0] * n
+        self._continuous = [0] * n
+        for v_index, q_index in zip(plain_v, plain_q):
+            self._angle_q[v_index] = q_index
+        for v_index, q_index in zip(turn_v, turn_q):
+            self._angle_q[v_index], self._continuous[v_index] = q_index, 1
+
+    compiled_plant = "mujoco"
+
+    def compiled_parameters(self) -> dict:
+        """The engine's ``MujocoHandles``: mj_forward of the loaded libmujoco, this plant's
+        mjModel and mjData and the addresses of the mjData arrays the engine writes (qpos,
+        qvel, qfrc_applied) and reads (qacc), with the joints' indices."""
+        d = self.data
+        return {"mujoco": typed(
+            "MujocoHandles", forward=_mj_forward_address(self._mj), model=self.model._address,
+            data=d._address, qpos=d.qpos.ctypes.data, qvel=d.qvel.ctypes.data,
+            qacc=d.qacc.ctypes.data, qfrc_applied=d.qfrc_applied.ctypes.data,
+            angle_q=self._angle_q, continuous=self._continuous, qposadr=list(self.qpos),
+            dofadr=list(self.dofs))}
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("model", "data", "_mj")}
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("model", "data", "_mj", "_engine_plant")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._build(*self._args)
 
-    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """q̈ from MuJoCo's forward dynamics at (q, q̇) with U(τ) + τ_d - τ_f applied."""
-        limit = self.torque_limit
-        applied = np.minimum(np.maximum(tau, -limit), limit)           # U(τ), eq. (2)
-        d, q, angles = self.data, terms.q, self._angles
-        (plain_v, plain_q), (turn_v, turn_q) = self._plain, self._turn
-        angles[plain_v] = q[plain_q]
-        if turn_v.size:
-            angles[turn_v] = np.arctan2(q[turn_q + 1], q[turn_q])
-        d.qpos[self._qpos] = angles
-        d.qvel[self._dofs] = terms.v
-        d.qfrc_applied[self._dofs] = applied + self.external(terms.v, tau_d)
-        self._mj.mj_forward(self.model, d)
-        return d.qacc[self._dofs], applied
+
+def _mj_forward_address(mujoco) -> int:
+    """The address of ``mj_forward`` in the libmujoco the ``mujoco`` module loaded (the same
+    library file, so the same code and the same structs as the Python bindings use)."""
+    import ctypes
+
+    folder = Path(mujoco.__file__).parent
+    library = next(iter(sorted(folder.glob("libmujoco.so*"))), None)
+    if library is None:
+        raise ConfigError("plant.engine", f"no libmujoco in {folder}: reinstall mujoco")
+    return int(ctypes.cast(ctypes.CDLL(str(library)).mj_forward, ctypes.c_void_p).value)

@@ -6,15 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from udetask.jit import njit
-from udetask.linalg import mv
-from udetask.plant.base import Friction, Plant
+from udetask.plant.base import CompiledPlant, Friction
 from udetask.references import TimeFunctions
-from udetask.robot.task_space import TaskTerms
-from udetask.saturation import saturate
 
 
-class ScaledPlant(Plant):
+class ScaledPlant(CompiledPlant):
     """True M, C, G = s_M M0, s_C C0, s_G G0 (section 4.1)."""
 
     def __init__(self, torque_limit: np.ndarray, inertia: float = 0.9, coriolis: float = 0.8,
@@ -26,19 +22,6 @@ class ScaledPlant(Plant):
     compiled_plant = "scaled"
 
     def compiled_parameters(self) -> dict[str, float]:
-        """The scales for the compiled loop (src/engine/plants.hpp)."""
+        """The scales for the compiled loop (src/engine/plants.hpp: q̈ = (s_M M0)⁻¹ (U(τ) + τ_d
+        - s_C C0 q̇ - s_G G0))."""
         return {"inertia": self.inertia, "coriolis": self.coriolis, "gravity": self.gravity}
-
-    def respond(self, terms: TaskTerms, tau: np.ndarray, tau_d: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0)."""
-        return scaled_plant(terms.M_inv, terms.Cv, terms.g, tau, self.torque_limit,
-                            self.external(terms.v, tau_d), self.inertia, self.coriolis,
-                            self.gravity)
-
-
-@njit(cache=True)
-def scaled_plant(M_inv, Cv, g, tau, limit, tau_d, s_inertia, s_coriolis, s_gravity):
-    """(q̈, U(τ)) with q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0) (section 4.1)."""
-    applied = saturate(tau, limit)
-    return mv(M_inv, applied + tau_d - s_coriolis * Cv - s_gravity * g) / s_inertia, applied

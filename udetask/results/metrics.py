@@ -51,8 +51,8 @@ class RunMetrics:
     disturbance_rms: Vector | None = None
     joint_limit_violations: dict[str, Any] = field(default_factory=dict)
     accuracy: dict[str, Any] = field(default_factory=dict)
-    engine: str = "python"        # which loop computed the run: "compiled" or "python"
-    law: str = "python"           # where the control law ran: "compiled" or "python" (a plugin)
+    engine: str = "compiled"      # the loop that computed the run (udetask has one: compiled)
+    law: str = "compiled"         # where the control law ran: "compiled" or "python" (a plugin)
     control: dict[str, Any] = field(default_factory=dict)   # continuous or sampled-data
     min_constraint_margin_time: float = math.nan   # when the smallest margin was taken
     extra: dict[str, Any] = field(default_factory=dict)

@@ -7,6 +7,7 @@ follows the torques, with the saturation limits ±U_m drawn where they fall in t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -37,6 +38,14 @@ FILES = {"Fig. 1: tracking performance": "fig1_outputs.png",
          "Fig. 4: disturbance estimation": "fig4_disturbance.png"}
 
 
+#: the resolution of the written figures (dots per inch)
+DPI = 110
+#: the margins of every figure, inches (left, right, bottom, top), and the space between
+#: axes (fractions of an axis): fixed, so no layout engine runs
+MARGINS_IN = (0.95, 0.15, 0.5, 0.5)
+SPACING = {"hspace": 0.35, "wspace": 0.22}
+
+
 def _plt():
     """pyplot; without a display (and no backend chosen) the file-only Agg backend."""
     import os
@@ -51,50 +60,121 @@ def _plt():
     return plt
 
 
+class _Canvas:
+    """New figures: pyplot's (interactive use: ``plt.show()`` shows them) or, for files,
+    matplotlib's object API on the Agg canvas (no pyplot, no global figure manager), with
+    at most ``points`` points per line (the pixels a line spans can show no more)."""
+
+    def __init__(self, for_files: bool) -> None:
+        self.for_files = for_files
+        if not for_files:
+            self._plt = _plt()
+
+    def subplots(self, rows: int, cols: int, figsize: tuple[float, float],
+                 sharex: bool = False) -> tuple[Any, Any]:
+        if not self.for_files:
+            return self._plt.subplots(rows, cols, figsize=figsize, sharex=sharex,
+                                      squeeze=False)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize, dpi=DPI)
+        FigureCanvasAgg(fig)
+        width, height = figsize
+        left, right, bottom, top = MARGINS_IN
+        fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height,
+                            top=1 - top / height, **SPACING)
+        return fig, fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+
+    def points(self, fig: Any, cols: int) -> int | None:
+        """The most points worth drawing on one line of ``fig`` (two per pixel column of an
+        axis: its minimum and maximum), or None for interactive figures (zoomable)."""
+        if not self.for_files:
+            return None
+        left, right, _, _ = MARGINS_IN
+        width = (fig.get_figwidth() - left - right) * DPI / cols
+        return max(2, int(2 * width))
+
+
+def decimated(t: np.ndarray, y: np.ndarray, points: int | None) -> tuple[np.ndarray, ...]:
+    """At most about ``points`` points of the line (t, y): each of ``points / 2`` runs of
+    consecutive samples keeps its minimum and maximum, in their order, so the drawn envelope
+    is the full line's (a chattering torque still fills its band); a non-finite sample is
+    kept where one occurs (the line breaks there), and the first and last samples always."""
+    size = t.shape[0]
+    if points is None or size <= points:
+        return t, y
+    width = -(-size // max(1, points // 2))          # samples per run
+    runs = size // width
+    keep = [np.array([0, size - 1])]
+    finite = np.isfinite(y)
+    if finite.all():
+        block = y[: runs * width].reshape(runs, width)
+        starts = np.arange(runs) * width
+        keep += [starts + block.argmin(axis=1), starts + block.argmax(axis=1)]
+        tail = range(runs * width, size)
+    else:
+        tail = range(0, size)
+    for a in range(tail.start, tail.stop, width):      # what the blocks did not cover
+        ok = finite[a: a + width]
+        if not ok.all():
+            keep.append(np.array([a + int(np.argmin(ok))]))
+        if ok.any():
+            chunk = np.where(ok, y[a: a + width], np.nan)
+            keep.append(np.array([a + int(np.nanargmin(chunk)), a + int(np.nanargmax(chunk))]))
+    index = np.unique(np.concatenate(keep))
+    return t[index], y[index]
+
+
 def _style(res: PlottedRun, k: int) -> dict[str, Any]:
     return {"color": res.controller_color or f"C{k}", "label": res.label, "lw": 1.1}
 
 
-def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
-                ) -> dict[str, Any]:
-    """Figs. 1-4 for the runs in ``results`` (one or several controllers on one case).
-
-    With ``folder`` each figure is also written there (file names in :data:`FILES`).
-    Returns {title: matplotlib figure}.
-    """
-    plt = _plt()
+def _case(results: dict[str, PlottedRun]) -> tuple[PlottedRun, list[str], int, int, float]:
     first = next(iter(results.values()))
-    axes_names = first.axis_names
-    m = len(axes_names)
-    n = first.series["tau_cmd"].shape[1]
-    after = first.max_error_after
-    figs: dict[str, Any] = {}
+    return (first, first.axis_names, len(first.axis_names), first.series["tau_cmd"].shape[1],
+            first.max_error_after)
 
-    # Fig. 1: outputs, desired output and both bounds
-    fig, axs = plt.subplots(m, 1, figsize=(9, 2.6 * m), sharex=True, squeeze=False)
+
+def _tracking(canvas: _Canvas, results: dict[str, PlottedRun]) -> Any:
+    """Fig. 1: outputs, desired output and both bounds."""
+    case = _case(results)
+    first = case[0]
+    axes_names = case[1]
+    m = case[2]
+    fig, axs = canvas.subplots(m, 1, (9, 2.6 * m), sharex=True)
+    pts = canvas.points(fig, 1)
     for i in range(m):
         ax = axs[i, 0]
-        ax.plot(first.time, first.series["yd"][:, i], "k--", lw=1.0, label="desired $y_d$")
-        ax.plot(first.time, first.series["bound_lower"][:, i], color="0.5", lw=0.9,
-                label="bounds $-F_{i1}, F_{i2}$")
-        ax.plot(first.time, first.series["bound_upper"][:, i], color="0.5", lw=0.9)
+        ax.plot(*decimated(first.time, first.series["yd"][:, i], pts), "k--", lw=1.0,
+                label="desired $y_d$")
+        ax.plot(*decimated(first.time, first.series["bound_lower"][:, i], pts), color="0.5",
+                lw=0.9, label="bounds $-F_{i1}, F_{i2}$")
+        ax.plot(*decimated(first.time, first.series["bound_upper"][:, i], pts), color="0.5",
+                lw=0.9)
         for k, res in enumerate(results.values()):
-            ax.plot(res.time, res.series["y"][:, i], **_style(res, k))
+            ax.plot(*decimated(res.time, res.series["y"][:, i], pts), **_style(res, k))
         ax.set_ylabel(f"$y_{i + 1}$ ({axes_names[i]}) [m]")
         ax.grid(alpha=0.3)
     axs[0, 0].legend(loc="upper right", fontsize=8, ncol=3)
     axs[-1, 0].set_xlabel("t [s]")
     fig.suptitle("Fig. 1  Tracking performance")
-    figs["Fig. 1: tracking performance"] = fig
+    return fig
 
-    # Fig. 2: tracking errors (full run and a zoom after the transient)
-    fig, axs = plt.subplots(m, 2, figsize=(11, 2.6 * m), squeeze=False)
+
+def _errors(canvas: _Canvas, results: dict[str, PlottedRun]) -> Any:
+    """Fig. 2: tracking errors (the whole run and a zoom after the transient)."""
+    case = _case(results)
+    m = case[2]
+    after = case[4]
+    fig, axs = canvas.subplots(m, 2, (11, 2.6 * m))
+    pts = canvas.points(fig, 2)
     for i in range(m):
         for k, res in enumerate(results.values()):
             e = res.series["y"][:, i] - res.series["yd"][:, i]
-            axs[i, 0].plot(res.time, e, **_style(res, k))
+            axs[i, 0].plot(*decimated(res.time, e, pts), **_style(res, k))
             late = res.time > after
-            axs[i, 1].plot(res.time[late], e[late], **_style(res, k))
+            axs[i, 1].plot(*decimated(res.time[late], e[late], pts), **_style(res, k))
         axs[i, 0].set_ylabel(f"$e_{{3{i + 1}}}$ [m]")
         axs[i, 1].set_title(f"$e_{{3{i + 1}}}$, t > {after:g} s", fontsize=9)
         for ax in axs[i]:
@@ -103,18 +183,24 @@ def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
     for ax in axs[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle("Fig. 2  Tracking error")
-    figs["Fig. 2: tracking error"] = fig
+    return fig
 
-    # Fig. 3: control inputs, commanded (thin) and applied (thick), with the limits
-    fig, axs = plt.subplots(n, 1, figsize=(9, 2.2 * n), sharex=True, squeeze=False)
+
+def _inputs(canvas: _Canvas, results: dict[str, PlottedRun]) -> Any:
+    """Fig. 3: control inputs, commanded (thin) and applied (thick), with the limits."""
+    case = _case(results)
+    first = case[0]
+    n = case[3]
+    fig, axs = canvas.subplots(n, 1, (9, 2.2 * n), sharex=True)
+    pts = canvas.points(fig, 1)
     for j in range(n):
         ax = axs[j, 0]
         peak = 0.0
         for k, res in enumerate(results.values()):
             st = _style(res, k)
-            ax.plot(res.time, res.series["tau_applied"][:, j], **st)
-            ax.plot(res.time, res.series["tau_cmd"][:, j], color=st["color"], lw=0.6,
-                    ls=":", alpha=0.8)
+            ax.plot(*decimated(res.time, res.series["tau_applied"][:, j], pts), **st)
+            ax.plot(*decimated(res.time, res.series["tau_cmd"][:, j], pts),
+                    color=st["color"], lw=0.6, ls=":", alpha=0.8)
             applied = np.abs(res.series["tau_applied"][:, j])
             if applied.size and np.isfinite(applied).any():
                 peak = max(peak, float(np.nanmax(applied)))
@@ -131,18 +217,25 @@ def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
                      "±$U_m$ (dashed)", title_fontsize=8)
     axs[-1, 0].set_xlabel("t [s]")
     fig.suptitle("Fig. 3  Control input")
-    figs["Fig. 3: control input"] = fig
+    return fig
 
-    # Fig. 4: the UDE's estimate against the true lumped disturbance D_x
+
+def _disturbance(canvas: _Canvas, results: dict[str, PlottedRun]) -> Any:
+    """Fig. 4: the UDE's estimate against the true lumped disturbance D_x (None without a
+    UDE run)."""
+    case = _case(results)
+    m = case[2]
     with_ude = {k: r for k, r in results.items() if "D_hat" in r.series}
     if with_ude:
-        fig, axs = plt.subplots(m, 1, figsize=(9, 2.6 * m), sharex=True, squeeze=False)
+        fig, axs = canvas.subplots(m, 1, (9, 2.6 * m), sharex=True)
+        pts = canvas.points(fig, 1)
         for i in range(m):
             ax = axs[i, 0]
             for k, res in enumerate(with_ude.values()):
-                ax.plot(res.time, res.series["Dx"][:, i], color="k", lw=1.0,
+                ax.plot(*decimated(res.time, res.series["Dx"][:, i], pts), color="k", lw=1.0,
                         label="true $D_x$" if k == 0 else None)
-                ax.plot(res.time, res.series["D_hat"][:, i], color=res.controller_color or "C3",
+                ax.plot(*decimated(res.time, res.series["D_hat"][:, i], pts),
+                        color=res.controller_color or "C3",
                         lw=1.0, ls="--", label=f"UDE estimate $\\hat D_x$ ({res.controller})")
             vals = np.concatenate([r.series["Dx"][r.time > 0.5, i] for r in with_ude.values()])
             vals = vals[np.isfinite(vals)]
@@ -154,18 +247,83 @@ def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
         axs[0, 0].legend(fontsize=8)
         axs[-1, 0].set_xlabel("t [s]")
         fig.suptitle("Fig. 4  Model uncertainties and external disturbance estimation")
-        figs["Fig. 4: disturbance estimation"] = fig
-    if folder is not None:
-        for title, f in figs.items():
-            f.tight_layout()
-            f.savefig(Path(folder) / FILES[title], dpi=110)
+        return fig
+    return None
+
+
+#: each figure's title and the function that draws it
+FIGURES = (("Fig. 1: tracking performance", _tracking), ("Fig. 2: tracking error", _errors),
+           ("Fig. 3: control input", _inputs), ("Fig. 4: disturbance estimation", _disturbance))
+
+
+def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
+                ) -> dict[str, Any]:
+    """Figs. 1-4 for the runs in ``results`` (one or several controllers on one case).
+
+    With ``folder`` each figure is written there (file names in :data:`FILES`), drawn with
+    matplotlib's object API and at most the points the pixels can show (:func:`decimated`);
+    without, they are pyplot's, every sample drawn.  Returns {title: matplotlib figure}.
+    """
+    canvas = _Canvas(for_files=folder is not None)
+    figs: dict[str, Any] = {}
+    for title, draw in FIGURES:
+        fig = draw(canvas, results)
+        if fig is None:
+            continue
+        figs[title] = fig
+        if folder is not None:
+            fig.savefig(Path(folder) / FILES[title], dpi=DPI)
+        else:
+            fig.tight_layout()
     return figs
 
 
-def comparison_figures(results: dict[str, PlottedRun], folder: Path) -> dict[str, str]:
-    """Write Figs. 1-4 into ``folder``; returns {title: file name}."""
-    plt = _plt()
-    figs = run_figures(results, folder)
-    for f in figs.values():
-        plt.close(f)
-    return {title: FILES[title] for title in figs}
+def preload() -> None:
+    """Import matplotlib's object API and draw one small figure (fonts, mathtext): what the
+    first figure would otherwise pay.  ``udetask compare`` calls it in a thread while its runs
+    are in the worker processes."""
+    fig, axs = _Canvas(for_files=True).subplots(1, 1, (2.0, 1.5))
+    axs[0, 0].plot([0.0, 1.0], [0.0, 1.0], label="$y_1$ [m]")
+    axs[0, 0].legend()
+    fig.canvas.draw()
+
+
+def _draw(results: dict[str, PlottedRun], folder: Path, titles: set[str]) -> None:
+    canvas = _Canvas(for_files=True)
+    for title, draw in FIGURES:
+        if title in titles:
+            fig = draw(canvas, results)
+            if fig is not None:
+                fig.savefig(folder / FILES[title], dpi=DPI)
+
+
+def comparison_figures(results: dict[str, PlottedRun], folder: Path,
+                       meanwhile: Callable[[], None] | None = None) -> dict[str, str]:
+    """Write Figs. 1-4 into ``folder``; returns {title: file name}.  With more than one core,
+    a forked child draws Figs. 3-4 while this process calls ``meanwhile`` (the caller's other
+    writing) and draws Figs. 1-2 (it draws 3-4 itself if the child fails); the files are the
+    same either way."""
+    import os
+
+    folder = Path(folder)
+    first, second = {t for t, _ in FIGURES[:2]}, {t for t, _ in FIGURES[2:]}
+    child = -1
+    if (os.cpu_count() or 1) > 1 and hasattr(os, "fork"):
+        child = os.fork()
+        if child == 0:                        # the child: Figs. 3-4, then leave at once
+            code = 1
+            try:
+                _draw(results, folder, second)
+                code = 0
+            finally:
+                os._exit(code)
+    if meanwhile is not None:
+        meanwhile()
+    _draw(results, folder, first if child > 0 else first | second)
+    if child > 0:
+        _, status = os.waitpid(child, 0)
+        if status != 0:
+            for title in second:
+                (folder / FILES[title]).unlink(missing_ok=True)   # a partial file of the child
+            _draw(results, folder, second)
+    return {title: FILES[title] for title, _ in FIGURES if (folder / FILES[title]).exists()}

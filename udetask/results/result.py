@@ -63,10 +63,10 @@ class SimResult:
     limit_steps: dict[str, float] = field(default_factory=dict)
     joint_units: list[str] = field(default_factory=list)   # "rad" or "m" per joint
     accuracy: dict[str, float] = field(default_factory=dict)
-    engine: str = "python"          # the loop that computed it: "compiled" or "python"
-    law: str = "python"             # where the control law ran: "compiled" or "python"
+    engine: str = "compiled"        # the loop that computed it (udetask has one: compiled)
+    law: str = "compiled"           # where the control law ran: "compiled" or "python"
     control: dict[str, object] = field(default_factory=dict)   # continuous, or sampled with
-    # its period, delay, noise and quantisation (udetask.sim.settings.ControlSettings)
+    # its period, delay, noise and quantisation (udetask.settings.ControlSettings)
 
     @property
     def max_error_after(self) -> float:

@@ -8,7 +8,7 @@ before Pinocchio reads it.
 
 from udetask.robot.catalogue import KNOWN_ROBOTS, KnownRobot, example_robot_data_dir
 from udetask.robot.model import AXES, Robot, find_frame
-from udetask.robot.task_space import NO_POSTURE, TaskTerms
+from udetask.robot.task_space import TaskTerms
 
-__all__ = ["AXES", "KNOWN_ROBOTS", "NO_POSTURE", "KnownRobot", "Robot", "TaskTerms",
+__all__ = ["AXES", "KNOWN_ROBOTS", "KnownRobot", "Robot", "TaskTerms",
            "example_robot_data_dir", "find_frame"]

@@ -1,6 +1,6 @@
 """The robot: a Pinocchio model, an end-effector frame and the task axes.
 
-:meth:`Robot.evaluate` makes one set of Pinocchio calls for a state (q, q̇) and fills a
+:meth:`Robot.evaluate` asks the engine (:attr:`Robot.arm`) for one state (q, q̇) and fills a
 :class:`~udetask.robot.task_space.TaskTerms` with everything a controller or the plant reads in
 one integrator stage: M, C, G, J, J̇ of the nominal model and the task-space terms of eq. (5)
 (:mod:`udetask.robot.task_space`).  A robot pickles by its model (Pinocchio's serialisation),
@@ -15,13 +15,15 @@ import sys
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
+from udetask.engine import core
 from udetask.errors import RobotError
 from udetask.robot.catalogue import example_robot_data_dir
-from udetask.robot.task_space import TaskTerms, task_terms
+from udetask.robot.task_space import TaskTerms
 from udetask.robot.urdf_check import with_resolved_meshes
 
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -187,7 +189,7 @@ class Robot:
     def __getstate__(self) -> dict:
         """Pickle the models and settings; Pinocchio's data and its views are rebuilt."""
         state = {k: v for k, v in self.__dict__.items()
-                 if k not in ("data", "_placement", "_position", "_M_upper", "_C", "_g")}
+                 if k not in ("data", "_arm")}
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -195,15 +197,8 @@ class Robot:
         self._bind_data()
 
     def _bind_data(self) -> None:
-        """Pinocchio's data and views into it, updated in place by its algorithms: reading
-        them once saves building a numpy wrapper at every stage."""
-        n = self.model.nv
+        """Pinocchio's data for the Python-side queries (positions, Jacobians, IK)."""
         self.data = self.model.createData()
-        self._placement = self.data.oMf[self.frame_id]
-        self._position = self._placement.translation
-        self._M_upper = self.data.M.reshape(n, n)
-        self._C = self.data.C.reshape(n, n)
-        self._g = self.data.g
 
     # --------------------------------------------------------------- construction
     @classmethod
@@ -363,35 +358,31 @@ class Robot:
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:
         """A :class:`TaskTerms` of this robot's sizes, to be filled by :meth:`evaluate`."""
-        return TaskTerms(self.n, self.m)
+        return TaskTerms(self.n, self.m, self.model.nq)
+
+    @property
+    def arm(self) -> Any:
+        """This robot as the engine holds it (``udetask._engine.Arm``: its own
+        ``pinocchio.Model``, copied once, with the frame, axes, origin and damping); built
+        again if any of those changed since."""
+        key = (id(self.model), self.model.nq, self.model.nv, int(self.frame_id),
+               tuple(int(a) for a in self.axes), np.asarray(self.origin, float).tobytes(),
+               self.damping_threshold, self.damping)
+        held = self.__dict__.get("_arm")
+        if held is None or held[0] != key:
+            arm = core().Arm(self.model, int(self.frame_id), [int(a) for a in self.axes],
+                             np.asarray(self.origin, float), self.damping_threshold,
+                             self.damping)
+            held = (key, arm)
+            self.__dict__["_arm"] = held
+        return held[1]
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, out: TaskTerms | None = None
                  ) -> TaskTerms:
-        """All nominal and task-space terms at (q, q̇), written into ``out`` (or a new one).
-
-        Pinocchio: computeAllTerms (M, G, J, J̇ of every joint), computeCoriolisMatrix and the
-        frame's Jacobian and its time variation; everything else is one compiled kernel.
-        """
-        model, data = self.model, self.data
-        terms = out if out is not None else TaskTerms(self.n, self.m)
-        pin.computeAllTerms(model, data, q, v)           # data.M (upper), data.g, joint J, J̇
-        pin.computeCoriolisMatrix(model, data, q, v)     # data.C
-        pin.updateFramePlacements(model, data)
-        J6 = pin.getFrameJacobian(model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.frame_id,
-                                                pin.LOCAL_WORLD_ALIGNED)
-        if self.n == 1:  # eigenpy returns n x 1 matrices as 1-D arrays
-            J6, dJ6 = J6.reshape(-1, 1), dJ6.reshape(-1, 1)
-        terms.sigma_min, terms.damped, ok = task_terms(
-            self._M_upper, self._C, self._g, J6, dJ6, self._position, self.origin, self.axes, v,
-            self.damping_threshold, self.damping, terms.M, terms.M_inv, terms.C, terms.g,
-            terms.J, terms.J_dot, terms.task_inertia, terms.task_inertia_inv, terms.force_map,
-            terms.Cv, terms.x, terms.vec)
-        if not ok:
-            raise np.linalg.LinAlgError("the task-space inertia J M⁻¹ Jᵀ is not positive "
-                                        "definite (singular Jacobian)")
-        terms.frame_jacobian = J6
-        terms.rotation = self._placement.rotation
-        terms.q = q
-        terms.v = v
+        """All nominal and task-space terms at (q, q̇), written into ``out`` (or a new one) by
+        the engine (src/engine/terms.hpp: CRBA, gravity, the Coriolis matrix, the frame's
+        Jacobian and its time variation, then the operational-space terms); a
+        :class:`numpy.linalg.LinAlgError` where M or J M⁻¹ Jᵀ is not positive definite."""
+        terms = out if out is not None else self.workspace()
+        self.arm.evaluate(np.asarray(q, float), np.asarray(v, float), terms)
         return terms

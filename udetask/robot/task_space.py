@@ -16,17 +16,14 @@ The UDE also needs Λ̇ ẋ, computed from Ṁ = C + Cᵀ (Pinocchio's C satisfi
     Λ̇ ẋ = -Λ (J̇ u + J M⁻¹ (J̇ᵀ p - (C + Cᵀ) u)),   p = Λ ẋ,  u = M⁻¹ Jᵀ p.
 
 Near a singularity (σ_min(J) below a threshold) Λ⁻¹ is damped: the run records that it was.
+
+The engine computes them (``src/engine/terms.hpp``, :meth:`udetask.robot.model.Robot.evaluate`);
+:class:`TaskTerms` is what Python code (a plugin law or plant) reads them from.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from udetask.jit import njit
-from udetask.linalg import mtv, mv, smallest_singular_value, spd_inverse
-
-#: an empty posture array: "no null-space posture term" for the kernels
-NO_POSTURE = np.zeros(0)
 
 
 class TaskTerms:
@@ -48,8 +45,8 @@ class TaskTerms:
                  "task_coriolis", "task_gravity", "task_inertia", "task_inertia_inv", "v", "vec",
                  "x", "x_dot")
 
-    def __init__(self, n: int, m: int) -> None:
-        self.q = np.zeros(0)
+    def __init__(self, n: int, m: int, nq: int | None = None) -> None:
+        self.q = np.zeros(n if nq is None else nq)
         self.v = np.zeros(n)
         self.M = np.zeros((n, n))
         self.M_inv = np.zeros((n, n))
@@ -77,88 +74,10 @@ class TaskTerms:
 
     def joint_torque(self, task_force: np.ndarray, posture_torque: np.ndarray | None = None
                      ) -> np.ndarray:
-        """τ = Jᵀ F + Nᵀ τ0 with Nᵀ = I - Jᵀ J̄ᵀ (Nᵀ τ0 leaves the task acceleration alone)."""
-        posture = NO_POSTURE if posture_torque is None else np.asarray(posture_torque, float)
-        return joint_torque(self.J, self.force_map, np.asarray(task_force, float), posture)
-
-
-@njit(cache=True)
-def task_terms(M_upper, C_in, g_in, J6, dJ6, position, origin, rows, v, damping_threshold,
-               damping, M, M_inv, C, g, J, J_dot, Lam, Lam_inv, force_map, Cv, x, vec):
-    """Fill the operational-space terms of :mod:`udetask.robot` in place.
-
-    Inputs: Pinocchio's M (upper triangle), C, G, the frame's 6 x n Jacobian and its time
-    variation (LOCAL_WORLD_ALIGNED), its world position, the task origin and rows, and q̇.
-    ``vec`` rows receive J̇q̇, ẋ,
-    μ = J̄ᵀCq̇ - ΛJ̇q̇, g_x = J̄ᵀG and Λ̇ẋ.  Returns (σ_min(J), damped, ok); ok is False when M
-    or J M⁻¹ Jᵀ is not positive definite (a singular J).
-    """
-    n = M.shape[0]
-    m = J.shape[0]
-    for i in range(n):
-        g[i] = g_in[i]
-        for j in range(n):
-            C[i, j] = C_in[i, j]
-        for j in range(i, n):
-            M[i, j] = M_upper[i, j]
-            M[j, i] = M_upper[i, j]
-    for r in range(m):
-        x[r] = position[rows[r]] - origin[r]
-        for j in range(n):
-            J[r, j] = J6[rows[r], j]
-            J_dot[r, j] = dJ6[rows[r], j]
-    if not spd_inverse(M, M_inv):
-        return 0.0, False, False
-    JMinv = np.zeros((m, n))
-    for r in range(m):
-        for j in range(n):
-            s = 0.0
-            for k in range(n):
-                s += J[r, k] * M_inv[k, j]
-            JMinv[r, j] = s
-    for r in range(m):
-        for c in range(r, m):
-            s = 0.0
-            for k in range(n):
-                s += JMinv[r, k] * J[c, k]
-            Lam_inv[r, c] = s
-            Lam_inv[c, r] = s
-    sigma = smallest_singular_value(J)
-    damped = sigma < damping_threshold
-    if damped:  # variable damping: zero at the threshold, full at σ = 0
-        tr = 0.0
-        for i in range(m):
-            tr += Lam_inv[i, i]
-        rho2 = (1.0 - (sigma / damping_threshold) ** 2) * damping * tr
-        for i in range(m):
-            Lam_inv[i, i] += rho2
-    if not spd_inverse(Lam_inv, Lam):
-        return sigma, damped, False
-    for r in range(m):
-        for j in range(n):
-            s = 0.0
-            for k in range(m):
-                s += Lam[r, k] * JMinv[k, j]
-            force_map[r, j] = s
-    Cv[:] = mv(C, v)
-    J_dot_v = mv(J_dot, v)
-    x_dot = mv(J, v)
-    vec[0] = J_dot_v
-    vec[1] = x_dot
-    vec[2] = mv(force_map, Cv) - mv(Lam, J_dot_v)
-    vec[3] = mv(force_map, g)
-    # Λ̇ẋ = -Λ (J̇ u + J M⁻¹ (J̇ᵀ p - (C + Cᵀ) u)), p = Λẋ, u = M⁻¹ Jᵀ p
-    p = mv(Lam, x_dot)
-    u = mv(M_inv, mtv(J, p))
-    inner = mv(J_dot, u) + mv(JMinv, mtv(J_dot, p) - mv(C, u) - mtv(C, u))
-    vec[4] = -mv(Lam, inner)
-    return sigma, damped, True
-
-
-@njit(cache=True)
-def joint_torque(J, force_map, force, posture):
-    """τ = Jᵀ F + Nᵀ τ0, Nᵀ = I - Jᵀ J̄ᵀ (``posture`` of length 0 means no posture term)."""
-    tau = mtv(J, force)
-    if posture.shape[0] > 0:
-        tau += posture - mtv(J, mv(force_map, posture))
-    return tau
+        """τ = Jᵀ F + Nᵀ τ0 with Nᵀ = I - Jᵀ J̄ᵀ (Nᵀ τ0 leaves the task acceleration alone): a
+        plugin law's last line, as the built-in laws end (``joint_torque`` of terms.hpp)."""
+        tau = self.J.T @ np.asarray(task_force, float)
+        if posture_torque is not None:
+            tau0 = np.asarray(posture_torque, float)
+            tau = tau + tau0 - self.J.T @ (self.force_map @ tau0)
+        return tau

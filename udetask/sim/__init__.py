@@ -1,8 +1,8 @@
-"""The integrator: the RK4 step (:mod:`.rk4`), the closed-loop run (:mod:`.loop`), its
-per-step checks (:mod:`.stops`), its recorder and its settings."""
+"""The integrator: the closed-loop run (:mod:`.loop`, in the compiled engine: :mod:`.compiled`),
+its Python plugins' bridges (:mod:`.plugins`), the words of its stops (:mod:`.stops`), its
+recorder and its constants (:mod:`.settings`; the schema of the ``simulation:`` section is
+:mod:`udetask.settings`, below the config)."""
 
 from udetask.sim.loop import Simulation, request_interrupt
-from udetask.sim.rk4 import rk4_step
-from udetask.sim.settings import SimulationSettings
 
-__all__ = ["Simulation", "SimulationSettings", "request_interrupt", "rk4_step"]
+__all__ = ["Simulation", "request_interrupt"]

@@ -1,40 +1,39 @@
-"""The compiled closed loop: the same RK4 loop as :mod:`udetask.sim.loop`, in C++.
+"""A run in the compiled closed loop (``udetask._engine``, :mod:`udetask.engine`): udetask's
+one loop.
 
-``udetask._engine`` (``src/engine``, built by ``pip install`` through scikit-build-core and
-linked against the ``pin`` wheel's Pinocchio) holds the task-space terms, the built-in control
-laws (UDE, adaptive NN, IDCSMC, with the null-space posture and orientation hold), both plants
-with friction and actuator dynamics, saturation, continuous and sampled-data control, the step
-checks, the joint-limit counts, the accuracy monitor and the log rows.  A controller or plant
-without a compiled counterpart (a plugin, a subclass that changes the law, the MuJoCo plant)
-runs inside this loop through a bridge (:mod:`udetask.sim.plugins`).  Python still tabulates
-the reference, τ_d and the measurement noise (one block of
-:data:`~udetask.sim.settings.TABLE_BLOCK_STEPS` steps at a time, plus the quarter
-steps of the accuracy checks), calls the engine once per block, and composes the result with
-the same recorder and the same words (:mod:`udetask.sim.stops`) as the Python loop.
+The engine (``src/engine``) holds the task-space terms, the built-in control laws (UDE,
+adaptive NN, IDCSMC, with the null-space posture and orientation hold), the plants (scaled,
+inertial, MuJoCo through its C API) with friction and actuator dynamics, saturation,
+continuous and sampled-data control, the step checks, the joint-limit counts, the accuracy
+monitor and the log rows.  A controller or plant without a compiled counterpart (a plugin, a
+subclass that changes the law) runs inside this loop through a bridge
+(:mod:`udetask.sim.plugins`).  Python fills the
+engine's typed structs (``LawLayout``, ``UDEParams``, ``Posture``, ``PlantParams``,
+``Settings``: src/engine/seam.hpp), hands it the robot's own ``pinocchio.Model``, tabulates the
+reference, τ_d and the measurement noise (one block of
+:data:`~udetask.sim.settings.TABLE_BLOCK_STEPS` steps at a time, plus the quarter steps of the
+accuracy checks), calls the engine once per block, and composes the result with the recorder
+and the words of :mod:`udetask.sim.stops`.
 
-The Python loop is the readable reference of the maths and the fallback where the extension
-was not built; tests pin the two to each other (``tests/test_sim_compiled.py``).
-
-The engine is chosen per run (``simulation.engine``: auto, compiled, python).  ``auto`` takes
-it whenever the extension imports (one notice on stderr when it does not);
-``UDETASK_ENGINE=python`` forces Python.
+The numpy loop the engine replaced lives in ``tests/oracles`` as the readable reference of the
+maths; tests pin the two to each other function by function (``tests/test_oracles.py``) and
+over whole runs (``tests/test_sim_compiled.py``).
 """
 
 from __future__ import annotations
 
-import importlib
-import os
-import sys
 import time as _time
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
-import pinocchio as pin
 
 import udetask.sim.settings as settings_module
+from udetask.controllers.base import law_layout
+from udetask.engine import core, typed
 from udetask.errors import ConfigError, ContractError
 from udetask.interrupts import as_flag, interrupted
+from udetask.plant.base import plant_params as plant_params_of
 from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
 from udetask.sim.plugins import LawBridge, PlantBridge
@@ -54,58 +53,17 @@ from udetask.sim.stops import (
     singular_reason,
 )
 
-#: the environment variable that forces the Python loop ("python") or requires the engine
-ENGINE_VARIABLE = "UDETASK_ENGINE"
-ENGINES = ("auto", "compiled", "python")
+ENGINES = ("auto", "compiled")
 
 _ON_JOINT_LIMIT = {"ignore": 0, "warn": 1, "stop": 2}
-#: what the Python loop's LinAlgError says (udetask.robot.model.Robot.evaluate)
+#: what the engine's singular task-space inertia says (the run's reason)
 NOT_POSITIVE_DEFINITE = ("the task-space inertia J M⁻¹ Jᵀ is not positive definite (singular "
                          "Jacobian)")
-
-_LOADED: list[tuple[Any, str]] = []
-_NOTICED = [False]
-
-
-#: how to get the engine when it was not built (no C++ compiler at install time)
-HOW_TO_BUILD = "install g++ with apt-get install g++, then reinstall with pip install -e ."
-
-
-def engine_module() -> tuple[Any, str]:
-    """(udetask._engine, "") or (None, why it cannot be used and how to get it)."""
-    if not _LOADED:
-        try:
-            _engine = importlib.import_module("udetask._engine")
-        except ImportError as exc:
-            if isinstance(exc, ModuleNotFoundError) and exc.name == "udetask._engine":
-                _LOADED.append((None, f"it was not built at install time; {HOW_TO_BUILD}"))
-            else:                       # built, but a library it links is missing or broken
-                _LOADED.append((None, f"udetask._engine does not load ({exc}); reinstall "
-                                "with pip install -e ."))
-        else:
-            built = getattr(_engine, "PINOCCHIO_VERSION", "?")
-            if built != pin.__version__:
-                _LOADED.append((None, f"it was built for Pinocchio {built} but "
-                                f"{pin.__version__} is installed; reinstall with "
-                                "pip install -e ."))
-            else:
-                _LOADED.append((_engine, ""))
-    return _LOADED[0]
-
-
-def requested_engine(setting: str) -> str:
-    """The engine asked for by ``simulation.engine`` and ``UDETASK_ENGINE`` (which wins)."""
-    env = os.environ.get(ENGINE_VARIABLE, "").strip().lower()
-    if env and env not in ENGINES:
-        raise ConfigError(ENGINE_VARIABLE, f"is {env!r}; set it to one of {', '.join(ENGINES)} "
-                          "or unset it")
-    return env or setting
-
 
 #: what a controller class may change of a built-in one and still run its compiled law
 _LAW_METHODS = ("compute", "initial_state", "compiled_parameters")
 #: what a plant class may change of a built-in one and still run its compiled plant
-_PLANT_METHODS = ("respond", "respond_with", "external", "compiled_parameters")
+_PLANT_METHODS = ("respond", "external", "compiled_parameters")
 
 
 def compiled_law(controller: Any) -> str | None:
@@ -130,56 +88,29 @@ def _compiled(obj: Any, attribute: str, methods: tuple[str, ...]) -> str | None:
 
 
 def compiled_plant(plant: Any) -> str | None:
-    """The engine's plant for ``plant`` ("scaled", "inertial"; a subclass that overrides
-    nothing runs it too), or None for a Python plant (the MuJoCo plant, a user's), which runs
-    through a bridge."""
+    """The engine's plant for ``plant`` ("scaled", "inertial", "mujoco"; a subclass that
+    overrides nothing runs it too), or None for a Python plant (a user's), which runs through
+    a bridge."""
     return _compiled(plant, "compiled_plant", _PLANT_METHODS)
 
 
-def why_not_compiled(robot: Any, plant: Any, controller: Any, control: Any = None
-                     ) -> str | None:
-    """None when the engine can run this closed loop (with Python plugins inside it where
-    the law or the plant has no compiled counterpart), else why it cannot."""
-    from udetask.plant.base import Plant
+def check_loop_parts(robot: Any, plant: Any, controller: Any) -> None:
+    """Refuse, as a :class:`ContractError`, a part that changes what the compiled loop
+    computes itself (the actuators' composition, the robot's terms, the posture's angles)."""
     from udetask.robot.model import Robot
 
     for method in ("respond_with", "actuator_state"):
-        if getattr(type(plant), method) is not getattr(Plant, method):
-            return (f"the plant class {type(plant).__name__} changes Plant.{method}, which the "
-                    "compiled loop computes itself")
+        if method in {name for cls in type(plant).__mro__ for name in cls.__dict__}:
+            raise ContractError(f"the plant class {type(plant).__name__} defines {method}, "
+                                "which the compiled loop computes itself: override respond "
+                                "instead")
     if type(robot).evaluate is not Robot.evaluate:
-        return f"the robot class {type(robot).__name__} changes Robot.evaluate"
+        raise ContractError(f"the robot class {type(robot).__name__} changes Robot.evaluate, "
+                            "which the compiled loop computes itself")
     posture = controller.setup.posture
     if posture is not None and posture.angles != robot.joint_angles:
-        return "the posture task measures joint angles with its own function"
-    return None
-
-
-def choose_engine(setting: str, robot: Any, plant: Any, controller: Any, control: Any = None
-                  ) -> str:
-    """"compiled" or "python" for one run (module docstring); raises :class:`ConfigError`
-    when the compiled engine is required but cannot serve."""
-    wanted = requested_engine(setting)
-    if wanted == "python":
-        return "python"
-    reason = why_not_compiled(robot, plant, controller, control)
-    if reason is None:
-        module, missing = engine_module()
-        if module is not None:
-            return "compiled"
-        reason = missing
-        if wanted == "auto" and not _NOTICED[0]:
-            _NOTICED[0] = True
-            print(f"udetask: the compiled engine is not available ({reason}); runs use the "
-                  "Python loop (same results, slower)", file=sys.stderr)
-    if wanted == "compiled":
-        raise ConfigError("simulation.engine", f"'compiled' cannot serve this run: {reason}; "
-                          "use 'auto' or 'python'")
-    return "python"
-
-
-def _floats(value: Any) -> list[float]:
-    return np.atleast_1d(np.asarray(value, dtype=float)).ravel().tolist()
+        raise ContractError("the posture task measures joint angles with its own function; "
+                            "the compiled loop measures them on the robot's model")
 
 
 class Bridged(NamedTuple):
@@ -204,8 +135,8 @@ def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
         terms = sim.robot.evaluate(sim.q0, sim.v0)
         row0 = sim.reference.table(np.array([0.0])).values[0]
         z0 = np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
-    except ValueError as exc:     # the Python loop raises LinAlgError here
-        raise np.linalg.LinAlgError(str(exc)) from None
+    except ValueError as exc:     # a barrier crossed at the start (a singular matrix is a
+        raise np.linalg.LinAlgError(str(exc)) from None     # LinAlgError already)
     size = sim.controller.state_layout.size
     if z0.shape != (size,):
         raise ContractError(f"controller {sim.controller.name!r}: initial_state returned shape "
@@ -213,76 +144,58 @@ def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
     return z0
 
 
-def law_arguments(robot: Any, ctrl: Any) -> tuple[str, dict[str, list[float]],
-                                                   dict[str, list[float]], LawBridge | None]:
+def law_arguments(robot: Any, ctrl: Any) -> tuple[Any, Any, Any, LawBridge | None]:
     """The engine's arguments for the control law of ``ctrl`` on ``robot``: (the compiled
-    law's name or "python", its parameters with the state and signal layout and U_m, the
-    posture task's parameters (empty for a Python law, which computes its own), the bridge
-    of a Python law or None).  Shared by the closed loop and :mod:`udetask.controller`."""
-    states, signals = ctrl.state_layout, ctrl.signal_layout
-    law_name = compiled_law(ctrl)
+    law's typed parameters, or None for a Python law; its ``LawLayout``; the ``Posture``, or
+    None: none, or a Python law, which computes its own posture term; the bridge of a Python
+    law or None).  Shared by the closed loop and :mod:`udetask.controller`."""
     law_plugin = None
-    if law_name is None:
-        law_name, law = "python", {}
+    if compiled_law(ctrl) is None:
+        params = None
         law_plugin = LawBridge(ctrl, robot.n, robot.m, robot.model.nq)
     else:
-        law = {k: _floats(v) for k, v in ctrl.compiled_parameters().items()}
-    law.update(state_offsets=_floats(states.offsets), signal_offsets=_floats(signals.offsets),
-               state_size=[float(states.size)], signal_size=[float(signals.size)],
-               torque_limit=_floats(ctrl.setup.torque_limit))
+        params = ctrl.compiled_parameters()
     posture = ctrl.setup.posture
-    posture_params = ({k: _floats(v) for k, v in posture.compiled_parameters().items()}
+    posture_params = (posture.compiled_parameters()
                       if posture is not None and robot.n > robot.m and law_plugin is None
-                      else {})      # a Python law computes its own posture term
-    return law_name, law, posture_params, law_plugin
+                      else None)
+    return params, law_layout(ctrl), posture_params, law_plugin
+
+
+def loop_settings(sim: Any) -> Any:
+    """The engine's ``Settings`` of a run."""
+    opt, ctrl, control = sim.settings, sim.controller, sim.control
+    fields: dict[str, Any] = dict(
+        dt=opt.dt, max_velocity=opt.max_velocity, max_torque=opt.max_torque,
+        singular_threshold=opt.singular_threshold, accuracy_tolerance=opt.accuracy_tolerance,
+        steps=opt.steps, log_stride=opt.log_stride, check_every=opt.accuracy_check_every,
+        strict=bool(ctrl.needs_feasible_output or opt.on_violation == "stop"),
+        on_joint_limit=_ON_JOINT_LIMIT[opt.on_joint_limit])
+    if control.sampled:
+        period, delay = control.steps(opt.dt)
+        fields.update(sampled=True, period=period, delay=delay,
+                      noise_q=control.noise.q > 0, noise_dq=control.noise.dq > 0,
+                      quantization=float(control.quantization or 0.0))
+    return typed("Settings", **fields)
 
 
 def build_loop(sim: Any) -> Bridged:
     """The engine's ClosedLoop for a :class:`~udetask.sim.loop.Simulation`, with the bridges
     of its Python plugins (:mod:`udetask.sim.plugins`)."""
-    module, _ = engine_module()
-    robot, plant, ctrl, opt = sim.robot, sim.plant, sim.controller, sim.settings
-    kind = compiled_plant(plant)
-    plant_plugin = None
-    law_name, law, posture_params, law_plugin = law_arguments(robot, ctrl)
-    if kind is None:
-        kind, plant_params = "python", {}
-        plant_plugin = PlantBridge(plant, robot.n, robot.m, robot.model.nq)
-    else:
-        plant_params = {k: _floats(v) for k, v in plant.compiled_parameters().items()}
-    plant_params["torque_limit"] = _floats(plant.torque_limit)
-    if plant.friction is not None:
-        plant_params.update(viscous=_floats(plant.friction.viscous),
-                            coulomb=_floats(plant.friction.coulomb),
-                            smoothing=_floats(plant.friction.smoothing))   # 1 or n values
-    if plant.actuator is not None:
-        plant_params["time_constant"] = [float(plant.actuator.time_constant)]
-        if plant.actuator.rate_limit is not None:
-            plant_params["rate_limit"] = _floats(np.broadcast_to(plant.actuator.rate_limit,
-                                                                 (robot.n,)))
-    plant_text = plant.model.saveToString() if kind == "inertial" else ""
-    settings = {"dt": opt.dt, "max_velocity": opt.max_velocity, "max_torque": opt.max_torque,
-                "singular_threshold": opt.singular_threshold,
-                "accuracy_tolerance": opt.accuracy_tolerance, "steps": opt.steps,
-                "log_stride": opt.log_stride, "check_every": opt.accuracy_check_every,
-                "strict": float(ctrl.needs_feasible_output or opt.on_violation == "stop"),
-                "on_joint_limit": _ON_JOINT_LIMIT[opt.on_joint_limit]}
-    control = sim.control
-    if control.sampled:
-        period, delay = control.steps(opt.dt)
-        settings.update(period=period, delay=delay, noise_q=float(control.noise.q > 0),
-                        noise_dq=float(control.noise.dq > 0),
-                        quantization=float(control.quantization or 0.0))
-    return Bridged(module.ClosedLoop(
-        robot.model.saveToString(), int(robot.frame_id), [int(a) for a in robot.axes],
-        np.asarray(robot.origin, float), robot.damping_threshold, robot.damping,
-        law_name, law, posture_params, kind, plant_params,
-        plant_text, {k: [float(v)] for k, v in settings.items()},
+    robot, plant, ctrl = sim.robot, sim.plant, sim.controller
+    check_loop_parts(robot, plant, ctrl)
+    law_params, layout, posture, law_plugin = law_arguments(robot, ctrl)
+    plant_params, plant_model = plant_params_of(plant, robot.n, compiled_plant(plant))
+    kinds = core().PlantKind
+    plant_plugin = (PlantBridge(plant, robot.n, robot.m, robot.model.nq)
+                    if plant_params.kind == kinds.PYTHON else None)
+    # a MuJoCo plant's mjModel and mjData belong to the plant object: the loop keeps it alive
+    owner = plant if plant_params.kind == kinds.MUJOCO else plant_plugin
+    loop = core().ClosedLoop(
+        robot.arm, law_params, layout, posture, plant_params, plant_model, loop_settings(sim),
         np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float),
-        np.asarray(robot.velocity_limit, float),
-        # the bridges (the binding takes an object: False where there is none)
-        False if law_plugin is None else law_plugin,
-        False if plant_plugin is None else plant_plugin), law_plugin, plant_plugin)
+        np.asarray(robot.velocity_limit, float), law_plugin, owner)
+    return Bridged(loop, law_plugin, plant_plugin)
 
 
 def derivative_function(sim: Any) -> tuple[np.ndarray, np.ndarray, Callable[..., Any]]:
@@ -303,7 +216,8 @@ def derivative_function(sim: Any) -> tuple[np.ndarray, np.ndarray, Callable[...,
             a, zdot, rate = loop.derivative(q, v, np.ascontiguousarray(z),
                                             np.ascontiguousarray(p), np.ascontiguousarray(row),
                                             np.ascontiguousarray(tau_d))
-        except ValueError:       # singular or a barrier crossed: no derivative there
+        except (ValueError, np.linalg.LinAlgError):   # a barrier crossed, or singular:
+            # no derivative there
             return (np.full(sim.robot.n, np.nan), np.full(z.size, np.nan),
                     np.full(p.size, np.nan))
         return np.asarray(a), np.asarray(zdot), np.asarray(rate)
@@ -357,7 +271,7 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
                     k, last, k, ref_half, dist_half, ref_quarter, dist_quarter, noise, log,
                     rec.rows, stop_at)
                 rec.record_rows(log[:rows])
-                if code == engine_module()[0].Stop.CONTINUE:
+                if code == core().Stop.CONTINUE:
                     k = last + 1
                     if progress is not None:
                         progress(k * h)
@@ -371,8 +285,8 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
             k_end = k          # integrated up to step k, whose rows were not tabulated
     stats = loop.stats()
     _copy_stats(stats, rec, robot)
-    if status == "ok" and stats["violation"][0] >= 0:
-        t, i, y, low, high = stats["violation"]
+    if status == "ok" and stats.violation[0] >= 0:
+        t, i, y, low, high = stats.violation
         status = "constraint_violated"
         reason = "first violation: " + outside_box_message(int(i), robot.axis_names[int(i)], y,
                                                            low, high, t)
@@ -384,18 +298,19 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
     return result
 
 
-def _copy_stats(stats: dict[str, Any], rec: Recorder, robot: Any) -> None:
-    """The engine's exact per-step figures and first warnings into the recorder."""
-    rec.peak_commanded[:] = stats["peak_commanded"]
-    rec.peak_applied[:] = stats["peak_applied"]
-    rec.saturated_steps[:] = stats["saturated_steps"]
-    rec.steps = int(stats["steps"])
-    rec.limit_worst[:] = stats["limit_worst"]
-    rec.limit_steps[:] = stats["limit_steps"]
-    rec.margin[:] = stats["margin"]
-    rec.max_local_error = float(stats["max_local_error"])
-    rec.max_local_error_time = float(stats["max_local_error_time"])
-    t, sigma = stats["damped"]
+def _copy_stats(stats: Any, rec: Recorder, robot: Any) -> None:
+    """The engine's exact per-step figures (its ``Stats``) and first warnings into the
+    recorder."""
+    rec.peak_commanded[:] = stats.peak_commanded
+    rec.peak_applied[:] = stats.peak_applied
+    rec.saturated_steps[:] = stats.saturated_steps
+    rec.steps = int(stats.steps)
+    rec.limit_worst[:] = stats.limit_worst
+    rec.limit_steps[:] = stats.limit_steps
+    rec.margin[:] = stats.margin
+    rec.max_local_error = float(stats.max_local_error)
+    rec.max_local_error_time = float(stats.max_local_error_time)
+    t, sigma = stats.damped
     if t >= 0:
         rec.warn("damped", damped_warning(t, sigma, robot.damping_threshold))
 
@@ -403,7 +318,7 @@ def _copy_stats(stats: dict[str, Any], rec: Recorder, robot: Any) -> None:
 def _stop(code: Any, info: list[float], sim: Any, loop: Any) -> tuple[str, str]:
     """(status, reason) of the engine's stop (its ``Stop`` enum), in the Python loop's
     words."""
-    Stop = engine_module()[0].Stop
+    Stop = core().Stop
     robot, opt = sim.robot, sim.settings
     t = info[0] if info else 0.0
     divergence = {Stop.NON_FINITE: NON_FINITE, Stop.TOO_FAST: TOO_FAST,

@@ -1,18 +1,17 @@
 """Python plugins inside the compiled loop: the bridges the engine calls.
 
 A controller without a compiled law (a user's plugin, or a subclass of a built-in that changes
-its law) and a plant without a compiled counterpart (the MuJoCo plant, a user's plant) still
-run in the compiled loop (``src/engine/python_plugins.hpp``): at every stage the engine writes
-the nominal terms into the bridge's :class:`~udetask.robot.task_space.TaskTerms` (its numpy
-arrays, which the engine holds), the reference row and the state into the bridge's arrays,
-and calls the bridge, which calls the plugin's own ``compute`` or ``respond`` as the Python
-loop would.  The loop, the other terms, saturation, τ_d, the checks and the log stay in C++.
+its law) and a plant without a compiled counterpart (a user's plant) run in the compiled loop
+(``src/engine/python_plugins.hpp``): at every stage the engine writes the nominal terms into
+the bridge's :class:`~udetask.robot.task_space.TaskTerms` (its numpy arrays, which the engine
+holds), the reference row and the state into the bridge's arrays, and calls the bridge, which
+calls the plugin's own ``compute`` or ``respond``.  The loop, the other terms, saturation,
+τ_d, the checks and the log stay in C++.
 
 A bridge answers with arrays, or with an int for a stop it recorded: 1 for
 :class:`~udetask.controllers.base.BarrierBroken` (the law is undefined: status
 ``constraint_violated``), 2 for a singular matrix (``singular``), with the message kept in
-:attr:`LawBridge.stop_message`.  Any other exception propagates out of the run as it would from
-the Python loop.
+:attr:`LawBridge.stop_message`.  Any other exception propagates out of the run.
 """
 
 from __future__ import annotations
@@ -31,9 +30,7 @@ STOP_BARRIER, STOP_SINGULAR = 1, 2
 
 def mirror_terms(n: int, m: int, nq: int) -> TaskTerms:
     """A TaskTerms whose arrays the engine fills (C-contiguous float64, fixed sizes)."""
-    terms = TaskTerms(n, m)
-    terms.q = np.zeros(nq)
-    return terms
+    return TaskTerms(n, m, nq)
 
 
 def _answer(bridge: LawBridge | PlantBridge, call, *args):

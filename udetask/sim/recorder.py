@@ -24,7 +24,7 @@ from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
 from udetask.robot.model import Robot
 from udetask.robot.task_space import TaskTerms
-from udetask.sim.settings import ControlSettings, SimulationSettings
+from udetask.settings import ControlSettings, SimulationSettings
 from udetask.sim.stops import (
     JOINT_LIMIT_HINT,
     WORST_POSITION_EXCESS,

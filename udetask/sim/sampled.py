@@ -6,7 +6,7 @@ The controller runs every ``period`` plant steps on the state measured ``delay``
 resolution.  The noise is drawn from ``SeedSequence([seed, NOISE_STREAM])``, so it is the same
 for the same config and seed, and independent of the plant's own draws.  The loop holds the
 controller's torque between instants (zero-order hold) and advances its states by forward
-Euler at the control rate (:meth:`udetask.sim.loop.Simulation.run_python`).
+Euler at the control rate (the engine's sampled-data mode, src/engine/closed_loop.hpp).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from udetask.robot.model import Robot
-from udetask.sim.settings import ControlSettings
+from udetask.settings import ControlSettings
 
 #: the random stream of the measurement noise (the plant's own draws use others)
 NOISE_STREAM = 0x6E6F6973

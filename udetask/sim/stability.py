@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from udetask.controllers.base import Controller
 from udetask.plant.base import Plant
-from udetask.references import Reference, ReferenceSample
+from udetask.references import Reference
 from udetask.robot.model import Robot
 
 
@@ -53,43 +53,27 @@ def max_stable_step(lam: complex) -> float:
 
 
 #: the closed loop's (z0, τ_a0, (q, q̇, z, τ_a, reference row, τ_d) -> (q̈, ż, τ̇_a)) from
-#: another engine (τ_a empty without actuator dynamics)
+#: the engine (τ_a empty without actuator dynamics)
 Derivative = tuple[np.ndarray, np.ndarray, Callable[..., tuple[np.ndarray, ...]]]
 
 
 def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
                          reference: Reference, q0: np.ndarray, v0: np.ndarray,
-                         t: float = 0.0, derivative: Derivative | None = None
+                         derivative: Derivative, t: float = 0.0
                          ) -> tuple[np.ndarray, list[str]]:
     """∂f/∂x at (q0, v0, z0[, τ_a0]) by central differences, x = (joint angles, q̇, z) and,
     with actuator dynamics (``plant.actuator``), the actuators' torque τ_a, which the
     integrator carries too (so the ODE checked is the one integrated); also the names of the
-    state coordinates.  ``derivative`` (the compiled engine's) replaces the Python loop's
-    controller and plant calls."""
+    state coordinates.  ``derivative``: the compiled closed loop's
+    (:func:`udetask.sim.compiled.derivative_function`), so the ODE linearised is the run's."""
     n = robot.n
     row = reference.table(np.array([t])).values[0]
     tau_d = plant.disturbance_table(np.array([t]))[0]
-    p0 = np.zeros(0)
-    if derivative is None:
-        terms = robot.workspace()
-        ref = ReferenceSample(row)
-        robot.evaluate(q0, v0, terms)
-        z0 = controller.initial_state(terms, ref)
-        if plant.actuator is not None:
-            p0 = plant.actuator_state(controller.compute(t, terms, ref, z0, False).torque)
+    z0, p0, compiled = derivative
 
-        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray
-                  ) -> tuple[np.ndarray, ...]:
-            robot.evaluate(q, v, terms)
-            out = controller.compute(t, terms, ref, z, False)
-            a, _, rate = plant.respond_with(terms, out.torque, tau_d, p)
-            return a, out.state_derivative, rate
-    else:
-        z0, p0, compiled = derivative
-
-        def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray
-                  ) -> tuple[np.ndarray, ...]:
-            return compiled(q, v, z, p, row, tau_d)
+    def rates(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray
+              ) -> tuple[np.ndarray, ...]:
+        return compiled(q, v, z, p, row, tau_d)
     nz = z0.size
     size = 2 * n + nz + p0.size
 
@@ -119,7 +103,7 @@ def closed_loop_jacobian(robot: Robot, plant: Plant, controller: Controller,
 
 
 def fastest_mode(robot: Robot, plant: Plant, controller: Controller, reference: Reference,
-                 q0: np.ndarray, v0: np.ndarray, derivative: Derivative | None = None
+                 q0: np.ndarray, v0: np.ndarray, derivative: Derivative
                  ) -> FastestMode | None:
     """The decaying mode with the smallest stable RK4 step at the start (None if none)."""
     J, names = closed_loop_jacobian(robot, plant, controller, reference, q0, v0,

@@ -28,12 +28,12 @@ from udetask.campaign.sampling import samples
 from udetask.config import (
     CampaignConfig,
     TuneConfig,
-    config_from_dict,
     read_yaml,
     set_dotted,
     set_value,
 )
 from udetask.errors import ConfigError, UnknownKeyError, UnknownParameterError
+from udetask.loading import config_from_dict
 from udetask.tune.objective import OK_RATE, Objectives, constraints_of, objectives_of
 
 #: the samplers that take Optuna's constraints (the others get a penalty)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from udetask.config import config_from_dict
+from udetask.loading import config_from_dict
 from udetask.results.folders import atomic_text
 from udetask.results.metrics import plain_json
 from udetask.tune.evaluate import rounds, run_plants

@@ -38,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from udetask.config import config_from_dict
 from udetask.errors import ConfigError, UdetaskError
+from udetask.loading import config_from_dict
 from udetask.tune.evaluate import run_plants
 from udetask.tune.objective import OK_RATE, Judgement, ok_rate_bound
 from udetask.tune.plan import CONSTRAINED_SAMPLERS, TunePlan

@@ -8,19 +8,19 @@ namespace udetask {
 
 class AdaptiveNNLaw : public Law {
  public:
-  AdaptiveNNLaw(const Params& p, int n, int m) : Law(p, n, m) {
-    K1 = vec(p, "K1"); K2 = vec(p, "K2"); P1 = vec(p, "P1"); P2 = vec(p, "P2");
-    L_inv = vec(p, "L_inv"); Mx_bar = vec(p, "Mx_bar"); Mx_bar_inv = vec(p, "Mx_bar_inv");
-    input_scale = vec(p, "input_scale");
-    const VectorXd flat = vec(p, "centers");
-    nodes = static_cast<int>(num(p, "nodes"));
-    centers = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic,
-                                             Eigen::RowMajor>>(flat.data(), nodes, 2 * m);
-    inv_width2 = num(p, "inv_width2"); inv_norm4 = num(p, "inv_norm4");
-    Gamma1 = num(p, "Gamma1"); Gamma2 = num(p, "Gamma2");
-    delta1 = num(p, "delta1"); delta2 = num(p, "delta2");
-    lambda_tau = num(p, "lambda_tau"); lambda1 = num(p, "lambda1"); lambda2 = num(p, "lambda2");
-    beta = num(p, "beta");
+  AdaptiveNNLaw(const LawLayout& layout, const AdaptiveNNParams& p, int n, int m)
+      : Law(layout, n, m) {
+    p.check(m);
+    K1 = p.K1; K2 = p.K2; P1 = p.P1; P2 = p.P2;
+    L_inv = p.L_inv; Mx_bar = p.Mx_bar; Mx_bar_inv = p.Mx_bar_inv;
+    input_scale = p.input_scale;
+    nodes = static_cast<int>(p.centers.rows());
+    centers = p.centers;
+    inv_width2 = p.inv_width2; inv_norm4 = p.inv_norm4;
+    Gamma1 = p.Gamma1; Gamma2 = p.Gamma2;
+    delta1 = p.delta1; delta2 = p.delta2;
+    lambda_tau = p.lambda_tau; lambda1 = p.lambda1; lambda2 = p.lambda2;
+    beta = p.beta;
     for (auto* v : {&z1, &k, &k_dot, &k_ddot, &th1_dot, &alpha_dot, &z2, &nn, &force, &deficit,
                     &tmp, &Lz2})
       v->setZero(m);

@@ -10,9 +10,11 @@ namespace udetask {
 
 class IDCSMCLaw : public Law {
  public:
-  IDCSMCLaw(const Params& p, int n, int m) : Law(p, n, m) {
-    Kp = vec(p, "Kp"); Kd = vec(p, "Kd"); Ks = vec(p, "Ks");
-    k1 = num(p, "k1"); inv_eps = num(p, "inv_eps");
+  IDCSMCLaw(const LawLayout& layout, const IDCSMCParams& p, int n, int m)
+      : Law(layout, n, m) {
+    p.check(m);
+    Kp = p.Kp; Kd = p.Kd; Ks = p.Ks;
+    k1 = p.k1; inv_eps = p.inv_eps;
     s.setZero(m); w.setZero(m); F.setZero(m); tmp.setZero(m);
   }
 

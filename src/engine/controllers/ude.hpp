@@ -10,10 +10,11 @@ namespace udetask {
 
 class UDELaw : public Law {
  public:
-  UDELaw(const Params& p, int n, int m) : Law(p, n, m) {
-    c1 = vec(p, "c1"); c2 = vec(p, "c2"); inv_T = vec(p, "inv_T");
-    K = num(p, "K"); robust = num(p, "robust"); sign = num(p, "sign");
-    literal = num(p, "literal") != 0.0;
+  UDELaw(const LawLayout& layout, const UDEParams& p, int n, int m) : Law(layout, n, m) {
+    p.check(m);
+    c1 = p.c1; c2 = p.c2; inv_T = p.inv_T;
+    K = p.K; robust = p.robust; sign = p.sign;
+    literal = p.literal;
     zeta.setZero(m); e1.setZero(m); mu1.setZero(m); alpha1.setZero(m); alpha1_dot.setZero(m);
     e2.setZero(m); v2.setZero(m); D_hat.setZero(m); force.setZero(m);
     deficit.setZero(m); tmp.setZero(m); tmp2.setZero(m); dtau.setZero(n);

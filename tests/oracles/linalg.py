@@ -1,19 +1,10 @@
-"""Small-matrix linear algebra for the hot path, compiled with numba.
-
-Pinocchio's calls cost about a microsecond each; numpy's per-call overhead on 2-7 element
-arrays costs more than the arithmetic itself, so the task-space terms, the controllers and the
-plants are written as numba kernels built on these helpers (``cache=True``: compiled once per
-machine, then loaded).  ``NUMBA_DISABLE_JIT=1`` runs the identical source as plain Python.
-"""
+"""Small-matrix linear algebra, as the engine's predecessors did it (no LAPACK call)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from udetask.jit import njit
 
-
-@njit(cache=True)
 def smallest_singular_value(J: np.ndarray) -> float:
     """σ_min(J) for an m x n matrix with m <= 3, from the eigenvalues of J Jᵀ in closed form."""
     A = J @ J.T
@@ -37,12 +28,11 @@ def smallest_singular_value(J: np.ndarray) -> float:
             r = min(1.0, max(-1.0, r))
             phi = np.arccos(r) / 3.0
             lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    return np.sqrt(max(lam, 0.0))
+    return float(np.sqrt(max(lam, 0.0)))
 
 
-@njit(cache=True)
-def spd_inverse(A, out):
-    """out = A⁻¹ for a small symmetric positive definite A, by Cholesky (no LAPACK call).
+def spd_inverse(A: np.ndarray, out: np.ndarray) -> bool:
+    """out = A⁻¹ for a small symmetric positive definite A, by Cholesky.
 
     Returns False (and leaves ``out`` undefined) when A is not numerically positive definite.
     """
@@ -77,28 +67,3 @@ def spd_inverse(A, out):
             out[i, j] = s
             out[j, i] = s
     return True
-
-
-@njit(cache=True)
-def mv(A, x):
-    """A x with explicit loops (small sizes: faster than a BLAS call)."""
-    r, c = A.shape
-    out = np.zeros(r)
-    for i in range(r):
-        s = 0.0
-        for j in range(c):
-            s += A[i, j] * x[j]
-        out[i] = s
-    return out
-
-
-@njit(cache=True)
-def mtv(A, x):
-    """Aᵀ x with explicit loops."""
-    r, c = A.shape
-    out = np.zeros(c)
-    for i in range(r):
-        xi = x[i]
-        for j in range(c):
-            out[j] += A[i, j] * xi
-    return out

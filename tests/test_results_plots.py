@@ -1,0 +1,71 @@
+"""The figures (udetask.results.plots): written lines keep what the pixels show (every run of
+samples keeps its minimum and maximum), and the comparison's figures are the same files
+whether a forked child draws half of them or this process draws all."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from conftest import load
+
+from udetask.results import plots
+from udetask.spec import resolve_many
+
+
+def test_a_decimated_line_keeps_every_run_of_samples_extremes():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 20.0, 20001)
+    y = np.sin(t) + 0.3 * rng.standard_normal(t.size)      # a noisy, chattering line
+    td, yd = plots.decimated(t, y, 1000)
+    assert yd.size <= 1000 + 2 and td.size == yd.size
+    assert np.all(np.diff(td) > 0)                          # in order, samples of the line
+    assert np.isin(td, t).all()
+    width = -(-t.size // 500)
+    for start in range(0, t.size - width, width):          # each run's min and max are kept
+        chunk = y[start:start + width]
+        assert chunk.min() in yd and chunk.max() in yd
+    assert (td[0], td[-1]) == (t[0], t[-1])
+
+
+def test_a_break_in_the_line_is_kept_and_short_lines_are_untouched():
+    t = np.linspace(0.0, 1.0, 5001)
+    y = np.cos(t)
+    y[2500] = np.nan                                        # a diverged sample: a gap
+    _, yd = plots.decimated(t, y, 200)
+    assert np.isnan(yd).sum() == 1 and yd.size <= 200 + 4
+    short = np.arange(10.0)
+    assert plots.decimated(short, short, 200)[1] is short
+    assert plots.decimated(t, y, None)[1] is y              # interactive: every sample
+
+
+@pytest.fixture(scope="module")
+def compared():
+    specs = resolve_many(load("twolink.yaml", "simulation.duration=1"), ["ude", "idcsmc"])
+    return {s.controller_name: s.run() for s in specs}
+
+
+def test_the_forked_half_and_a_fallback_give_the_same_files(tmp_path, compared, monkeypatch):
+    parallel, alone, rescued = tmp_path / "parallel", tmp_path / "alone", tmp_path / "rescued"
+    for folder in (parallel, alone, rescued):
+        folder.mkdir()
+    written = plots.comparison_figures(compared, parallel)
+    assert set(written.values()) == set(plots.FILES.values())
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)        # no child: this process draws all
+    plots.comparison_figures(compared, alone)
+    monkeypatch.undo()
+    parent = os.getpid()
+    draw = plots._draw
+
+    def fails_in_the_child(results, folder, titles):
+        if os.getpid() != parent:
+            raise RuntimeError("the child fails")
+        return draw(results, folder, titles)
+
+    monkeypatch.setattr(plots, "_draw", fails_in_the_child)
+    plots.comparison_figures(compared, rescued)
+    for name in plots.FILES.values():
+        expected = (alone / name).read_bytes()
+        assert (parallel / name).read_bytes() == expected, name
+        assert (rescued / name).read_bytes() == expected, name
