@@ -145,6 +145,7 @@ def main() -> None:
                   f"us/step {r['real_time_factor']:6.1f}x RT"
                   f" | stage {sp['stage']:.2f} = pinocchio {sp['pinocchio']:.2f} + terms "
                   f"{sp['task_terms_rest']:.2f} + law {sp['law']:.2f} + plant {sp['plant']:.2f};"
+                  f" stage / Pinocchio's calls alone {sp['stage'] / sp['pinocchio']:.2f};"
                   f" per step outside stages {sp['per_step_outside_stages']:.2f} | "
                   f"{r['status']} RMS "
                   f"{', '.join(f'{v:.6f}' for v in r['rms_error'])}", flush=True)

@@ -72,6 +72,8 @@ class ClosedLoop {
         upper(std::move(upper_)), vlimit(std::move(velocity_)) {
     n = arm.n();
     m = arm.m();
+    // the Coriolis matrix itself only where a Python plugin reads TaskTerms.C
+    arm.coriolis_matrix = runs_python();
     terms.resize(n, m);
     posture.resize(n);
     law->resize(out);

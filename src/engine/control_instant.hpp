@@ -44,6 +44,8 @@ class ControlInstant {
     n = arm.n();
     m = arm.m();
     nq = arm.model.nq;
+    // the Coriolis matrix itself only for a law that reads it (a Python law: TaskTerms.C)
+    arm.coriolis_matrix = law->reads_coriolis_matrix();
     nz = law->state_size;
     ns = law->signal_size;
     for (auto& t : terms) {

@@ -38,6 +38,9 @@ class Law {
   virtual void initial_state(const Terms& t, VectorXd& z) { z.setZero(state_size); }
   virtual void compute(const Terms& t, const double* ref, const VectorXd& z,
                        const VectorXd* posture, Output& out) = 0;
+  // Whether the law reads the Coriolis matrix C itself (Terms.C); the built-in laws read only
+  // C q̇ and Λ̇ẋ, which the terms give without forming C.
+  virtual bool reads_coriolis_matrix() const { return false; }
 
   void resize(Output& out) const {
     out.tau.setZero(n);

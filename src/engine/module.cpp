@@ -332,16 +332,21 @@ NB_MODULE(_engine, mod) {
       .def_prop_ro("nq", [](const BoundArm& a) { return static_cast<int>(a.arm.model.nq); })
       // the terms at (q, q̇) into a Python TaskTerms (udetask.robot.task_space); ValueError
       // where M or J M⁻¹ Jᵀ is not positive definite
+      // (coriolis_matrix=False: the closed loop's lighter passes, C left zero: what the
+      // built-in laws are computed from, checked against the full terms in the tests)
       .def("evaluate",
-           [](BoundArm& a, const VectorXd& q, const VectorXd& v, nb::handle out) {
+           [](BoundArm& a, const VectorXd& q, const VectorXd& v, nb::handle out,
+              bool coriolis_matrix) {
              if (q.size() != a.arm.model.nq || v.size() != a.arm.n())
                throw nb::value_error(("evaluate needs q of size " +
                                       std::to_string(a.arm.model.nq) + " and q̇ of size " +
                                       std::to_string(a.arm.n())).c_str());
              TermsMirror mirror(nb::borrow(out));
+             a.arm.coriolis_matrix = coriolis_matrix;
              a.arm.evaluate(q, v, a.terms);   // SingularMatrix: SingularMatrixError
              mirror.fill(a.terms);
-           })
+           },
+           nb::arg("q"), nb::arg("v"), nb::arg("out"), nb::arg("coriolis_matrix") = true)
       .def("angles", [](const BoundArm& a, const VectorXd& q) {
         VectorXd out(a.arm.n());
         a.arm.angles(q, out);

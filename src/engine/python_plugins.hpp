@@ -197,6 +197,8 @@ class PythonLaw : public Law {
     call = bridge.attr("compute");
   }
 
+  bool reads_coriolis_matrix() const override { return true; }   // TaskTerms.C
+
   void compute(const Terms& t, const double* ref, const VectorXd& z, const VectorXd*,
                Output& out) override {
     nb::gil_scoped_acquire gil;

@@ -1,6 +1,5 @@
 // Nominal dynamics and task-space terms at one state, from Pinocchio's C++ API.
-// The same quantities, in the same order, as udetask/robot/task_space.py (task_terms) and
-// Robot.evaluate: M, C, G, the frame's Jacobian and its time variation, then the
+// M, C (or only C q̇), G, the frame's Jacobian and its time variation, then the
 // operational-space terms  Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, μ = J̄ᵀ C q̇ - Λ J̇ q̇, g_x = J̄ᵀ G
 // and Λ̇ ẋ (eq. 5 of the paper when J is square).
 #pragma once
@@ -33,7 +32,7 @@ struct SingularMatrix : std::runtime_error {
 
 // out = A⁻¹ of a small SPD A by Eigen's Cholesky (LLT, into ``llt``'s preallocated storage);
 // false when A is not numerically positive definite, NaN or inf included (the Python loop's
-// udetask.linalg.spd_inverse refuses the same matrices).
+// tests/oracles/linalg.py's spd_inverse refuses the same matrices).
 inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, Eigen::LLT<MatrixXd>& llt) {
   if (!A.allFinite()) return false;
   llt.compute(A);
@@ -135,16 +134,29 @@ struct Arm {
   int n() const { return model.nv; }
   int m() const { return static_cast<int>(axes.size()); }
 
-  // Robot.evaluate + task_terms; throws SingularMatrix where the Python path raises
-  // LinAlgError.
-  // Pinocchio's part: M (upper triangle), G, C, the frame's placement, Jacobian and J̇.
-  // The same quantities as the Python loop's computeAllTerms + computeCoriolisMatrix, in
-  // three lighter passes (C last: its joint Jacobians, J̇ and placements are the ones read).
+  // Whether evaluate() forms the Coriolis matrix C (Terms.C): a Python plugin reads it
+  // (TaskTerms.C); the built-in laws need only C q̇ and Ṁ u, which the lighter passes below
+  // give without it.
+  bool coriolis_matrix = true;
+
+  // Pinocchio's part: M (upper triangle), G, C q̇ (or C itself), the frame's placement,
+  // Jacobian and J̇.  With the Coriolis matrix: CRBA, gravity and computeCoriolisMatrix (C
+  // last: its joint Jacobians, J̇ and placements are the ones read).  Without: CRBA, gravity,
+  // one RNEA for C q̇, and the joint Jacobians with their time variation (last, read).
   void dynamics(const VectorXd& q, const VectorXd& v, Terms& t) {
     using namespace pinocchio;
     crba(model, data, q, Convention::LOCAL);
     computeGeneralizedGravity(model, data, q);
-    computeCoriolisMatrix(model, data, q, v);
+    if (coriolis_matrix) {
+      computeCoriolisMatrix(model, data, q, v);
+    } else {
+      // C q̇ by one RNEA without gravity (so no cancellation against G): data.tau
+      const Motion gravity = model.gravity;
+      model.gravity.setZero();
+      rnea(model, data, q, v, zero_acceleration);
+      model.gravity = gravity;
+      computeJointJacobiansTimeVariation(model, data, q, v);   // oMi, ov, J, dJ (world)
+    }
     updateFramePlacement(model, data, frame);   // the end-effector's frame alone
     t.J6.setZero();
     getFrameJacobian(model, data, frame, LOCAL_WORLD_ALIGNED, t.J6);
@@ -152,8 +164,50 @@ struct Arm {
     getFrameJacobianTimeVariation(model, data, frame, LOCAL_WORLD_ALIGNED, t.dJ6);
   }
 
+  // out = Ṁ(q, q̇) u = (C + Cᵀ) u (Property 2) without forming C, in O(n), from the joint
+  // Jacobians of dynamics() (world frame, their time variation, the joints' velocities):
+  // M = Σ_i J_iᵀ I_i J_i over the bodies, so
+  //   Ṁ u = Σ_i J̇_iᵀ I_i w_i + J_iᵀ (İ_i w_i + I_i ẇ_i),  w_i = J_i u,  ẇ_i = J̇_i u,
+  //   İ_i w = v_i ×* (I_i w) - I_i (v_i × w);
+  // w and ẇ accumulate from the root, the two forces from the leaves.
+  void mdot_times(const VectorXd& u, VectorXd& out) {
+    using namespace pinocchio;
+    const auto nj = static_cast<size_t>(model.njoints);
+    w.resize(nj); wd.resize(nj); fa.resize(nj); fb.resize(nj);
+    w[0].setZero(); wd[0].setZero();
+    for (JointIndex i = 1; i < nj; ++i) {
+      const JointIndex parent = model.parents[i];
+      const int iv = model.idx_vs[i], nv = model.nvs[i];
+      Motion wi = w[parent], wdi = wd[parent];
+      for (int k = 0; k < nv; ++k) {
+        wi += Motion(data.J.col(iv + k)) * u[iv + k];
+        wdi += Motion(data.dJ.col(iv + k)) * u[iv + k];
+      }
+      w[i] = wi;
+      wd[i] = wdi;
+      const Inertia Ii = data.oMi[i].act(model.inertias[i]);
+      const Motion& vi = data.ov[i];
+      const Force Iw = Ii * wi;
+      fa[i] = Iw;
+      fb[i] = vi.cross(Iw) - Ii * vi.cross(wi) + Ii * wdi;
+    }
+    out.setZero(model.nv);
+    for (JointIndex i = nj - 1; i > 0; --i) {
+      const int iv = model.idx_vs[i], nv = model.nvs[i];
+      for (int k = 0; k < nv; ++k)
+        out[iv + k] = data.dJ.col(iv + k).dot(fa[i].toVector()) +
+                      data.J.col(iv + k).dot(fb[i].toVector());
+      const JointIndex parent = model.parents[i];
+      if (parent > 0) {
+        fa[parent] += fa[i];
+        fb[parent] += fb[i];
+      }
+    }
+  }
+
   void evaluate(const VectorXd& q, const VectorXd& v, Terms& t) {
     const int n = t.n, m = t.m;
+    if (zero_acceleration.size() != n) zero_acceleration.setZero(n);
     dynamics(q, v, t);
     const auto& placement = data.oMf[frame];
     t.R = placement.rotation();
@@ -161,11 +215,17 @@ struct Arm {
     t.v = v;
     for (int i = 0; i < n; ++i) {
       t.g[i] = data.g[i];
-      for (int j = 0; j < n; ++j) t.C(i, j) = data.C(i, j);
       for (int j = i; j < n; ++j) {
         t.M(i, j) = data.M(i, j);
         t.M(j, i) = data.M(i, j);
       }
+    }
+    if (coriolis_matrix) {
+      t.C = data.C;
+      t.Cv.noalias() = t.C * v;
+    } else {
+      t.C.setZero();                     // not formed (no Python plugin reads it)
+      t.Cv = data.tau;                   // C q̇ (RNEA at zero acceleration, no gravity)
     }
     for (int r = 0; r < m; ++r) {
       t.x[r] = placement.translation()[axes[r]] - origin[r];
@@ -177,6 +237,7 @@ struct Arm {
     t.sigma = 0.0;
     t.damped = false;
     if (!spd_inverse(t.M, t.M_inv, t.llt_n)) throw SingularMatrix();
+    // (summed in this order, the pinned metrics' rounding: tests/test_golden_metrics.py)
     for (int r = 0; r < m; ++r)
       for (int j = 0; j < n; ++j) {
         double s = 0.0;
@@ -201,7 +262,6 @@ struct Arm {
     }
     if (!spd_inverse(t.Lam_inv, t.Lam, t.llt_m)) throw SingularMatrix();
     t.force_map.noalias() = t.Lam * t.JMinv;
-    t.Cv.noalias() = t.C * v;
     t.J_dot_v.noalias() = t.J_dot * v;
     t.x_dot.noalias() = t.J * v;
     t.mu.noalias() = t.force_map * t.Cv;
@@ -212,13 +272,23 @@ struct Arm {
     t.tn.noalias() = t.J.transpose() * t.p;
     t.u.noalias() = t.M_inv * t.tn;
     t.tn2.noalias() = t.J_dot.transpose() * t.p;
-    t.tn2.noalias() -= t.C * t.u;
-    t.tn2.noalias() -= t.C.transpose() * t.u;
+    if (coriolis_matrix) {
+      t.tn2.noalias() -= t.C * t.u;
+      t.tn2.noalias() -= t.C.transpose() * t.u;
+    } else {
+      mdot_times(t.u, t.tn);             // Ṁ u = (C + Cᵀ) u, without C
+      t.tn2 -= t.tn;
+    }
     t.tm.noalias() = t.J_dot * t.u;
     t.tm.noalias() += t.JMinv * t.tn2;
     t.lamdot_xdot.noalias() = t.Lam * t.tm;
     t.lamdot_xdot = -t.lamdot_xdot;
   }
+
+  VectorXd zero_acceleration;   // (sized by evaluate)
+  // scratch of mdot_times (per joint)
+  std::vector<pinocchio::Motion, Eigen::aligned_allocator<pinocchio::Motion>> w, wd;
+  std::vector<pinocchio::Force, Eigen::aligned_allocator<pinocchio::Force>> fa, fb;
 
   // q as n joint angles: the tangent vector from the neutral configuration.
   void angles(const VectorXd& q, VectorXd& out) const {

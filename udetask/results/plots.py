@@ -300,17 +300,20 @@ def _draw(results: dict[str, PlottedRun], folder: Path, titles: set[str]) -> Non
 def comparison_figures(results: dict[str, PlottedRun], folder: Path,
                        meanwhile: Callable[[], None] | None = None) -> dict[str, str]:
     """Write Figs. 1-4 into ``folder``; returns {title: file name}.  With more than one core,
-    a forked child draws Figs. 3-4 while this process calls ``meanwhile`` (the caller's other
-    writing) and draws Figs. 1-2 (it draws 3-4 itself if the child fails); the files are the
-    same either way."""
+    a forked child draws Figs. 2 and 4 while this process calls ``meanwhile`` (the caller's
+    other writing) and draws Figs. 1 and 3 (it draws 2 and 4 itself if the child fails); the
+    files are the same either way."""
     import os
 
     folder = Path(folder)
-    first, second = {t for t, _ in FIGURES[:2]}, {t for t, _ in FIGURES[2:]}
+    # (the child takes Figs. 2 and 4, six axes for a two-axis task; this process Figs. 1 and
+    # 3 and the caller's writing)
+    titles = [t for t, _ in FIGURES]
+    first, second = {titles[0], titles[2]}, {titles[1], titles[3]}
     child = -1
     if (os.cpu_count() or 1) > 1 and hasattr(os, "fork"):
         child = os.fork()
-        if child == 0:                        # the child: Figs. 3-4, then leave at once
+        if child == 0:                        # the child: its figures, then leave at once
             code = 1
             try:
                 _draw(results, folder, second)
