@@ -55,6 +55,7 @@ def main() -> int:
             ("5 ms actuator lag", ["plant.actuator={time_constant: 0.005}"])]
     for name, extra in rows:
         t, engine, law, _ = loop_time([duration, *extra])
+        base = min(base, loop_time([duration])[0])     # (the baseline again, beside it)
         print(f"{name + ':':32s} {t:7.3f} s ({engine} loop, {law} law): {t / base:.2f}x "
               "the continuous run")
     if importlib.util.find_spec("mujoco") is not None:
@@ -72,9 +73,14 @@ def main() -> int:
     plugin = next(c for c in vars(custom_controller).values() if isinstance(c, type)
                   and issubclass(c, Controller) and c.__module__ == custom_controller.__name__)
 
-    ude, engine, law, steps = loop_time(["simulation.duration=2"])
-    pd, engine_pd, law_pd, _ = loop_time(["simulation.duration=2"],
-                                         controller=plugin.name)
+    # interleaved, best of each (this VM's speed drifts within seconds)
+    ude = pd = float("inf")
+    for _ in range(4):
+        t, engine, law, steps = loop_time(["simulation.duration=2"])
+        ude = min(ude, t)
+        t, engine_pd, law_pd, _ = loop_time(["simulation.duration=2"],
+                                            controller=plugin.name)
+        pd = min(pd, t)
     print(f"built-in UDE:  {1e6 * ude / steps:7.2f} µs/step ({engine} loop, {law} law)")
     print(f"numpy plugin:  {1e6 * pd / steps:7.2f} µs/step ({engine_pd} loop, {law_pd} law): "
           f"{pd / ude:.1f}x the UDE")

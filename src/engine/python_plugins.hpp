@@ -57,10 +57,12 @@ class TermsMirror {
   }
   bool active() const { return obj.is_valid(); }
 
-  // The terms of ``t`` into the Python object (call with the GIL held).
+  // The terms of ``t`` into the Python object (call with the GIL held).  The bridges' terms
+  // (udetask.robot.task_space.HeldTerms) refuse a rebinding themselves, so the arrays are
+  // checked once, not at every stage.
   void fill(const Terms& t) {
-    check();
     if (!sizes_checked) {
+      check();
       check_sizes(t);
       sizes_checked = true;
     }

@@ -76,8 +76,31 @@ class TaskTerms:
                      ) -> np.ndarray:
         """τ = Jᵀ F + Nᵀ τ0 with Nᵀ = I - Jᵀ J̄ᵀ (Nᵀ τ0 leaves the task acceleration alone): a
         plugin law's last line, as the built-in laws end (``joint_torque`` of terms.hpp)."""
-        tau = self.J.T @ np.asarray(task_force, float)
+        J = self.J
+        tau = J.T @ task_force
         if posture_torque is not None:
-            tau0 = np.asarray(posture_torque, float)
-            tau = tau + tau0 - self.J.T @ (self.force_map @ tau0)
+            tau = tau + posture_torque - J.T @ (self.force_map @ posture_torque)
         return tau
+
+
+#: what an engine-held TaskTerms lets a plugin set (everything else is written in place)
+_SETTABLE = frozenset({"sigma_min", "damped"})
+
+
+class HeldTerms(TaskTerms):
+    """A :class:`TaskTerms` whose arrays the compiled loop holds and fills at every stage
+    (:mod:`udetask.sim.plugins`): binding an attribute to another array is refused at once
+    (the engine would go on filling the old one), writing into the arrays is allowed."""
+
+    __slots__ = ("_held",)
+
+    def __init__(self, n: int, m: int, nq: int | None = None) -> None:
+        super().__init__(n, m, nq)
+        object.__setattr__(self, "_held", True)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name not in _SETTABLE and getattr(self, "_held", False):
+            raise ValueError(f"a Python plugin rebound TaskTerms.{name}, which the compiled "
+                             "loop fills: write into it instead (terms."
+                             f"{name}[...] = ...)")
+        object.__setattr__(self, name, value)

@@ -22,28 +22,31 @@ from udetask.controllers.base import BarrierBroken, Controller
 from udetask.errors import ContractError
 from udetask.plant.base import Plant
 from udetask.references import ROWS, ReferenceSample
-from udetask.robot.task_space import TaskTerms
+from udetask.robot.task_space import HeldTerms
 
 #: the bridges' stop answers (src/engine/python_plugins.hpp, PluginStopped)
 STOP_BARRIER, STOP_SINGULAR = 1, 2
 
 
-def mirror_terms(n: int, m: int, nq: int) -> TaskTerms:
-    """A TaskTerms whose arrays the engine fills (C-contiguous float64, fixed sizes)."""
-    return TaskTerms(n, m, nq)
+def mirror_terms(n: int, m: int, nq: int) -> HeldTerms:
+    """A TaskTerms whose arrays the engine fills (C-contiguous float64, fixed sizes, never
+    rebound)."""
+    return HeldTerms(n, m, nq)
+
+
+def _stopped(bridge: LawBridge | PlantBridge, exc: Exception) -> int:
+    """The stop a bridge answers for a plugin's BarrierBroken or LinAlgError (module
+    docstring), its message kept in ``bridge.stop_message``."""
+    bridge.stop_message = str(exc)
+    return STOP_BARRIER if isinstance(exc, BarrierBroken) else STOP_SINGULAR
 
 
 def _answer(bridge: LawBridge | PlantBridge, call, *args):
-    """``call(*args)``, or the stop the bridge answers instead (module docstring): the
-    message of a BarrierBroken or LinAlgError is kept in ``bridge.stop_message``."""
+    """``call(*args)``, or the stop the bridge answers instead (:func:`_stopped`)."""
     try:
         return call(*args)
-    except BarrierBroken as exc:
-        bridge.stop_message = str(exc)
-        return STOP_BARRIER
-    except np.linalg.LinAlgError as exc:
-        bridge.stop_message = str(exc)
-        return STOP_SINGULAR
+    except (BarrierBroken, np.linalg.LinAlgError) as exc:
+        return _stopped(bridge, exc)
 
 
 class LawBridge:
@@ -64,12 +67,17 @@ class LawBridge:
         """τ, ż and the flat signal vector at the state the engine wrote (a signal the law
         leaves out is NaN, as in the Python loop's log)."""
         ctrl = self.controller
-        out = _answer(self, ctrl.compute, t, self.terms, self._sample, self.state,
-                      want_signals)
-        if isinstance(out, int):
-            return out
-        torque = np.ascontiguousarray(out.torque, dtype=float)
-        zdot = np.ascontiguousarray(out.state_derivative, dtype=float)
+        try:
+            out = ctrl.compute(t, self.terms, self._sample, self.state, want_signals)
+        except (BarrierBroken, np.linalg.LinAlgError) as exc:
+            return _stopped(self, exc)
+        torque, zdot = out.torque, out.state_derivative
+        if type(torque) is not np.ndarray or torque.dtype != np.float64 \
+                or not torque.flags.c_contiguous:
+            torque = np.ascontiguousarray(torque, dtype=float)
+        if type(zdot) is not np.ndarray or zdot.dtype != np.float64 \
+                or not zdot.flags.c_contiguous:
+            zdot = np.ascontiguousarray(zdot, dtype=float)
         if torque.shape != (ctrl.n,) or zdot.shape != self.state.shape:
             raise ContractError(f"controller {ctrl.name!r} returned a torque of shape "
                                 f"{torque.shape} and a state derivative of shape {zdot.shape}; "
