@@ -61,19 +61,30 @@ def spec_for(config: Path, controller: str):
 
 
 def stage_split(spec, result, repeats: int = 2000) -> dict[str, float]:
-    """µs per call of the parts of one compiled stage, at a state of the run."""
-    loop = compiled.build_loop(spec.simulation()).loop
+    """µs per call of the parts of one compiled stage, at a state of the run; ``stage_C``:
+    the same stage with the Coriolis matrix formed (the terms before the lighter passes)."""
+    sim = spec.simulation()
+    loop = compiled.build_loop(sim).loop
+    with_c = compiled.loop_settings(sim)
+    with_c.coriolis_matrix = True
+    baseline = compiled.build_loop(sim, with_c).loop
     i = result.time.shape[0] // 2
     q = spec.robot.configuration(result.series["q"][i])
     v = np.ascontiguousarray(result.series["dq"][i])
     z = np.asarray(loop.initial_state(spec.q0, spec.v0), float)
     ref = spec.reference.table(np.array([result.time[i]])).values[0]
     dist = spec.plant.disturbance_table(np.array([result.time[i]]))[0]
-    parts = [loop.time_parts(q, v, z, np.ascontiguousarray(ref), np.ascontiguousarray(dist),
-                             repeats) for _ in range(5)]
+    parts, parts_c = [], []
+    for _ in range(5):           # interleaved: this VM's speed drifts
+        parts.append(loop.time_parts(q, v, z, np.ascontiguousarray(ref),
+                                     np.ascontiguousarray(dist), repeats))
+        parts_c.append(baseline.time_parts(q, v, z, np.ascontiguousarray(ref),
+                                           np.ascontiguousarray(dist), repeats))
     pinocchio_us, terms_us, law_us, plant_us, stage_us = np.min(parts, axis=0)   # least noise
+    pinocchio_c, terms_c, _, _, stage_c = np.min(parts_c, axis=0)
     return {"pinocchio": pinocchio_us, "task_terms_rest": terms_us - pinocchio_us,
-            "law": law_us, "plant": plant_us, "stage": stage_us}
+            "law": law_us, "plant": plant_us, "stage": stage_us, "stage_C": stage_c,
+            "pinocchio_C": pinocchio_c, "task_terms_rest_C": terms_c - pinocchio_c}
 
 
 def timed(sim, runner) -> tuple[float, object]:
@@ -146,6 +157,8 @@ def main() -> None:
                   f" | stage {sp['stage']:.2f} = pinocchio {sp['pinocchio']:.2f} + terms "
                   f"{sp['task_terms_rest']:.2f} + law {sp['law']:.2f} + plant {sp['plant']:.2f};"
                   f" stage / Pinocchio's calls alone {sp['stage'] / sp['pinocchio']:.2f};"
+                  f" with the Coriolis matrix {sp['stage_C']:.2f} = {sp['pinocchio_C']:.2f} + "
+                  f"{sp['task_terms_rest_C']:.2f} + ...;"
                   f" per step outside stages {sp['per_step_outside_stages']:.2f} | "
                   f"{r['status']} RMS "
                   f"{', '.join(f'{v:.6f}' for v in r['rms_error'])}", flush=True)

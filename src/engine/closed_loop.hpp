@@ -39,6 +39,9 @@ struct Settings {
   long period = 1, delay = 0;
   bool noise_q = false, noise_dq = false;
   double quantization = 0.0;  // encoder resolution (0: none)
+  // form the Coriolis matrix at every stage even without a Python plugin (the benchmark's
+  // baseline of the lighter passes; the answers are the same to rounding)
+  bool coriolis_matrix = false;
 };
 
 struct Stats {
@@ -72,8 +75,9 @@ class ClosedLoop {
         upper(std::move(upper_)), vlimit(std::move(velocity_)) {
     n = arm.n();
     m = arm.m();
-    // the Coriolis matrix itself only where a Python plugin reads TaskTerms.C
-    arm.coriolis_matrix = runs_python();
+    // the Coriolis matrix itself where a Python plugin reads TaskTerms.C, and on arms of at
+    // most LIGHT_PASSES_FROM - 1 joints, where forming it is the faster way (benchmarks/run.py)
+    arm.coriolis_matrix = runs_python() || opt.coriolis_matrix || n < LIGHT_PASSES_FROM;
     terms.resize(n, m);
     posture.resize(n);
     law->resize(out);

@@ -297,7 +297,8 @@ NB_MODULE(_engine, mod) {
       .def_rw("delay", &Settings::delay)
       .def_rw("noise_q", &Settings::noise_q)
       .def_rw("noise_dq", &Settings::noise_dq)
-      .def_rw("quantization", &Settings::quantization);
+      .def_rw("quantization", &Settings::quantization)
+      .def_rw("coriolis_matrix", &Settings::coriolis_matrix);
   // a run's exact per-step figures (read-only)
   nb::class_<Stats>(mod, "Stats")
       .def_ro("peak_commanded", &Stats::peak_commanded)

@@ -102,6 +102,12 @@ struct Terms {
   }
 };
 
+// The number of joints from which the lighter passes (no Coriolis matrix: C q̇ by RNEA, Λ̇ẋ
+// from Ṁu) are the faster way to the terms: measured in one benchmark run (benchmarks/run.py,
+// the stage with and without the matrix) 2-3 % faster on the 6- and 7-joint arms, 5 % slower
+// on the two-link arm.
+constexpr int LIGHT_PASSES_FROM = 4;
+
 // The controller's nominal model: Pinocchio model and data, end-effector frame, task rows.
 struct Arm {
   pinocchio::Model model;

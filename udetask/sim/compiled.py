@@ -179,9 +179,10 @@ def loop_settings(sim: Any) -> Any:
     return typed("Settings", **fields)
 
 
-def build_loop(sim: Any) -> Bridged:
+def build_loop(sim: Any, settings: Any = None) -> Bridged:
     """The engine's ClosedLoop for a :class:`~udetask.sim.loop.Simulation`, with the bridges
-    of its Python plugins (:mod:`udetask.sim.plugins`)."""
+    of its Python plugins (:mod:`udetask.sim.plugins`); ``settings``: other engine
+    ``Settings`` than the run's (:func:`loop_settings`; the benchmarks' baselines)."""
     robot, plant, ctrl = sim.robot, sim.plant, sim.controller
     check_loop_parts(robot, plant, ctrl)
     law_params, layout, posture, law_plugin = law_arguments(robot, ctrl)
@@ -192,7 +193,8 @@ def build_loop(sim: Any) -> Bridged:
     # a MuJoCo plant's mjModel and mjData belong to the plant object: the loop keeps it alive
     owner = plant if plant_params.kind == kinds.MUJOCO else plant_plugin
     loop = core().ClosedLoop(
-        robot.arm, law_params, layout, posture, plant_params, plant_model, loop_settings(sim),
+        robot.arm, law_params, layout, posture, plant_params, plant_model,
+        loop_settings(sim) if settings is None else settings,
         np.asarray(robot.position_lower, float), np.asarray(robot.position_upper, float),
         np.asarray(robot.velocity_limit, float), law_plugin, owner)
     return Bridged(loop, law_plugin, plant_plugin)
