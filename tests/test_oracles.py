@@ -363,7 +363,7 @@ def test_one_mujoco_plant_step_through_its_c_api_is_the_python_bindings(config, 
     robot, plant = sim.robot, sim.plant
     assert compiled_plant(plant) == "mujoco" and plants.kind(plant) == "mujoco"
     params, model = plant_params(plant, robot.n, "mujoco")
-    compiled = engine().Plant(params, robot.n, model)
+    compiled = engine().Plant(params, robot.n, model, plant.engine_owner())
     limit = np.asarray(plant.torque_limit, float)
     rng = np.random.default_rng(17)
     for _ in range(10):

@@ -85,3 +85,16 @@ def test_null_space_torque_leaves_task_acceleration_alone(twolink):
     t = twolink.evaluate(twolink.configuration([0.3, 1.0]), np.zeros(2))
     tau = t.joint_torque(np.zeros(2), np.array([3.0, -2.0]))
     np.testing.assert_allclose(tau, 0.0, atol=1e-12)
+
+
+def test_a_model_changed_in_place_is_what_the_next_evaluation_uses():
+    import pinocchio as pin
+    from conftest import load
+
+    from udetask.spec import resolve
+
+    robot = resolve(load("twolink.yaml", "simulation.duration=0.05")).robot
+    q = robot.configuration(np.array([0.3, 0.9]))
+    assert np.abs(robot.evaluate(q, np.zeros(2)).g).max() > 1.0
+    robot.model.gravity = pin.Motion.Zero()
+    np.testing.assert_array_equal(robot.evaluate(q, np.zeros(2)).g, np.zeros(2))

@@ -133,3 +133,20 @@ def test_a_signal_a_law_leaves_out_is_nan_as_in_the_oracle():
     assert fast.law == "python"
     assert np.isnan(fast.series["D_hat"]).all() and np.isnan(slow.series["D_hat"]).all()
     np.testing.assert_allclose(fast.series["eta1"], slow.series["eta1"], rtol=1e-9, atol=1e-9)
+
+
+def test_a_plugins_terms_can_be_copied_and_pickled_as_plain_terms():
+    import copy
+    import pickle
+
+    from udetask.robot.task_space import TaskTerms
+    from udetask.sim.plugins import mirror_terms
+
+    held = mirror_terms(2, 2, 4)
+    held.M[:] = [[1.0, 2.0], [3.0, 4.0]]
+    for made in (copy.copy(held), copy.deepcopy(held), pickle.loads(pickle.dumps(held))):
+        assert type(made) is TaskTerms
+        np.testing.assert_array_equal(made.M, held.M)
+        made.x = np.ones(2)                      # a copy is the plugin's own: rebinding is fine
+    with pytest.raises(ValueError, match=r"rebound TaskTerms\.M"):
+        held.M = np.zeros((2, 2))

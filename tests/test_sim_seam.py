@@ -129,3 +129,33 @@ def test_the_model_crosses_as_the_robots_pinocchio_model_not_as_text():
     assert terms.M[1, 1] > 1.9 * before[1, 1]
     upper = np.triu(pin.crba(heavier, heavier.createData(), q))
     np.testing.assert_allclose(terms.M, upper + np.triu(upper, 1).T, rtol=1e-12)
+
+
+def test_terms_the_engine_cannot_write_in_place_are_refused_naming_them():
+    spec = _spec("ude")
+    robot = spec.robot
+    terms = robot.workspace()
+    terms.M = np.zeros((2, 2)).T.copy().T                 # a transposed (Fortran) view
+    with pytest.raises(ValueError, match=r"TaskTerms\.M must be a C-contiguous float64"):
+        robot.evaluate(spec.q0, np.zeros(2), out=terms)
+    terms = robot.workspace()
+    terms.J = np.zeros((2, 2), np.float32)
+    with pytest.raises(ValueError, match=r"TaskTerms\.J must be a C-contiguous float64"):
+        robot.evaluate(spec.q0, np.zeros(2), out=terms)
+
+
+def test_mujoco_handles_pointing_outside_their_arrays_are_refused():
+    pytest.importorskip("mujoco")
+    from udetask.plant.base import plant_params
+
+    spec = resolve(load("twolink.yaml", "simulation.duration=0.05", "plant.engine=mujoco",
+                        "plant.uncertainty={type: inertial, mass_scale: 1.0}"))
+    plant = spec.plant
+    params, model = plant_params(plant, 2, "mujoco")
+    with pytest.raises(ValueError, match="needs the owner"):
+        core().Plant(params, 2, model)                   # no owner of mjModel / mjData
+    handles = params.mujoco
+    handles.qposadr = [0, 99]
+    params.mujoco = handles
+    with pytest.raises(ValueError, match=r"qposadr points outside MuJoCo's qpos"):
+        core().Plant(params, 2, model, plant.engine_owner())

@@ -97,3 +97,14 @@ def test_a_parameter_the_reference_reads_resolves_it_again_one_it_does_not_keeps
     assert a.reference is not b.reference
     _same_run(b.run(), resolve(load("twolink.yaml", *common, *reads,
                                     "parameters={A: 1.0, w: 2.0}")).run())
+
+
+def test_a_parameter_named_in_another_alphabet_is_seen_in_the_reference():
+    parts = Parts()
+    reads = ["reference.desired=['0.2*sin(α*pi*t)', '0.2*cos(pi*t)']"]
+    a = resolve(load("twolink.yaml", SHORT, *reads, "parameters={α: 1.0}"), parts=parts)
+    b = resolve(load("twolink.yaml", SHORT, *reads, "parameters={α: 1.1}"), parts=parts)
+    assert a.reference is not b.reference
+    fresh = resolve(load("twolink.yaml", SHORT, *reads, "parameters={α: 1.1}"))
+    t = np.array([0.3])
+    np.testing.assert_array_equal(b.reference.table(t).values, fresh.reference.table(t).values)

@@ -357,6 +357,7 @@ class Parts:
                   ) -> tuple[Reference, list[str], list]:
         """The checked reference of ``cfg`` on ``robot`` (:func:`_reference` and the checks of
         Assumptions 2-3), reused while the reference, parameters and time grid are the same."""
+        import json
         import re
 
         files = [self._stat(cfg.resolve(part.file)) for part in
@@ -364,7 +365,8 @@ class Parts:
         section = cfg.reference.model_dump(mode="json")
         # the parameters the reference can read: every one whose name appears in its text (a
         # campaign varying a disturbance amplitude keeps the reference)
-        words = set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", self._key(section)))
+        text = json.dumps(section, sort_keys=True, default=str, ensure_ascii=False)
+        words = set(re.findall(r"\w+", text))             # (Unicode names too: α)
         used = {k: v for k, v in (cfg.parameters or {}).items() if k in words}
         key = self._key(section, used, cfg.simulation.model_dump(mode="json"),
                         str(cfg.base_dir), robot_key, files)

@@ -101,7 +101,7 @@ struct BoundLaw {
     posture.resize(arm.arm.n());
     law->resize(out);
   }
-  void read(nb::handle terms) { TermsMirror(nb::borrow(terms)).read(arm.terms); }
+  void read(nb::handle terms) { TermsMirror(nb::borrow(terms), false).read(arm.terms); }
 };
 
 // ``fn()``, with the law's and the plugins' stops as a ValueError saying which (a singular
@@ -263,7 +263,10 @@ NB_MODULE(_engine, mod) {
       .def_rw("angle_q", &MujocoHandles::angle_q)
       .def_rw("continuous", &MujocoHandles::continuous)
       .def_rw("qposadr", &MujocoHandles::qposadr)
-      .def_rw("dofadr", &MujocoHandles::dofadr);
+      .def_rw("dofadr", &MujocoHandles::dofadr)
+      .def_rw("mujoco_nq", &MujocoHandles::mujoco_nq)
+      .def_rw("mujoco_nv", &MujocoHandles::mujoco_nv)
+      .def_rw("config_nq", &MujocoHandles::config_nq);
   nb::class_<PlantParams>(mod, "PlantParams")
       .def(nb::init<>())
       .def_rw("kind", &PlantParams::kind)
@@ -379,7 +382,7 @@ NB_MODULE(_engine, mod) {
     Terms t;
     t.resize(arm.arm.n(), arm.arm.m());
     t.q.setZero(arm.arm.model.nq);
-    TermsMirror(nb::borrow(terms)).read(t);
+    TermsMirror(nb::borrow(terms), false).read(t);
     return VectorXd(posture.torque(arm.arm, t));
   });
   // one plant evaluation: (q̈, the torque on the joints, τ̇_a) at the Python terms
@@ -389,6 +392,9 @@ NB_MODULE(_engine, mod) {
                  model.is_none() ? nullptr : &pinocchio_model(model, "the plant's model");
              if (params.kind == PlantKind::PYTHON)
                throw nb::type_error("Plant is a compiled plant (SCALED, INERTIAL or MUJOCO)");
+             if (params.kind == PlantKind::MUJOCO && owner.is_none())
+               throw nb::value_error("a MuJoCo plant needs the owner of its mjModel and mjData "
+                                     "(kept alive while it is used)");
              return new Plant(params, n, true_model, std::move(owner));
            }),
            nb::arg("params"), nb::arg("n"), nb::arg("model").none(),
@@ -405,7 +411,7 @@ NB_MODULE(_engine, mod) {
              Terms t;
              t.resize(n, static_cast<int>(nb::len(nb::object(obj.attr("x")))));
              t.q.setZero(static_cast<Eigen::Index>(nb::len(nb::object(obj.attr("q")))));
-             TermsMirror(obj).read(t);
+             TermsMirror(obj, false).read(t);
              VectorXd a(n), applied(n), rate = VectorXd::Zero(plant.actuator ? n : 0);
              plant.respond_with(t, tau, tau_d.data(), torque, a, applied, rate);
              return std::make_tuple(a, applied, rate);

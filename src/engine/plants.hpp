@@ -33,6 +33,9 @@ struct Plant {
       model = *true_model;
       data = pinocchio::Data(model);
     } else if (p.kind == PlantKind::MUJOCO) {
+      if (!bridge_.is_valid() || bridge_.is_none())
+        throw std::invalid_argument("PlantParams: a MuJoCo plant needs the owner of its "
+                                    "mjModel and mjData");
       kind = MUJOCO;
       mujoco = p.mujoco;
       owner = std::move(bridge_);   // the Python plant, which owns mjModel and mjData

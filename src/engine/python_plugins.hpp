@@ -36,7 +36,11 @@ struct PluginStopped {
 class TermsMirror {
  public:
   TermsMirror() = default;
-  explicit TermsMirror(nb::object terms) : obj(std::move(terms)) {
+  // ``for_writing``: the engine fills the arrays (fill()), so each must be a C-contiguous
+  // float64 array it can write into in place; a mirror only read (read()) takes any array
+  // numpy can convert, the converted copy held for the mirror's life.
+  explicit TermsMirror(nb::object terms, bool for_writing = true)
+      : obj(std::move(terms)), writable(for_writing) {
     q = data("q"); v = data("v"); M = data("M"); M_inv = data("M_inv"); C = data("C");
     Cv = data("Cv"); g = data("g"); J = data("J"); J_dot = data("J_dot"); x = data("x");
     Lam = data("task_inertia"); Lam_inv = data("task_inertia_inv");
@@ -111,6 +115,8 @@ class TermsMirror {
  private:
   std::vector<std::pair<const char*, size_t>> sizes;   // each array's number of entries
   bool sizes_checked = false;
+  bool writable = true;
+  std::vector<nb::object> converted;   // a read mirror's converted copies, kept alive
 
   // Every array of the Python terms has the size of ``t``'s (refused naming the first that
   // has not: a TaskTerms of another arm is never read or written past its end).
@@ -146,7 +152,16 @@ class TermsMirror {
   double* data(const char* name) {
     nb::object array = obj.attr(name);
     held.emplace_back(name, array);
-    PyArray a = nb::cast<PyArray>(array);
+    // written: no conversion (the engine would write into a copy); read: the converted copy
+    // is held with the mirror, so its data outlives every read
+    PyArray a;
+    if (!nb::try_cast<PyArray>(array, a, false)) {
+      if (writable || !nb::try_cast<PyArray>(array, a, true))
+        throw std::invalid_argument(std::string("TaskTerms.") + name +
+                                    " must be a C-contiguous float64 numpy array (the "
+                                    "engine writes into it in place)");
+      converted.push_back(nb::cast(a));
+    }
     sizes.emplace_back(name, a.size());
     return a.data();
   }

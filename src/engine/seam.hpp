@@ -125,6 +125,8 @@ struct MujocoHandles {
   std::uintptr_t forward = 0, model = 0, data = 0;
   std::uintptr_t qpos = 0, qvel = 0, qacc = 0, qfrc_applied = 0;
   std::vector<int> angle_q, continuous, qposadr, dofadr;
+  int mujoco_nq = -1, mujoco_nv = -1;   // the sizes of MuJoCo's qpos and qvel
+  int config_nq = -1;                   // the size of the arm's configuration q
 
   void check(int n) const {
     require(forward && model && data && qpos && qvel && qacc && qfrc_applied,
@@ -132,6 +134,14 @@ struct MujocoHandles {
     const auto sized = [n](const std::vector<int>& v) { return static_cast<int>(v.size()) == n; };
     require(sized(angle_q) && sized(continuous) && sized(qposadr) && sized(dofadr),
             "PlantParams.mujoco", "needs one index of each kind per joint");
+    for (int j = 0; j < n; ++j) {   // every index inside the arrays it addresses
+      require(qposadr[j] >= 0 && qposadr[j] < mujoco_nq, "PlantParams.mujoco.qposadr",
+              "points outside MuJoCo's qpos");
+      require(dofadr[j] >= 0 && dofadr[j] < mujoco_nv, "PlantParams.mujoco.dofadr",
+              "points outside MuJoCo's qvel");
+      require(angle_q[j] >= 0 && angle_q[j] + (continuous[j] ? 1 : 0) < config_nq,
+              "PlantParams.mujoco.angle_q", "points outside the arm's configuration");
+    }
   }
 };
 

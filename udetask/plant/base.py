@@ -134,11 +134,16 @@ class CompiledPlant(Plant):
         if plant is None:
             n = self.torque_limit.size
             params, model = plant_params(self, n, self.compiled_plant, with_actuator=False)
-            plant = core().Plant(params, n, model)
+            plant = core().Plant(params, n, model, self.engine_owner())
             self.__dict__["_engine_plant"] = plant
         a, applied, _ = plant.respond_with(terms, np.asarray(tau, float),
                                            np.asarray(tau_d, float), np.zeros(0))
         return a, applied
+
+    def engine_owner(self) -> Any:
+        """What the engine must keep alive while it uses this plant's constants (None: they
+        are copied)."""
+        return None
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k != "_engine_plant"}

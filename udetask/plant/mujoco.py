@@ -30,6 +30,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -210,13 +211,18 @@ class MujocoPlant(CompiledPlant):
         """The engine's ``MujocoHandles``: mj_forward of the loaded libmujoco, this plant's
         mjModel and mjData and the addresses of the mjData arrays the engine writes (qpos,
         qvel, qfrc_applied) and reads (qacc), with the joints' indices."""
-        d = self.data
+        d, model = self.data, self.model
         return {"mujoco": typed(
             "MujocoHandles", forward=_mj_forward_address(self._mj), model=self.model._address,
             data=d._address, qpos=d.qpos.ctypes.data, qvel=d.qvel.ctypes.data,
             qacc=d.qacc.ctypes.data, qfrc_applied=d.qfrc_applied.ctypes.data,
             angle_q=self._angle_q, continuous=self._continuous, qposadr=list(self.qpos),
-            dofadr=list(self.dofs))}
+            dofadr=list(self.dofs), mujoco_nq=int(model.nq), mujoco_nv=int(model.nv),
+            config_nq=int(self.robot.model.nq))}
+
+    def engine_owner(self) -> Any:
+        """MuJoCo's model and data, whose memory the engine writes and reads by address."""
+        return (self.model, self.data)
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items()

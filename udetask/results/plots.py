@@ -320,13 +320,16 @@ def comparison_figures(results: dict[str, PlottedRun], folder: Path,
                 code = 0
             finally:
                 os._exit(code)
-    if meanwhile is not None:
-        meanwhile()
-    _draw(results, folder, first if child > 0 else first | second)
-    if child > 0:
-        _, status = os.waitpid(child, 0)
-        if status != 0:
-            for title in second:
-                (folder / FILES[title]).unlink(missing_ok=True)   # a partial file of the child
-            _draw(results, folder, second)
+    status = 0
+    try:
+        if meanwhile is not None:
+            meanwhile()
+        _draw(results, folder, first if child > 0 else first | second)
+    finally:          # the child is waited for whatever happened here (no orphan writer)
+        if child > 0:
+            _, status = os.waitpid(child, 0)
+    if child > 0 and status != 0:
+        for title in second:
+            (folder / FILES[title]).unlink(missing_ok=True)   # a partial file of the child
+        _draw(results, folder, second)
     return {title: FILES[title] for title, _ in FIGURES if (folder / FILES[title]).exists()}

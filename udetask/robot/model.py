@@ -362,20 +362,20 @@ class Robot:
 
     @property
     def arm(self) -> Any:
-        """This robot as the engine holds it (``udetask._engine.Arm``: its own
-        ``pinocchio.Model``, copied once, with the frame, axes, origin and damping); built
-        again if any of those changed since."""
-        key = (id(self.model), self.model.nq, self.model.nv, int(self.frame_id),
-               tuple(int(a) for a in self.axes), np.asarray(self.origin, float).tobytes(),
-               self.damping_threshold, self.damping)
+        """This robot as the engine holds it (``udetask._engine.Arm``: a copy of its
+        ``pinocchio.Model`` with the frame, axes, origin and damping); built again when any of
+        those changed since, the model compared in full (Pinocchio's ``==``, about 1 µs), so a
+        model changed in place is seen too."""
+        key = (int(self.frame_id), tuple(int(a) for a in self.axes),
+               np.asarray(self.origin, float).tobytes(), self.damping_threshold, self.damping)
         held = self.__dict__.get("_arm")
-        if held is None or held[0] != key:
+        if held is None or held[0] != key or held[1] != self.model:
             arm = core().Arm(self.model, int(self.frame_id), [int(a) for a in self.axes],
                              np.asarray(self.origin, float), self.damping_threshold,
                              self.damping)
-            held = (key, arm)
+            held = (key, self.model.copy(), arm)
             self.__dict__["_arm"] = held
-        return held[1]
+        return held[2]
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, out: TaskTerms | None = None
                  ) -> TaskTerms:

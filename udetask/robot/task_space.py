@@ -83,6 +83,14 @@ class TaskTerms:
         return tau
 
 
+def _plain_terms(values: dict) -> TaskTerms:
+    """A :class:`TaskTerms` with these attribute values (what a copied HeldTerms becomes)."""
+    plain = TaskTerms.__new__(TaskTerms)
+    for name, value in values.items():
+        object.__setattr__(plain, name, value)
+    return plain
+
+
 #: what an engine-held TaskTerms lets a plugin set (everything else is written in place)
 _SETTABLE = frozenset({"sigma_min", "damped"})
 
@@ -97,6 +105,14 @@ class HeldTerms(TaskTerms):
     def __init__(self, n: int, m: int, nq: int | None = None) -> None:
         super().__init__(n, m, nq)
         object.__setattr__(self, "_held", True)
+
+    def __reduce__(self) -> tuple:
+        """Copying or pickling held terms gives a plain :class:`TaskTerms` (the copy is not
+        the engine's: a plugin may rebind its attributes)."""
+        return _plain_terms, ({name: getattr(self, name) for name in TaskTerms.__slots__},)
+
+    def __reduce_ex__(self, protocol: int) -> tuple:
+        return self.__reduce__()
 
     def __setattr__(self, name: str, value: object) -> None:
         if name not in _SETTABLE and getattr(self, "_held", False):

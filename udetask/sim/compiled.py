@@ -191,7 +191,7 @@ def build_loop(sim: Any, settings: Any = None) -> Bridged:
     plant_plugin = (PlantBridge(plant, robot.n, robot.m, robot.model.nq)
                     if plant_params.kind == kinds.PYTHON else None)
     # a MuJoCo plant's mjModel and mjData belong to the plant object: the loop keeps it alive
-    owner = plant if plant_params.kind == kinds.MUJOCO else plant_plugin
+    owner = plant.engine_owner() if plant_params.kind == kinds.MUJOCO else plant_plugin
     loop = core().ClosedLoop(
         robot.arm, law_params, layout, posture, plant_params, plant_model,
         loop_settings(sim) if settings is None else settings,
