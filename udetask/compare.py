@@ -11,6 +11,7 @@ and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
@@ -170,7 +171,8 @@ def _run_all(specs: list[RunSpec], workers: int,
         with workers_start_deaf():      # the workers are forked by the first submit
             futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
         if while_running is not None:   # (after the forks: no thread is copied into them)
-            while_running()
+            with contextlib.suppress(KeyboardInterrupt):   # a Ctrl-C meanwhile: the workers
+                while_running()     # stop their runs, whose prefixes are collected below
         for name, fut in futures.items():
             while True:
                 try:
@@ -232,7 +234,10 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     preloading = threading.Thread(target=preload_figures, name="udetask-figures", daemon=True)
     results, failed = _run_all(specs, min(2 * jobs, len(specs)), preloading.start)
     if preloading.ident is not None:     # started (not when the runs ran in this process)
-        preloading.join()
+        try:
+            preloading.join()
+        except KeyboardInterrupt:        # the runs are done: what they computed is written
+            preloading.join()
     if not results:
         raise KeyboardInterrupt
     clear()                    # the runs have said whether they were interrupted
