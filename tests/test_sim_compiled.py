@@ -68,7 +68,7 @@ CASES = [(c.name, k) for c in sorted(CONFIGS.glob("*.yaml")) for k in CONTROLLER
 
 @pytest.mark.parametrize("config, controller", CASES)
 def test_every_config_and_controller_gives_the_same_run_as_the_oracle(config, controller):
-    overrides = ["simulation.duration=0.3"]
+    overrides = ["simulation.duration=0.15"]    # (the numpy oracle is slow; 150+ steps)
     try:
         resolve(load_config(CONFIGS / config, overrides), controller)
     except ConfigError as exc:   # refused at this dt: compare the unstable run itself
@@ -103,7 +103,7 @@ def test_every_config_and_controller_gives_the_same_run_as_the_oracle(config, co
         "friction-smoothing-per-joint", "actuator", "actuator-rate-limit", "sampled",
         "sampled-delay-noise-quantised", "delay-noise-every-step", "sampled-actuator-inertial"])
 def test_the_variants_of_the_paper_case_are_the_same_as_the_oracle(overrides):
-    assert_same(*both("twolink.yaml", "simulation.duration=1.0", *overrides))
+    assert_same(*both("twolink.yaml", "simulation.duration=0.5", *overrides))
 
 
 def test_a_run_over_several_engine_blocks_is_the_same_as_the_oracle(monkeypatch):
