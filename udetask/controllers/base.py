@@ -113,7 +113,15 @@ class PostureTask:
         the engine on ``robot``'s model.  The controller applies it through Nᵀ, so Nᵀ(C q̇ + G)
         completes the task law's J̄ᵀ-part of the compensation: without it gravity would act on
         the null-space motion uncompensated."""
-        return np.asarray(core().posture_torque(robot.arm, self.compiled_parameters(), terms))
+        held = self.__dict__.get("_compiled")      # the struct, built once (not pickled)
+        if held is None:
+            held = self.compiled_parameters()
+            object.__setattr__(self, "_compiled", held)
+        return np.asarray(core().posture_torque(robot.arm, held, terms))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "_compiled"}
+
 
 
 @dataclass(frozen=True)

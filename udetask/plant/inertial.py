@@ -40,14 +40,6 @@ class InertialPlant(CompiledPlant):
             true_model.inertias[j] = pin.Inertia(
                 inertia.mass * scales[j - 1], lever, inertia.inertia * scales[j - 1])
         self.model = true_model
-        self.data = true_model.createData()
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("data", "_engine_plant")}
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self.data = self.model.createData()
 
     compiled_plant = "inertial"
 

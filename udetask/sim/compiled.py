@@ -53,8 +53,6 @@ from udetask.sim.stops import (
     singular_reason,
 )
 
-ENGINES = ("auto", "compiled")
-
 _ON_JOINT_LIMIT = {"ignore": 0, "warn": 1, "stop": 2}
 #: what the engine's singular task-space inertia says (the run's reason)
 NOT_POSITIVE_DEFINITE = ("the task-space inertia J M⁻¹ Jᵀ is not positive definite (singular "
