@@ -1,14 +1,19 @@
 """The closed loop's lighter task-space passes (src/engine/terms.hpp without the Coriolis
-matrix: C q̇ from one RNEA, Λ̇ẋ from Ṁu computed in O(n)) against the full terms (Pinocchio's
-Coriolis matrix, what a Python plugin reads and what the numpy oracle reproduces), at random
-states of every shipped arm: every quantity to 1e-12."""
+matrix: M, G and C q̇ from one sweep over Pinocchio's joint Jacobians and their time variation,
+src/engine/world_dynamics.hpp; Λ̇ẋ from Ṁu computed in O(n)) against the full terms
+(Pinocchio's CRBA, gravity and Coriolis matrix: what a Python plugin reads and what the numpy
+oracle reproduces), at random states of every shipped arm and of models with every joint type
+the sweep takes, against Pinocchio's own CRBA, gravity and RNEA: every quantity to 1e-12."""
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import load
 
+from udetask.engine import core
+from udetask.robot.task_space import TaskTerms
 from udetask.spec import resolve
 
 ARMS = ["twolink.yaml", "panda.yaml", "ur5.yaml", "ur10.yaml", "z1.yaml", "so101.yaml"]
@@ -62,3 +67,90 @@ def test_the_lighter_passes_are_what_a_compiled_run_uses():
     assert (fast.law, slow.law) == ("compiled", "python")
     for key, series in fast.series.items():
         np.testing.assert_allclose(series, slow.series[key], rtol=1e-9, atol=1e-9, err_msg=key)
+
+
+def _random_body(rng):
+    """A placement and a spatial inertia from ``rng`` (positive definite about the CoM)."""
+    axis = rng.normal(size=3)
+    rotation = pin.AngleAxis(rng.uniform(0, np.pi), axis / np.linalg.norm(axis)).matrix()
+    placement = pin.SE3(rotation, rng.uniform(-0.3, 0.3, 3))
+    a = rng.normal(size=(3, 3))
+    inertia = pin.Inertia(rng.uniform(0.5, 3.0), rng.uniform(-0.1, 0.1, 3),
+                          a @ a.T * 0.05 + 0.02 * np.eye(3))
+    return placement, inertia
+
+
+def _tree(joints, rng):
+    """A model of ``joints`` [(parent index, JointModel), ...] with random bodies, and the
+    frame of its last joint."""
+    model = pin.Model()
+    ids = [0]
+    for parent, joint in joints:
+        placement, inertia = _random_body(rng)
+        jid = model.addJoint(ids[parent], joint, placement, f"j{len(ids)}")
+        model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
+        ids.append(jid)
+    tip = pin.SE3(np.eye(3), np.array([0.1, 0.0, 0.2]))
+    frame = model.addFrame(pin.Frame("tip", ids[-1], 0, tip, pin.FrameType.OP_FRAME))
+    return model, frame
+
+
+# every joint a URDF gives Pinocchio (revolute, continuous, prismatic, floating, planar) and
+# the other constant-subspace joints, in one tree with branches
+EVERY_JOINT = [(0, pin.JointModelFreeFlyer()), (1, pin.JointModelRX()), (2, pin.JointModelRUBZ()),
+               (3, pin.JointModelPY()), (4, pin.JointModelPlanar()), (5, pin.JointModelSpherical()),
+               (4, pin.JointModelTranslation()),
+               (4, pin.JointModelRevoluteUnaligned(np.array([0.3, 0.5, 0.8]) / np.sqrt(0.98))),
+               (8, pin.JointModelPrismaticUnaligned(np.array([0.6, 0.0, 0.8]))),
+               (9, pin.JointModelRY()), (10, pin.JointModelRZ())]
+
+
+@pytest.mark.parametrize("joints", [EVERY_JOINT, [(0, pin.JointModelRZ()), (1, pin.JointModelRY())],
+                                    [(0, pin.JointModelRX()), (1, pin.JointModelSphericalZYX()),
+                                     (2, pin.JointModelRY())]],
+                         ids=["every-joint-tree", "two-joint", "spherical-zyx"])
+def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
+    # M, G and C q̇ of the lighter passes against Pinocchio's CRBA, gravity and RNEA (an
+    # independent reference: other algorithms, other frames), and Λ̇ẋ against the full
+    # terms'; a model with a joint whose subspace moves (spherical ZYX) takes the full
+    # passes, so its lighter terms are the full ones exactly
+    rng = np.random.default_rng(5)
+    model, frame = _tree(joints, rng)
+    data = model.createData()
+    axes = [0, 1, 2] if model.nv >= 3 else [0, 2]
+    arm = core().Arm(model, frame, axes, np.zeros(len(axes)), 1e-2, 1e-3)
+    compared = 0
+    for _ in range(10):
+        q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+        v = rng.normal(0.0, 1.5, model.nv)
+        light = TaskTerms(model.nv, len(axes), model.nq)
+        full = TaskTerms(model.nv, len(axes), model.nq)
+        try:
+            arm.evaluate(q, v, full, coriolis_matrix=True)
+        except np.linalg.LinAlgError:
+            continue
+        arm.evaluate(q, v, light, coriolis_matrix=False)
+        if any(j.shortname() == "JointModelSphericalZYX" for _, j in joints):
+            # not the sweep's kind of joint: the full passes for both (their C q̇ is not
+            # RNEA's here: Pinocchio's J̇ = v × J leaves out this joint's Ṡ; no URDF joint has one)
+            assert light.C.any()
+            for name in FIELDS:
+                assert np.array_equal(getattr(light, name), getattr(full, name)), name
+            compared += 1
+            continue
+        mass = pin.crba(model, data, q)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        gravity = pin.computeGeneralizedGravity(model, data, q).copy()
+        zero_g = model.copy()
+        zero_g.gravity = pin.Motion.Zero()
+        coriolis = pin.rnea(zero_g, zero_g.createData(), q, v, np.zeros(model.nv))
+        for name, reference in (("M", mass), ("g", gravity), ("Cv", coriolis)):
+            value = np.asarray(getattr(light, name))
+            scale = max(1.0, float(np.max(np.abs(reference))))
+            assert np.max(np.abs(value - reference)) <= 1e-12 * scale, name
+        for name in FIELDS:
+            a, b = np.asarray(getattr(light, name)), np.asarray(getattr(full, name))
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(b)))), name
+        assert not light.C.any()
+        compared += 1
+    assert compared >= 5

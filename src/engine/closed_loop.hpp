@@ -75,9 +75,9 @@ class ClosedLoop {
         upper(std::move(upper_)), vlimit(std::move(velocity_)) {
     n = arm.n();
     m = arm.m();
-    // the Coriolis matrix itself where a Python plugin reads TaskTerms.C, and on arms of at
-    // most LIGHT_PASSES_FROM - 1 joints, where forming it is the faster way (benchmarks/run.py)
-    arm.coriolis_matrix = runs_python() || opt.coriolis_matrix || n < LIGHT_PASSES_FROM;
+    // the Coriolis matrix itself where a Python plugin reads TaskTerms.C (or the benchmark's
+    // baseline asks for it); else the one-sweep dynamics (terms.hpp, world_dynamics.hpp)
+    arm.coriolis_matrix = runs_python() || opt.coriolis_matrix;
     terms.resize(n, m);
     posture.resize(n);
     law->resize(out);

@@ -44,9 +44,8 @@ class ControlInstant {
     n = arm.n();
     m = arm.m();
     nq = arm.model.nq;
-    // the Coriolis matrix itself for a law that reads it (a Python law: TaskTerms.C) and on
-    // small arms (terms.hpp, LIGHT_PASSES_FROM)
-    arm.coriolis_matrix = law->reads_coriolis_matrix() || n < LIGHT_PASSES_FROM;
+    // the Coriolis matrix itself for a law that reads it (a Python law: TaskTerms.C)
+    arm.coriolis_matrix = law->reads_coriolis_matrix();
     nz = law->state_size;
     ns = law->signal_size;
     for (auto& t : terms) {

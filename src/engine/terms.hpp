@@ -1,5 +1,5 @@
 // Nominal dynamics and task-space terms at one state, from Pinocchio's C++ API.
-// M, C (or only C q̇), G, the frame's Jacobian and its time variation, then the
+// M, C (or only C q̇: world_dynamics.hpp), G, the frame's Jacobian and its time variation, then the
 // operational-space terms  Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, μ = J̄ᵀ C q̇ - Λ J̇ q̇, g_x = J̄ᵀ G
 // and Λ̇ ẋ (eq. 5 of the paper when J is square).
 #pragma once
@@ -9,13 +9,15 @@
 #include <string>
 #include <vector>
 
-#include <Eigen/Cholesky>
+#include <Eigen/Dense>
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
+
+#include "world_dynamics.hpp"
 
 namespace udetask {
 
@@ -30,15 +32,46 @@ struct SingularMatrix : std::runtime_error {
                            "(singular Jacobian)") {}
 };
 
-// out = A⁻¹ of a small SPD A by Eigen's Cholesky (LLT, into ``llt``'s preallocated storage);
-// false when A is not numerically positive definite, NaN or inf included (the Python loop's
-// tests/oracles/linalg.py's spd_inverse refuses the same matrices).
-inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, Eigen::LLT<MatrixXd>& llt) {
+// out = A⁻¹ of a small SPD A (the arm's M, the task's Λ⁻¹): Cholesky A = L Lᵀ, W = L⁻¹,
+// A⁻¹ = Wᵀ W, in plain loops over preallocated scratch (``factor``, ``inverse_factor``; for
+// these sizes Eigen's LLT and triangular solves spent most of their time in dispatch:
+// benchmarks/run.py); false when A is not numerically positive definite, a pivot ≤ 0 or NaN
+// or inf anywhere (tests/oracles/linalg.py's spd_inverse refuses the same matrices).
+inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& factor,
+                        MatrixXd& inverse_factor) {
+  const int n = static_cast<int>(A.rows());
   if (!A.allFinite()) return false;
-  llt.compute(A);
-  if (llt.info() != Eigen::Success) return false;
-  out.setIdentity(A.rows(), A.cols());
-  llt.solveInPlace(out);
+  MatrixXd& L = factor;
+  MatrixXd& W = inverse_factor;
+  L.resize(n, n);
+  W.resize(n, n);
+  out.resize(n, n);
+  for (int j = 0; j < n; ++j) {
+    double d = A(j, j);
+    for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
+    if (!(d > 0.0)) return false;
+    const double ljj = std::sqrt(d);
+    L(j, j) = ljj;
+    W(j, j) = 1.0 / ljj;
+    for (int i = j + 1; i < n; ++i) {
+      double s = A(i, j);
+      for (int k = 0; k < j; ++k) s -= L(i, k) * L(j, k);
+      L(i, j) = s * W(j, j);
+    }
+  }
+  for (int j = 0; j < n; ++j)           // W = L⁻¹ (lower), column by column
+    for (int i = j + 1; i < n; ++i) {
+      double s = 0.0;
+      for (int k = j; k < i; ++k) s += L(i, k) * W(k, j);
+      W(i, j) = -s * W(i, i);
+    }
+  for (int i = 0; i < n; ++i)           // A⁻¹ = Wᵀ W (symmetric)
+    for (int j = i; j < n; ++j) {
+      double s = 0.0;
+      for (int k = j; k < n; ++k) s += W(k, i) * W(k, j);
+      out(i, j) = s;
+      out(j, i) = s;
+    }
   return true;
 }
 
@@ -83,7 +116,7 @@ struct Terms {
   bool damped = false;
   VectorXd p;   // the task momentum Λ ẋ (the UDE filters it)
   // scratch
-  Eigen::LLT<MatrixXd> llt_n, llt_m;   // M's and Λ⁻¹'s factorisations (sized once)
+  MatrixXd factor_n, inverse_factor_n, factor_m, inverse_factor_m;   // spd_inverse's scratch
   VectorXd u, tn, tn2, tm;
 
   void resize(int n_, int m_) {
@@ -97,16 +130,10 @@ struct Terms {
     Cv.setZero(n); g.setZero(n); x.setZero(m); J_dot_v.setZero(m); x_dot.setZero(m);
     mu.setZero(m); g_x.setZero(m); lamdot_xdot.setZero(m);
     p.setZero(m); u.setZero(n); tn.setZero(n); tn2.setZero(n); tm.setZero(m);
-    llt_n = Eigen::LLT<MatrixXd>(n);
-    llt_m = Eigen::LLT<MatrixXd>(m);
+    factor_n.setZero(n, n); inverse_factor_n.setZero(n, n);
+    factor_m.setZero(m, m); inverse_factor_m.setZero(m, m);
   }
 };
-
-// The number of joints from which the lighter passes (no Coriolis matrix: C q̇ by RNEA, Λ̇ẋ
-// from Ṁu) are the faster way to the terms: measured in one benchmark run (benchmarks/run.py,
-// the stage with and without the matrix) 2-3 % faster on the 6- and 7-joint arms, 5 % slower
-// on the two-link arm.
-constexpr int LIGHT_PASSES_FROM = 4;
 
 // The controller's nominal model: Pinocchio model and data, end-effector frame, task rows.
 struct Arm {
@@ -135,6 +162,7 @@ struct Arm {
     data = pinocchio::Data(model);
     frame = static_cast<pinocchio::FrameIndex>(frame_id);
     q_neutral = pinocchio::neutral(model);
+    sweep_applies = WorldDynamics::applies(model);
   }
 
   int n() const { return model.nv; }
@@ -144,24 +172,26 @@ struct Arm {
   // (TaskTerms.C); the built-in laws need only C q̇ and Ṁ u, which the lighter passes below
   // give without it.
   bool coriolis_matrix = true;
+  // Whether the model's joints allow the one-sweep dynamics (world_dynamics.hpp); a model
+  // with other joints forms the Coriolis matrix whatever coriolis_matrix says.
+  bool sweep_applies = false;
+  bool light() const { return !coriolis_matrix && sweep_applies; }
 
-  // Pinocchio's part: M (upper triangle), G, C q̇ (or C itself), the frame's placement,
-  // Jacobian and J̇.  With the Coriolis matrix: CRBA, gravity and computeCoriolisMatrix (C
-  // last: its joint Jacobians, J̇ and placements are the ones read).  Without: CRBA, gravity,
-  // one RNEA for C q̇, and the joint Jacobians with their time variation (last, read).
+  // The dynamics' part: M (upper triangle), G, C q̇ (or C itself), the frame's placement,
+  // Jacobian and J̇.  With the Coriolis matrix: Pinocchio's CRBA, gravity and
+  // computeCoriolisMatrix (C last: its joint Jacobians, J̇ and placements are the ones read).
+  // Without (light()): one Pinocchio pass for the joint Jacobians and their time variation
+  // (oMi, ov, J, dJ in the world frame), then M, G and C q̇ from them in one sweep
+  // (world_dynamics.hpp), C q̇ into t.Cv.
   void dynamics(const VectorXd& q, const VectorXd& v, Terms& t) {
     using namespace pinocchio;
-    crba(model, data, q, Convention::LOCAL);
-    computeGeneralizedGravity(model, data, q);
-    if (coriolis_matrix) {
-      computeCoriolisMatrix(model, data, q, v);
+    if (light()) {
+      computeJointJacobiansTimeVariation(model, data, q, v);
+      sweep.compute(model, data, v, t.Cv);
     } else {
-      // C q̇ by one RNEA without gravity (so no cancellation against G): data.tau
-      const Motion gravity = model.gravity;
-      model.gravity.setZero();
-      rnea(model, data, q, v, zero_acceleration);
-      model.gravity = gravity;
-      computeJointJacobiansTimeVariation(model, data, q, v);   // oMi, ov, J, dJ (world)
+      crba(model, data, q, Convention::LOCAL);
+      computeGeneralizedGravity(model, data, q);
+      computeCoriolisMatrix(model, data, q, v);
     }
     updateFramePlacement(model, data, frame);   // the end-effector's frame alone
     t.J6.setZero();
@@ -171,7 +201,8 @@ struct Arm {
   }
 
   // out = Ṁ(q, q̇) u = (C + Cᵀ) u (Property 2) without forming C, in O(n), from the joint
-  // Jacobians of dynamics() (world frame, their time variation, the joints' velocities):
+  // Jacobians of dynamics() (world frame, their time variation, the joints' velocities) and
+  // the bodies' world inertias of its sweep (data.oinertias):
   // M = Σ_i J_iᵀ I_i J_i over the bodies, so
   //   Ṁ u = Σ_i J̇_iᵀ I_i w_i + J_iᵀ (İ_i w_i + I_i ẇ_i),  w_i = J_i u,  ẇ_i = J̇_i u,
   //   İ_i w = v_i ×* (I_i w) - I_i (v_i × w);
@@ -191,11 +222,11 @@ struct Arm {
       }
       w[i] = wi;
       wd[i] = wdi;
-      const Inertia Ii = data.oMi[i].act(model.inertias[i]);
+      const Inertia& Ii = data.oinertias[i];
       const Motion& vi = data.ov[i];
       const Force Iw = Ii * wi;
       fa[i] = Iw;
-      fb[i] = vi.cross(Iw) - Ii * vi.cross(wi) + Ii * wdi;
+      fb[i] = vi.cross(Iw) + Ii * (wdi - vi.cross(wi));   // İ w + I ẇ
     }
     out.setZero(model.nv);
     for (JointIndex i = nj - 1; i > 0; --i) {
@@ -213,7 +244,6 @@ struct Arm {
 
   void evaluate(const VectorXd& q, const VectorXd& v, Terms& t) {
     const int n = t.n, m = t.m;
-    if (zero_acceleration.size() != n) zero_acceleration.setZero(n);
     dynamics(q, v, t);
     const auto& placement = data.oMf[frame];
     t.R = placement.rotation();
@@ -226,12 +256,11 @@ struct Arm {
         t.M(j, i) = data.M(i, j);
       }
     }
-    if (coriolis_matrix) {
+    if (!light()) {
       t.C = data.C;
       t.Cv.noalias() = t.C * v;
     } else {
       t.C.setZero();                     // not formed (no Python plugin reads it)
-      t.Cv = data.tau;                   // C q̇ (RNEA at zero acceleration, no gravity)
     }
     for (int r = 0; r < m; ++r) {
       t.x[r] = placement.translation()[axes[r]] - origin[r];
@@ -242,7 +271,7 @@ struct Arm {
     }
     t.sigma = 0.0;
     t.damped = false;
-    if (!spd_inverse(t.M, t.M_inv, t.llt_n)) throw SingularMatrix();
+    if (!spd_inverse(t.M, t.M_inv, t.factor_n, t.inverse_factor_n)) throw SingularMatrix();
     // (summed in this order, the pinned metrics' rounding: tests/test_golden_metrics.py)
     for (int r = 0; r < m; ++r)
       for (int j = 0; j < n; ++j) {
@@ -266,32 +295,32 @@ struct Arm {
       const double rho2 = (1.0 - ratio * ratio) * damping * tr;
       for (int i = 0; i < m; ++i) t.Lam_inv(i, i) += rho2;
     }
-    if (!spd_inverse(t.Lam_inv, t.Lam, t.llt_m)) throw SingularMatrix();
-    t.force_map.noalias() = t.Lam * t.JMinv;
-    t.J_dot_v.noalias() = t.J_dot * v;
-    t.x_dot.noalias() = t.J * v;
-    t.mu.noalias() = t.force_map * t.Cv;
-    t.mu.noalias() -= t.Lam * t.J_dot_v;
-    t.g_x.noalias() = t.force_map * t.g;
+    if (!spd_inverse(t.Lam_inv, t.Lam, t.factor_m, t.inverse_factor_m)) throw SingularMatrix();
+    t.force_map.noalias() = t.Lam.lazyProduct(t.JMinv);
+    t.J_dot_v.noalias() = t.J_dot.lazyProduct(v);
+    t.x_dot.noalias() = t.J.lazyProduct(v);
+    t.mu.noalias() = t.force_map.lazyProduct(t.Cv);
+    t.mu.noalias() -= t.Lam.lazyProduct(t.J_dot_v);
+    t.g_x.noalias() = t.force_map.lazyProduct(t.g);
     // Λ̇ẋ = -Λ (J̇ u + J M⁻¹ (J̇ᵀ p - (C + Cᵀ) u)),  p = Λẋ,  u = M⁻¹ Jᵀ p
-    t.p.noalias() = t.Lam * t.x_dot;
-    t.tn.noalias() = t.J.transpose() * t.p;
-    t.u.noalias() = t.M_inv * t.tn;
-    t.tn2.noalias() = t.J_dot.transpose() * t.p;
-    if (coriolis_matrix) {
-      t.tn2.noalias() -= t.C * t.u;
-      t.tn2.noalias() -= t.C.transpose() * t.u;
+    t.p.noalias() = t.Lam.lazyProduct(t.x_dot);
+    t.tn.noalias() = t.J.transpose().lazyProduct(t.p);
+    t.u.noalias() = t.M_inv.lazyProduct(t.tn);
+    t.tn2.noalias() = t.J_dot.transpose().lazyProduct(t.p);
+    if (!light()) {
+      t.tn2.noalias() -= t.C.lazyProduct(t.u);
+      t.tn2.noalias() -= t.C.transpose().lazyProduct(t.u);
     } else {
       mdot_times(t.u, t.tn);             // Ṁ u = (C + Cᵀ) u, without C
       t.tn2 -= t.tn;
     }
-    t.tm.noalias() = t.J_dot * t.u;
-    t.tm.noalias() += t.JMinv * t.tn2;
-    t.lamdot_xdot.noalias() = t.Lam * t.tm;
+    t.tm.noalias() = t.J_dot.lazyProduct(t.u);
+    t.tm.noalias() += t.JMinv.lazyProduct(t.tn2);
+    t.lamdot_xdot.noalias() = t.Lam.lazyProduct(t.tm);
     t.lamdot_xdot = -t.lamdot_xdot;
   }
 
-  VectorXd zero_acceleration;   // (sized by evaluate)
+  WorldDynamics sweep;
   // scratch of mdot_times (per joint)
   std::vector<pinocchio::Motion, Eigen::aligned_allocator<pinocchio::Motion>> w, wd;
   std::vector<pinocchio::Force, Eigen::aligned_allocator<pinocchio::Force>> fa, fb;
@@ -305,11 +334,11 @@ struct Arm {
 // τ = Jᵀ F + Nᵀ τ0, Nᵀ = I - Jᵀ J̄ᵀ (no posture when ``posture`` is null).
 inline void joint_torque(const Terms& t, const VectorXd& force, const VectorXd* posture,
                          VectorXd& tau, VectorXd& scratch_m) {
-  tau.noalias() = t.J.transpose() * force;
+  tau.noalias() = t.J.transpose().lazyProduct(force);
   if (posture != nullptr) {
     tau += *posture;
-    scratch_m.noalias() = t.force_map * (*posture);
-    tau.noalias() -= t.J.transpose() * scratch_m;
+    scratch_m.noalias() = t.force_map.lazyProduct((*posture));
+    tau.noalias() -= t.J.transpose().lazyProduct(scratch_m);
   }
 }
 
