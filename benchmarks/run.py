@@ -113,14 +113,20 @@ def bench_run(spec, repeats: int) -> dict:
 
 def whole_process(config: Path, repeats: int, *command: str) -> dict:
     """Median wall time of `udetask COMMAND CONFIG --out ... --quiet`, interpreter included,
-    and whether sympy was imported."""
+    and whether sympy was imported.  The processes keep Python's bytecode cache, as a user's
+    do: PYTHONDONTWRITEBYTECODE (set on some CI and sandbox machines) is left out of their
+    environment, since with it every process compiles udetask's sources again (0.1-0.2 s on
+    the 2-core VM); one unmeasured process first writes the cache."""
     times, imported = [], ""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-c", PROBE, *command, str(config), "--out",
+                        f"{tmp}/warm-up", "--quiet"], capture_output=True, env=env, check=False)
         for i in range(repeats):
             t0 = time.perf_counter()
             out = subprocess.run([sys.executable, "-c", PROBE, *command, str(config),
                                   "--out", f"{tmp}/r{i}", "--quiet"], capture_output=True,
-                                 text=True, check=False)
+                                 text=True, env=env, check=False)
             times.append(time.perf_counter() - t0)
             imported = next((ln for ln in out.stderr.splitlines() if ln.startswith("IMPORTED")),
                             "IMPORTED ?")

@@ -152,7 +152,7 @@ struct Plant {
     if (kind == SCALED) {  // q̈ = (s_M M0)⁻¹ (U(τ) + τ_d - s_C C0 q̇ - s_G G0)
       for (int i = 0; i < n; ++i)
         rhs[i] = applied[i] + tau_d[i] - s_coriolis * t.Cv[i] - s_gravity * t.g[i];
-      a.noalias() = t.M_inv * rhs;
+      a.noalias() = t.M_inv.lazyProduct(rhs);
       a /= s_inertia;
     } else {              // q̈ = ABA(q, q̇, U(τ) + τ_d) on the true model
       for (int i = 0; i < n; ++i) rhs[i] = applied[i] + tau_d[i];

@@ -67,7 +67,7 @@ struct Posture {
     }
     if (hold) {
       N.setIdentity();
-      N.noalias() -= t.force_map.transpose() * t.J;
+      N.noalias() -= t.force_map.transpose().lazyProduct(t.J);
       JwN.noalias() = t.J6.bottomRows<3>() * N;
       const Eigen::Matrix3d E = target * t.R.transpose();
       const Eigen::Vector3d error = pinocchio::log3(E);
@@ -77,10 +77,10 @@ struct Posture {
       pinv.noalias() = JwN.transpose() * gram.inverse();
       const Eigen::Vector3d w = hold_stiffness * error - hold_damping * omega;
       const Eigen::Vector3d Ja = JwN * a;
-      a.noalias() += pinv * w;
-      a.noalias() -= pinv * Ja;
+      a.noalias() += pinv.lazyProduct(w);
+      a.noalias() -= pinv.lazyProduct(Ja);
     }
-    tau0.noalias() = t.M * a;
+    tau0.noalias() = t.M.lazyProduct(a);
     tau0 += t.Cv + t.g;
     return tau0;
   }

@@ -1,8 +1,8 @@
 """Arms known by name: the URDFs that ship in the example-robot-data wheel.
 
 The wheel carries data only (``cmeel.prefix/share/example-robot-data/robots``); its Python
-loader is not used.  :func:`example_robot_data_dir` finds that folder from the installed
-distribution's file list.
+loader is not used.  :func:`example_robot_data_dir` finds that folder in the installed
+distribution (where the wheel puts it, else from its file list).
 """
 
 from __future__ import annotations
@@ -11,6 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from udetask.errors import RobotError
+
+
+# where the cmeel wheel puts it, relative to the distribution's root (tried first: reading the
+# wheel's file list builds a path object for each of its ~2000 files, 50-90 ms of a run)
+_ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 
 
 def example_robot_data_dir() -> Path:
@@ -22,8 +27,12 @@ def example_robot_data_dir() -> Path:
     except metadata.PackageNotFoundError:
         raise RobotError("robot.name", "example-robot-data is not installed; "
                          "pip install example-robot-data, or give robot.urdf") from None
-    for f in dist.files or []:
-        parts = Path(str(f)).parts
+    usual = Path(str(dist.locate_file(_ROBOTS)))
+    if usual.is_dir():
+        return usual
+    # another layout: the first path of the wheel's RECORD inside example-robot-data/robots
+    for line in (dist.read_text("RECORD") or "").splitlines():
+        parts = Path(line.split(",", 1)[0]).parts
         if "example-robot-data" in parts and "robots" in parts:
             i = parts.index("robots")
             return Path(str(dist.locate_file(Path(*parts[: i + 1]))))

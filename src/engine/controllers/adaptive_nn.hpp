@@ -90,7 +90,7 @@ class AdaptiveNNLaw : public Law {
     joint_torque(t, force, posture, out.tau, tmp);
     applied_torque(out.tau, out.applied);                          // U(τ), eq. (2)
     dtau = out.applied - out.tau;
-    deficit.noalias() = t.force_map * dtau;                    // Δτ_x
+    deficit.noalias() = t.force_map.lazyProduct(dtau);                    // Δτ_x
     out.zdot.segment(so[0], m) = th1_dot;
     out.zdot.segment(so[1], m) =
         -P2.cwiseProduct(th2) - th1 + Mx_bar_inv.cwiseProduct(deficit);

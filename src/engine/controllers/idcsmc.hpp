@@ -24,12 +24,12 @@ class IDCSMCLaw : public Law {
       s[i] = Kd[i] * (R(ref, YD_DOT, i) - t.x_dot[i]) + Kp[i] * (R(ref, YD, i) - t.x[i]);
       w[i] = R(ref, YD_DDOT, i) - t.J_dot_v[i] + Ks[i] * s[i];
     }
-    F.noalias() = t.Lam * w;              // Jᵀ Λ is M0 J⁻¹ when J is square
+    F.noalias() = t.Lam.lazyProduct(w);              // Jᵀ Λ is M0 J⁻¹ when J is square
     joint_torque(t, F, posture, out.tau, tmp);
     out.tau += t.Cv + t.g - z;
     for (int i = 0; i < m; ++i) w[i] = std::tanh(s[i] * inv_eps);
-    F.noalias() = t.Lam * w;
-    out.zdot.noalias() = t.J.transpose() * F;
+    F.noalias() = t.Lam.lazyProduct(w);
+    out.zdot.noalias() = t.J.transpose().lazyProduct(F);
     out.zdot *= -k1;
     out.sig.segment(go[0], n) = z;
     out.sig.segment(go[1], m) = s;

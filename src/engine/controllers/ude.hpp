@@ -61,28 +61,28 @@ class UDELaw : public Law {
     D_hat = (t.p - xi).cwiseProduct(inv_T);      // t.p = Λ ẋ (Terms computes it once)
     tmp = alpha1_dot - mu1.cwiseProduct(e1) - c2.cwiseProduct(e2);
     force = t.mu + t.g_x;
-    force.noalias() += t.Lam * tmp;
-    tmp2.noalias() = t.Lam_inv * v2;
+    force.noalias() += t.Lam.lazyProduct(tmp);
+    tmp2.noalias() = t.Lam_inv.lazyProduct(v2);
     force -= robust * tmp2;
     force -= D_hat;                                                 // eq. (34)
     joint_torque(t, force, posture, out.tau, tmp2);
     applied_torque(out.tau, out.applied);                          // U(τ), eq. (2)
     dtau = out.applied - out.tau;
-    deficit.noalias() = t.force_map * dtau;                         // J^{+T} Δu
+    deficit.noalias() = t.force_map.lazyProduct(dtau);                         // J^{+T} Δu
     // Step 3: auxiliary system, eqs. (21), (36), and the UDE filter state
     out.zdot.segment(so[0], m) = -c1.cwiseProduct(eta1) + mu1.cwiseProduct(eta2);  // eq. (21)
     tmp = -c2.cwiseProduct(eta2) - mu1.cwiseProduct(eta1);
-    tmp.noalias() += t.Lam_inv * deficit;
+    tmp.noalias() += t.Lam_inv.lazyProduct(deficit);
     tmp2 = t.lamdot_xdot - t.mu - t.g_x;               // Ṁ_x x2 - C_x x2 - G_x
     if (literal) {
       const auto filtered = z.segment(so[3], m);
-      tmp.noalias() -= t.Lam_inv * filtered;                        // eq. (36)
+      tmp.noalias() -= t.Lam_inv.lazyProduct(filtered);                        // eq. (36)
       out.zdot.segment(so[3], m) = (deficit - filtered).cwiseProduct(inv_T);
       out.zdot.segment(so[2], m) = tmp2 + D_hat;
-      out.zdot.segment(so[2], m).noalias() += t.force_map * out.tau;
+      out.zdot.segment(so[2], m).noalias() += t.force_map.lazyProduct(out.tau);
     } else {
       out.zdot.segment(so[2], m) = tmp2 + D_hat;
-      out.zdot.segment(so[2], m).noalias() += t.force_map * out.applied;
+      out.zdot.segment(so[2], m).noalias() += t.force_map.lazyProduct(out.applied);
     }
     out.zdot.segment(so[1], m) = tmp;
     out.sig.segment(go[0], m) = D_hat;
