@@ -102,13 +102,30 @@ EVERY_JOINT = [(0, pin.JointModelFreeFlyer()), (1, pin.JointModelRX()), (2, pin.
                (4, pin.JointModelTranslation()),
                (4, pin.JointModelRevoluteUnaligned(np.array([0.3, 0.5, 0.8]) / np.sqrt(0.98))),
                (8, pin.JointModelPrismaticUnaligned(np.array([0.6, 0.0, 0.8]))),
-               (9, pin.JointModelRY()), (10, pin.JointModelRZ())]
+               (9, pin.JointModelRY()), (10, pin.JointModelHZ(0.2)), (11, pin.JointModelRZ())]
 
 
-@pytest.mark.parametrize("joints", [EVERY_JOINT, [(0, pin.JointModelRZ()), (1, pin.JointModelRY())],
-                                    [(0, pin.JointModelRX()), (1, pin.JointModelSphericalZYX()),
-                                     (2, pin.JointModelRY())]],
-                         ids=["every-joint-tree", "two-joint", "spherical-zyx"])
+def _composite():
+    joint = pin.JointModelComposite()
+    joint.addJoint(pin.JointModelRX(), pin.SE3.Identity())
+    joint.addJoint(pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.1])))
+    return joint
+
+
+# joints whose motion subspace moves in their own frame: not the sweep's (the full passes)
+MOVING_SUBSPACE = {
+    "spherical-zyx": pin.JointModelSphericalZYX(),
+    "universal": pin.JointModelUniversal(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])),
+    "composite": _composite(),
+}
+
+
+@pytest.mark.parametrize(
+    "joints",
+    [EVERY_JOINT, [(0, pin.JointModelRZ()), (1, pin.JointModelRY())]]
+    + [[(0, pin.JointModelRX()), (1, joint), (2, pin.JointModelRY())]
+       for joint in MOVING_SUBSPACE.values()],
+    ids=["every-joint-tree", "two-joint", *MOVING_SUBSPACE])
 def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
     # M, G and C q̇ of the lighter passes against Pinocchio's CRBA, gravity and RNEA (an
     # independent reference: other algorithms, other frames), and Λ̇ẋ against the full
@@ -130,7 +147,8 @@ def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
         except np.linalg.LinAlgError:
             continue
         arm.evaluate(q, v, light, coriolis_matrix=False)
-        if any(j.shortname() == "JointModelSphericalZYX" for _, j in joints):
+        if any(j.shortname() in {m.shortname() for m in MOVING_SUBSPACE.values()}
+               for _, j in joints):
             # not the sweep's kind of joint: the full passes for both (their C q̇ is not
             # RNEA's here: Pinocchio's J̇ = v × J leaves out this joint's Ṡ; no URDF joint has one)
             assert light.C.any()
@@ -154,3 +172,37 @@ def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
         assert not light.C.any()
         compared += 1
     assert compared >= 5
+
+
+def test_a_floating_base_urdf_takes_the_one_sweep_dynamics():
+    # the UR5 of example-robot-data on a free flyer (a URDF arm on a mobile or floating base):
+    # M, G, C q̇ against Pinocchio's CRBA, gravity and RNEA, the rest against the full terms
+    from udetask.robot import example_robot_data_dir
+
+    path = example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf"
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    data = model.createData()
+    frame = model.getFrameId("tool0")
+    arm = core().Arm(model, frame, [0, 1, 2], np.zeros(3), 1e-2, 1e-3)
+    rng = np.random.default_rng(8)
+    zero_g = model.copy()
+    zero_g.gravity = pin.Motion.Zero()
+    for _ in range(5):
+        q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+        v = rng.normal(0.0, 1.0, model.nv)
+        light = TaskTerms(model.nv, 3, model.nq)
+        full = TaskTerms(model.nv, 3, model.nq)
+        arm.evaluate(q, v, full, coriolis_matrix=True)
+        arm.evaluate(q, v, light, coriolis_matrix=False)
+        mass = pin.crba(model, data, q)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        for value, reference in ((light.M, mass),
+                                 (light.g, pin.computeGeneralizedGravity(model, data, q)),
+                                 (light.Cv, pin.rnea(zero_g, zero_g.createData(), q, v,
+                                                     np.zeros(model.nv)))):
+            scale = max(1.0, float(np.max(np.abs(reference))))
+            assert np.max(np.abs(np.asarray(value) - reference)) <= 1e-12 * scale
+        for name in FIELDS:
+            a, b = np.asarray(getattr(light, name)), np.asarray(getattr(full, name))
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, float(np.max(np.abs(b)))), name
+        assert not light.C.any()
