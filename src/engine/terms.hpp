@@ -1,7 +1,7 @@
 // Nominal dynamics and task-space terms at one state, from Pinocchio's C++ API.
-// M, C (or only C q̇: world_dynamics.hpp), G, the frame's Jacobian and its time variation, then the
-// operational-space terms  Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, μ = J̄ᵀ C q̇ - Λ J̇ q̇, g_x = J̄ᵀ G
-// and Λ̇ ẋ (eq. 5 of the paper when J is square).
+// M, C (or only C q̇: world_dynamics.hpp), G, the frame's Jacobian and its time variation,
+// then the operational-space terms  Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, μ = J̄ᵀ C q̇ - Λ J̇ q̇,
+// g_x = J̄ᵀ G and Λ̇ ẋ (eq. 5 of the paper when J is square).
 #pragma once
 
 #include <cmath>

@@ -1,4 +1,5 @@
-// M, G and C q̇ from one kinematic pass: Pinocchio's joint Jacobians and their time variation
+// M₀, G₀ and C₀ q̇ of the nominal model (eq. (1) of the paper without its Δ terms) from one
+// kinematic pass: Pinocchio's joint Jacobians and their time variation
 // (computeJointJacobiansTimeVariation: oMi, ov, J, dJ in the world frame), then one sweep of
 // udetask's own over the joints that reuses them, instead of three more Pinocchio passes that
 // each recompute the kinematics (CRBA, gravity, RNEA).  In the world frame, with body i's
