@@ -42,10 +42,11 @@ from udetask.sim import compiled  # noqa: E402
 from udetask.spec import resolve  # noqa: E402
 
 CONTROLLERS = ["ude", "adaptive_nn", "idcsmc"]
-PROBE = ("import sys, runpy; sys.argv = ['udetask'] + sys.argv[1:]; "
-         "from udetask.__main__ import main\n"
-         "try:\n    main()\nexcept SystemExit:\n    pass\n"
-         "print('IMPORTED', 'sympy' in sys.modules, file=sys.stderr)")
+#: the ``udetask`` program (its console script's function), saying at exit whether sympy was
+#: imported (an exit handler: the program leaves without Python's finalisation)
+PROBE = ("import atexit, sys; sys.argv = ['udetask'] + sys.argv[1:]; "
+         "atexit.register(lambda: print('IMPORTED', 'sympy' in sys.modules, file=sys.stderr))\n"
+         "from udetask.__main__ import command\ncommand()")
 
 
 def spec_for(config: Path, controller: str):

@@ -22,6 +22,7 @@ LAYERS = [
      "expressions", "interrupts", "settings", "vectors", "yamlsafe"],
     ["derivatives"],
     ["results"],                       # plain data: imports nothing of the loop
+    ["figure_process"],                # compare's figures, drawn in a process started first
     ["references", "data_reference", "robot"],
     ["config"],                        # the schema: finds controllers through a passed lookup
     ["controllers", "plant"],

@@ -153,21 +153,3 @@ def test_a_reference_among_the_controllers_option_keeps_the_improvement_rows():
     cfg = load_config(CONFIGS / "twolink.yaml", ["compare.reference_controller=idcsmc"])
     assert compared_controllers(cfg, ["idcsmc", "ude"]) == ["idcsmc", "ude"]
     assert compared_controllers(cfg, None) == ["ude", "adaptive_nn", "idcsmc"]
-
-
-def test_a_ctrl_c_while_the_figures_load_loses_no_run():
-    # the parent starts loading matplotlib once the workers are forked: a Ctrl-C landing in
-    # that call must not leave the runs uncollected (it did: "nothing written")
-    from conftest import load
-
-    from udetask.compare import _run_all
-    from udetask.spec import resolve_many
-
-    specs = resolve_many(load("twolink.yaml", "simulation.duration=0.2"), ["ude", "idcsmc"])
-
-    def interrupted_meanwhile():
-        raise KeyboardInterrupt
-
-    results, failed = _run_all(specs, 2, interrupted_meanwhile)
-    assert set(results) == {"ude", "idcsmc"} and not failed
-    assert all(r.status == "ok" for r in results.values())

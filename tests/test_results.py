@@ -200,3 +200,19 @@ def test_an_out_that_cannot_be_created_is_one_line_before_anything_runs(
     err = res.stderr.strip()
     assert len(err.splitlines()) == 1 and err.startswith("error: --out"), err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_csv_rows_are_numpy_savetxt_s_character_for_character():
+    import io
+
+    from udetask.results.folders import csv_rows
+
+    rng = np.random.default_rng(3)
+    for shape in [(2001, 25), (1, 3), (7, 1), (0, 4)]:
+        block = rng.standard_normal(shape) * 10.0 ** rng.integers(-300, 300, shape)
+        flat = block.reshape(-1)
+        for k, special in enumerate([np.nan, np.inf, -np.inf, -0.0, 0.0, 5e-324, 1e308]):
+            flat[k::11] = special
+        written = io.StringIO()
+        np.savetxt(written, block, delimiter=",", fmt="%.10g")
+        assert csv_rows(block) == written.getvalue(), shape

@@ -1,17 +1,11 @@
 """The figures (udetask.results.plots): written lines keep what the pixels show (every run of
-samples keeps its minimum and maximum), and the comparison's figures are the same files
-whether a forked child draws half of them or this process draws all."""
+samples keeps its minimum and maximum).  Who draws compare's figures: test_figure_process."""
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
-import pytest
-from conftest import load
 
 from udetask.results import plots
-from udetask.spec import resolve_many
 
 
 def test_a_decimated_line_keeps_every_run_of_samples_extremes():
@@ -38,34 +32,3 @@ def test_a_break_in_the_line_is_kept_and_short_lines_are_untouched():
     short = np.arange(10.0)
     assert plots.decimated(short, short, 200)[1] is short
     assert plots.decimated(t, y, None)[1] is y              # interactive: every sample
-
-
-@pytest.fixture(scope="module")
-def compared():
-    specs = resolve_many(load("twolink.yaml", "simulation.duration=1"), ["ude", "idcsmc"])
-    return {s.controller_name: s.run() for s in specs}
-
-
-def test_the_forked_half_and_a_fallback_give_the_same_files(tmp_path, compared, monkeypatch):
-    parallel, alone, rescued = tmp_path / "parallel", tmp_path / "alone", tmp_path / "rescued"
-    for folder in (parallel, alone, rescued):
-        folder.mkdir()
-    written = plots.comparison_figures(compared, parallel)
-    assert set(written.values()) == set(plots.FILES.values())
-    monkeypatch.setattr(os, "cpu_count", lambda: 1)        # no child: this process draws all
-    plots.comparison_figures(compared, alone)
-    monkeypatch.undo()
-    parent = os.getpid()
-    draw = plots._draw
-
-    def fails_in_the_child(results, folder, titles):
-        if os.getpid() != parent:
-            raise RuntimeError("the child fails")
-        return draw(results, folder, titles)
-
-    monkeypatch.setattr(plots, "_draw", fails_in_the_child)
-    plots.comparison_figures(compared, rescued)
-    for name in plots.FILES.values():
-        expected = (alone / name).read_bytes()
-        assert (parallel / name).read_bytes() == expected, name
-        assert (rescued / name).read_bytes() == expected, name

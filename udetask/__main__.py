@@ -1,5 +1,6 @@
 """``python -m udetask`` and the ``udetask`` command: the command line, with a Ctrl-C during
-start-up (while modules are still being imported) a clean exit too."""
+start-up (while modules are still being imported) a clean exit too, and no time spent after
+the work on Python's finalisation (:func:`command`)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,38 @@ def main() -> None:
     sys.exit(code)
 
 
+def command() -> None:
+    """The ``udetask`` program: :func:`main`, then out of the process as soon as everything is
+    written and said.  Python's finalisation (tearing down some 45,000 objects and the
+    modules of numpy, Pinocchio, pydantic and matplotlib) took 0.12-0.2 s of a 1.0-1.5 s
+    ``udetask run`` on the 2-core VM and did nothing a user can see: the exit handlers still
+    run (the derivative worker is stopped, log handlers are flushed), the standard streams are
+    flushed and every file udetask writes is closed by then.  While another non-daemon thread
+    is alive, the ordinary exit waits for it.
+
+    BLAS runs one thread per process unless the user's environment says otherwise: udetask's
+    matrices are small (the step-size check's closed-loop Jacobian, a few hundred rows at
+    most), where OpenBLAS's threads cost more than they give (the adaptive NN's 173 x 173
+    eigenproblem: 29 ms in one thread, 36-93 ms in two on the 2-core VM), and a compare or a
+    campaign already keeps every core busy with processes (as Dask's workers do)."""
+    import os
+
+    for threads in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):   # before numpy is loaded
+        os.environ.setdefault(threads, "1")
+    try:
+        main()
+    except SystemExit as exc:     # main() always ends so, with an int code
+        import threading
+
+        if any(t.is_alive() and not t.daemon for t in threading.enumerate()
+               if t is not threading.main_thread()):
+            raise
+        import atexit
+
+        atexit._run_exitfuncs()
+        _exit(exc.code if isinstance(exc.code, int) else 1)
+
+
 def _exit(code: int) -> None:
     import contextlib
     import os
@@ -47,4 +80,4 @@ def _exit(code: int) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    command()

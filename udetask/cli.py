@@ -343,14 +343,20 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
             jobs: int | None, quiet: bool, as_json: bool, overrides: tuple[str, ...],
             debug: bool) -> None:
     """Run several controllers on the same plant and write Table III, Figs. 1-4, a report."""
-    from udetask.compare import print_comparison, run_comparison
-    from udetask.loading import load_config
+    from udetask.figure_process import FigureProcess
 
-    cfg = load_config(config, overrides)
-    out = out or _default_out(config, "compare")
-    names = [c.strip() for c in controllers.split(",")] if controllers is not None else None
-    cmp = run_comparison(cfg, config, names, out, overrides=overrides, force=force, jobs=jobs,
-                         versions=_versions())
+    # started before the heavy imports: it loads matplotlib while this process imports,
+    # validates and runs (udetask.figure_process)
+    with FigureProcess.start() as figures:
+        from udetask.compare import print_comparison, run_comparison
+        from udetask.loading import load_config
+
+        cfg = load_config(config, overrides)
+        out = out or _default_out(config, "compare")
+        names = [c.strip() for c in controllers.split(",")] if controllers is not None \
+            else None
+        cmp = run_comparison(cfg, config, names, out, overrides=overrides, force=force,
+                             jobs=jobs, versions=_versions(), figures=figures)
     if cmp.folder is not None and cmp.folder != out:
         click.echo(f"warning: {str(out)!r} appeared while the runs went on; the results are "
                    f"in {str(cmp.folder)!r}", err=True)

@@ -11,11 +11,8 @@ and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import threading
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +23,7 @@ import numpy as np
 from udetask.config import Config, check_controller_names
 from udetask.controllers.registry import get_controller
 from udetask.errors import ConfigError
+from udetask.figure_process import FigureProcess
 from udetask.interrupts import (
     as_flag,
     clear,
@@ -37,10 +35,9 @@ from udetask.interrupts import (
 from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
-from udetask.results.plots import comparison_figures
-from udetask.results.plots import preload as preload_figures
 from udetask.results.result import SimResult
 from udetask.spec import RunSpec, resolve_many
+from udetask.yamlsafe import dump_text
 
 #: Table III of the paper (RMS from t = 0; MAX over t > 2 s), for the report's side-by-side.
 PAPER_TABLE_III = {
@@ -153,13 +150,11 @@ def _simulate(spec: RunSpec) -> SimResult:
     return spec.run()
 
 
-def _run_all(specs: list[RunSpec], workers: int,
-             while_running: Callable[[], None] | None = None
+def _run_all(specs: list[RunSpec], workers: int
              ) -> tuple[dict[str, SimResult], dict[str, str]]:
-    """Run the specs (in worker processes when ``workers`` > 1; ``while_running`` is called
-    once they are started).  Ctrl-C reaches the workers too (one process group): each stops
-    its run with status ``interrupted`` and returns its prefix, which is collected here
-    instead of being lost."""
+    """Run the specs (in worker processes when ``workers`` > 1).  Ctrl-C reaches the workers
+    too (one process group): each stops its run with status ``interrupted`` and returns its
+    prefix, which is collected here instead of being lost."""
     results: dict[str, SimResult] = {}
     failed: dict[str, str] = {}
     if workers <= 1 or len(specs) <= 1:
@@ -170,9 +165,6 @@ def _run_all(specs: list[RunSpec], workers: int,
                              initargs=(os.getpid(),)) as pool:
         with workers_start_deaf():      # the workers are forked by the first submit
             futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
-        if while_running is not None:   # (after the forks: no thread is copied into them)
-            with contextlib.suppress(KeyboardInterrupt):   # a Ctrl-C meanwhile: the workers
-                while_running()     # stop their runs, whose prefixes are collected below
         for name, fut in futures.items():
             while True:
                 try:
@@ -217,9 +209,12 @@ def named_for_compare(name: str, exc: ConfigError) -> ConfigError:
 def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None,
                    out: str | Path, *, overrides: list[str] | tuple[str, ...] = (),
                    force: bool = False, jobs: int | None = None,
-                   versions: dict[str, str] | None = None) -> Comparison:
+                   versions: dict[str, str] | None = None,
+                   figures: FigureProcess | None = None) -> Comparison:
     """Run every controller of ``names`` (the ``--controllers`` option; default
-    ``compare.controllers``) and write the set.
+    ``compare.controllers``) and write the set.  ``figures``: the process that draws Figs. 1-4
+    (``udetask compare`` starts it before its imports); without, one is started here, before
+    the runs.
 
     Raises KeyboardInterrupt (nothing written) when Ctrl-C came before any run finished.
     """
@@ -228,19 +223,27 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     settings = cfg.simulation.model_copy(update={"on_violation": cfg.compare.on_violation})
     cfg = cfg.model_copy(update={"simulation": settings})
     specs = resolve_many(cfg, names)   # every run checked before any starts
-    jobs = jobs or os.cpu_count() or 1
-    # every run starts at once (so Ctrl-C reaches all of them), up to two per core; while
-    # they run, this process loads what the figures need
-    preloading = threading.Thread(target=preload_figures, name="udetask-figures", daemon=True)
-    results, failed = _run_all(specs, min(2 * jobs, len(specs)), preloading.start)
-    if preloading.ident is not None:     # started (not when the runs ran in this process)
-        try:
-            preloading.join()
-        except KeyboardInterrupt:        # the runs are done: what they computed is written
-            preloading.join()
-    if not results:
-        raise KeyboardInterrupt
-    clear()                    # the runs have said whether they were interrupted
+    own = figures is None
+    drawing = FigureProcess.start() if figures is None else figures
+    try:
+        jobs = jobs or os.cpu_count() or 1
+        # every run starts at once (so Ctrl-C reaches all of them), up to two per core
+        results, failed = _run_all(specs, min(2 * jobs, len(specs)))
+        if not results:
+            raise KeyboardInterrupt
+        clear()                    # the runs have said whether they were interrupted
+        return _write_comparison(cfg, config_file, names, out, overrides, force, versions,
+                                 specs, results, failed, drawing)
+    finally:
+        if own:
+            drawing.close()
+
+
+def _write_comparison(cfg: Config, config_file: str | Path, names: list[str], out: Path,
+                      overrides: list[str] | tuple[str, ...], force: bool,
+                      versions: dict[str, str] | None, specs: list[RunSpec],
+                      results: dict[str, SimResult], failed: dict[str, str],
+                      figures: FigureProcess) -> Comparison:
     cmp = Comparison(str(config_file), [*overrides, f"simulation.on_violation="
                                         f"{cfg.compare.on_violation}"], names,
                      cfg.compare.reference_controller, cfg.metrics.max_error_after,
@@ -252,7 +255,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
         for spec in done:
             cmp.results[spec.controller_name] = results[spec.controller_name]
 
-        def write_runs() -> None:    # (while a forked child draws half of the figures)
+        def write_runs() -> None:    # (while the figure process draws)
             for spec in done:
                 name = spec.controller_name
                 (tmp / name).mkdir()
@@ -260,9 +263,9 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
                 cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config,
                                                     extra)
 
-        figures = comparison_figures(cmp.results, tmp, meanwhile=write_runs)
+        drawn = figures.draw(cmp.results, tmp, meanwhile=write_runs)
         (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))
-        (tmp / "report.md").write_text(_report(cmp, figures, cfg.dump()))
+        (tmp / "report.md").write_text(_report(cmp, drawn, cfg.dump()))
     cmp.folder = target.written
     return cmp
 
@@ -321,8 +324,6 @@ def print_comparison(cmp: Comparison, out: Path) -> None:
 
 
 def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) -> str:
-    import yaml
-
     cols = ["controller", "status", *cmp.columns, *HEADER_TAIL]
     lines = ["# udetask comparison", "",
              f"Config: `{cmp.config_file}`"
@@ -349,6 +350,6 @@ def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) ->
                for n, m in cmp.metrics.items()]
     reasons += [f"- {n}: did not run ({why})" for n, why in cmp.not_started.items()]
     lines += ["", "## Runs", "", *reasons, "", "## Configuration", "", "```yaml",
-              yaml.safe_dump(config, sort_keys=False).rstrip(), "```", "",
+              dump_text(config).rstrip(), "```", "",
               "Versions: " + ", ".join(f"{k} {v}" for k, v in cmp.versions.items()), ""]
     return "\n".join(lines)

@@ -33,6 +33,7 @@ from udetask.campaign.sampling import sample_at
 from udetask.errors import ConfigError
 from udetask.results.folders import MARKER, atomic_text, check_out
 from udetask.results.metrics import plain_json
+from udetask.yamlsafe import dump_text
 
 ROWS_FILE = "runs.jsonl"
 REJECTED_FILE = "runs.rejected.jsonl"
@@ -182,7 +183,7 @@ class Store:
                     path.unlink()
         (self.folder / MARKER).write_text("written by udetask; --force may replace this "
                                           "folder\n")
-        atomic_text(plan_file, yaml.safe_dump(plain_json(self.plan.describe()), sort_keys=False))
+        atomic_text(plan_file, dump_text(plain_json(self.plan.describe())))
 
     def _read(self) -> list[dict[str, Any]]:
         """The valid rows of ``runs.jsonl``; the others moved to ``runs.rejected.jsonl``."""

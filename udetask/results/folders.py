@@ -26,6 +26,7 @@ from udetask.errors import ConfigError, ResultsError
 from udetask.files import write_atomic
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import CORE_COLUMNS, SimResult
+from udetask.yamlsafe import dump_text
 
 #: written into every results folder: ``--force`` replaces only folders that carry it
 MARKER = ".udetask-results"
@@ -285,18 +286,26 @@ class WrittenRun:
     metrics: RunMetrics
 
 
+def csv_rows(block: np.ndarray) -> str:
+    """The rows of ``block`` as ``numpy.savetxt(fh, block, delimiter=",", fmt="%.10g")``
+    writes them, character for character, in one formatting call instead of one per row
+    (savetxt took 60-80 ms of a 1 s ``udetask run`` for 2001 rows of 25 columns)."""
+    if block.size == 0:
+        return ""
+    rows, cols = block.shape
+    return (",".join(["%.10g"] * cols) + "\n") * rows % tuple(block.ravel().tolist())
+
+
 def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
                     extra: dict[str, Any] | None = None) -> RunMetrics:
     """Write the three files of one run into an existing ``folder``; return its metrics."""
-    import yaml
-
     (folder / MARKER).write_text("written by udetask; --force may replace this folder\n")
     with open(folder / "timeseries.csv", "w") as fh:   # streamed: no copy of the whole run
-        for header, block in result.row_blocks():
+        for header, block in result.row_blocks(rows=2048):
             if header is not None:
                 fh.write(",".join(header) + "\n")
-            np.savetxt(fh, block, delimiter=",", fmt="%.10g")
-    (folder / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+            fh.write(csv_rows(block))
+    (folder / "config.yaml").write_text(dump_text(config))
     metrics = result.metrics()
     if extra:
         metrics = metrics.replace(extra={**metrics.extra, **extra})

@@ -7,7 +7,7 @@ follows the torques, with the saturation limits ±U_m drawn where they fall in t
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -280,56 +280,22 @@ def run_figures(results: dict[str, PlottedRun], folder: str | Path | None = None
 
 def preload() -> None:
     """Import matplotlib's object API and draw one small figure (fonts, mathtext): what the
-    first figure would otherwise pay.  ``udetask compare`` calls it in a thread while its runs
-    are in the worker processes."""
+    first figure would otherwise pay.  ``udetask compare``'s figure process calls it while the
+    parent validates and runs (:mod:`udetask.figure_process`)."""
     fig, axs = _Canvas(for_files=True).subplots(1, 1, (2.0, 1.5))
     axs[0, 0].plot([0.0, 1.0], [0.0, 1.0], label="$y_1$ [m]")
     axs[0, 0].legend()
     fig.canvas.draw()
 
 
-def _draw(results: dict[str, PlottedRun], folder: Path, titles: set[str]) -> None:
+def draw(results: dict[str, PlottedRun], folder: Path, titles: Iterable[str]) -> None:
+    """Write the figures of ``titles`` (of :data:`FIGURES`) for ``results`` into ``folder``,
+    drawn with matplotlib's object API and at most the points the pixels can show.
+    ``udetask compare`` has them drawn by :mod:`udetask.figure_process`."""
+    titles = set(titles)
     canvas = _Canvas(for_files=True)
-    for title, draw in FIGURES:
+    for title, figure in FIGURES:
         if title in titles:
-            fig = draw(canvas, results)
+            fig = figure(canvas, results)
             if fig is not None:
                 fig.savefig(folder / FILES[title], dpi=DPI)
-
-
-def comparison_figures(results: dict[str, PlottedRun], folder: Path,
-                       meanwhile: Callable[[], None] | None = None) -> dict[str, str]:
-    """Write Figs. 1-4 into ``folder``; returns {title: file name}.  With more than one core,
-    a forked child draws Figs. 2 and 4 while this process calls ``meanwhile`` (the caller's
-    other writing) and draws Figs. 1 and 3 (it draws 2 and 4 itself if the child fails); the
-    files are the same either way."""
-    import os
-
-    folder = Path(folder)
-    # (the child takes Figs. 2 and 4, six axes for a two-axis task; this process Figs. 1 and
-    # 3 and the caller's writing)
-    titles = [t for t, _ in FIGURES]
-    first, second = {titles[0], titles[2]}, {titles[1], titles[3]}
-    child = -1
-    if (os.cpu_count() or 1) > 1 and hasattr(os, "fork"):
-        child = os.fork()
-        if child == 0:                        # the child: its figures, then leave at once
-            code = 1
-            try:
-                _draw(results, folder, second)
-                code = 0
-            finally:
-                os._exit(code)
-    status = 0
-    try:
-        if meanwhile is not None:
-            meanwhile()
-        _draw(results, folder, first if child > 0 else first | second)
-    finally:          # the child is waited for whatever happened here (no orphan writer)
-        if child > 0:
-            _, status = os.waitpid(child, 0)
-    if child > 0 and status != 0:
-        for title in second:
-            (folder / FILES[title]).unlink(missing_ok=True)   # a partial file of the child
-        _draw(results, folder, second)
-    return {title: FILES[title] for title, _ in FIGURES if (folder / FILES[title]).exists()}

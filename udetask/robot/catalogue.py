@@ -12,7 +12,6 @@ from pathlib import Path
 
 from udetask.errors import RobotError
 
-
 # where the cmeel wheel puts it, relative to the distribution's root (tried first: reading the
 # wheel's file list builds a path object for each of its ~2000 files, 50-90 ms of a run)
 _ROBOTS = "cmeel.prefix/share/example-robot-data/robots"

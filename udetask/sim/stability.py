@@ -40,16 +40,21 @@ def rk4_amplification(w: complex | np.ndarray) -> complex | np.ndarray:
 
 def max_stable_step(lam: complex) -> float:
     """The largest h with |R(h λ)| <= 1 along the ray of a decaying mode λ (Re λ < 0)."""
-    lo, hi = 0.0, 3.0 / abs(lam)
-    if rk4_amplification(hi * lam) <= 1.0:
-        return hi
+    return float(max_stable_steps(np.array([lam], complex))[0])
+
+
+def max_stable_steps(lam: np.ndarray) -> np.ndarray:
+    """:func:`max_stable_step` of every decaying mode in ``lam`` at once: the same bisection
+    (from [0, 3/|λ|], 60 halvings), each mode its own interval."""
+    lam = np.asarray(lam, complex)
+    lo, hi = np.zeros(lam.shape), 3.0 / np.abs(lam)
+    whole = rk4_amplification(hi * lam) <= 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if rk4_amplification(mid * lam) <= 1.0:
-            lo = mid
-        else:
-            hi = mid
-    return lo
+        stable = rk4_amplification(mid * lam) <= 1.0
+        lo = np.where(stable, mid, lo)
+        hi = np.where(stable, hi, mid)
+    return np.where(whole, hi, lo)
 
 
 #: the closed loop's (z0, τ_a0, (q, q̇, z, τ_a, reference row, τ_d) -> (q̈, ż, τ̇_a)) from
@@ -111,11 +116,11 @@ def fastest_mode(robot: Robot, plant: Plant, controller: Controller, reference: 
     if not np.all(np.isfinite(J)):
         return None
     values, vectors = np.linalg.eig(J)
-    best: FastestMode | None = None
-    for lam, vec in zip(values, vectors.T):
-        if lam.real >= -1e-9 * max(1.0, abs(lam)):
-            continue
-        h = max_stable_step(complex(lam))
-        if best is None or h < best.max_stable_dt:
-            best = FastestMode(complex(lam), h, names[int(np.argmax(np.abs(vec)))])
-    return best
+    decaying = np.flatnonzero(values.real < -1e-9 * np.maximum(1.0, np.abs(values)))
+    if decaying.size == 0:
+        return None
+    steps = max_stable_steps(values[decaying])
+    k = int(np.argmin(steps))                      # the first of the smallest, in eig's order
+    mode = decaying[k]
+    return FastestMode(complex(values[mode]), float(steps[k]),
+                       names[int(np.argmax(np.abs(vectors[:, mode])))])

@@ -18,6 +18,7 @@ from udetask.errors import ConfigError
 from udetask.results.folders import MARKER, atomic_text, check_out
 from udetask.results.metrics import plain_json
 from udetask.tune.plan import TunePlan
+from udetask.yamlsafe import dump_text
 
 PLAN_FILE = "tune.yaml"
 LOCK_FILE = ".tune.lock"
@@ -66,5 +67,5 @@ def prepare(folder: str | Path, plan_: TunePlan) -> Path:
                                   "another --out")
             return folder
         (folder / MARKER).write_text("written by udetask tune\n")
-        atomic_text(plan_file, yaml.safe_dump(plain_json(plan_.describe()), sort_keys=False))
+        atomic_text(plan_file, dump_text(plain_json(plan_.describe())))
     return folder

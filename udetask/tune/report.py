@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from udetask.loading import config_from_dict
 from udetask.results.folders import atomic_text
@@ -36,6 +35,7 @@ from udetask.tune.evaluate import rounds, run_plants
 from udetask.tune.objective import OK_RATE, run_value
 from udetask.tune.plan import TunePlan
 from udetask.tune.study import REASON, REFERENCE, Outcome, best_trial, judgement_of
+from udetask.yamlsafe import dump_text
 
 #: the quantiles of the per-plant metrics the report puts side by side
 QUANTILES = (5, 50, 95)
@@ -267,8 +267,7 @@ def write(folder: Path, plan_: TunePlan, study: Any, outcome: Outcome, executor:
         header = (f"# written by udetask tune: the best of {len(df)} trials of study "
                   f"{study.study_name} (trial {best.number})\n# on {len(plan_.plants)} plants "
                   f"of {plan_.config_file}; see report.md\n")
-        atomic_text(folder / "best.yaml", header + yaml.safe_dump(plain_json(data),
-                                                                  sort_keys=False))
+        atomic_text(folder / "best.yaml", header + dump_text(plain_json(data)))
         summary["best"] = {"number": best.number, "params": dict(best.params),
                            "comparison": comparison(plan_, own_rows, best_rows)}
     figures = _figures(folder, plan_, study, df, own_rows, best_rows)

@@ -1,0 +1,31 @@
+"""udetask.yamlsafe's writing side: dump_text writes what PyYAML's pure-Python SafeDumper
+writes (libyaml's emitter where PyYAML has it), for every shipped config and awkward data."""
+
+from __future__ import annotations
+
+import yaml
+from conftest import CONFIGS
+
+from udetask.loading import load_config
+from udetask.yamlsafe import dump_text
+
+
+def _reference(data):
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def test_every_shipped_config_is_written_as_the_safe_dumper_writes_it():
+    for path in sorted(CONFIGS.glob("*.yaml")):
+        data = load_config(path, []).dump()
+        assert dump_text(data) == _reference(data), path.name
+
+
+def test_awkward_values_are_written_alike_and_read_back():
+    data = {"z": 1, "a": [1.5e-300, -0.0, float("inf"), None, True, "yes", "3", "",
+                          "τ_d = 0.2 sin(t)", "x: y", "- item", "#", "'quoted'",
+                          "line\nbreak", "a" * 200],
+            "nested": {"b": {"c": [[1, 2], {"d": []}]}, "e": {}}, "ü": 2}
+    text = dump_text(data)
+    assert text == _reference(data)
+    assert list(yaml.safe_load(text)) == ["z", "a", "nested", "ü"]     # keys in their order
+    assert yaml.safe_load(text) == data

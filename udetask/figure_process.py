@@ -1,0 +1,223 @@
+"""The process that draws ``udetask compare``'s figures (Figs. 1-4), started first.
+
+Loading matplotlib costs more than drawing any one figure (0.6-0.9 s of a 2-4 s compare on
+the 2-core VM: importing it, its fonts and the mathtext parser) and drawing the four takes
+about as long again.  So ``udetask compare`` forks this process before it imports anything
+heavy: the child loads matplotlib on the second core while the parent imports numpy and
+Pinocchio, validates the config and resolves the runs, then waits.  Given the finished runs,
+it draws half of the figures and a fork of it (matplotlib already loaded) the other half,
+while the parent writes the run folders; it answers with the titles it wrote.
+
+Nothing depends on it: where it cannot start (one core, no ``fork``), fails or dies, the
+parent draws the missing figures itself, and the files are the same either way.  The child
+ignores Ctrl-C (the parent decides what an interrupt means and still wants its figures),
+writes nothing unless given a job, and never outlives the parent once it has one (before
+that it only loads modules, then reads the end of its job pipe and leaves).
+
+This module imports nothing heavy at its top: forking early is its point.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import signal
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+#: the titles of Figs. 1-4 in the order they are drawn (udetask.results.plots.FIGURES)
+TITLES = ("Fig. 1: tracking performance", "Fig. 2: tracking error", "Fig. 3: control input",
+          "Fig. 4: disturbance estimation")
+#: the child's half and its fork's: Figs. 1 and 3 against 2 and 4 (2 has six axes for a
+#: two-axis task, 1 three; 3 and 4 are lighter), about equal work
+HALVES = (frozenset({TITLES[0], TITLES[2]}), frozenset({TITLES[1], TITLES[3]}))
+
+
+class FigureProcess:
+    """A started figure process, or none (``pid`` None: :meth:`draw` draws everything here).
+
+    Use as a context manager: leaving it ends an unused child (no job) and reaps it."""
+
+    def __init__(self, pid: int | None = None, jobs: int = -1, answers: int = -1) -> None:
+        self.pid = pid
+        self._jobs = jobs          # the write end of the job pipe (closed once sent)
+        self._answers = answers    # the read end of the answer pipe
+        self._sender: threading.Thread | None = None
+
+    @classmethod
+    def start(cls) -> FigureProcess:
+        """Fork the child (none with one core or no ``fork``).  Call it before the parent
+        starts threads: only the calling thread lives on in the child."""
+        if (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
+            return cls()
+        from udetask.interrupts import WORKER_SIGNALS
+
+        job_read, job_write = os.pipe()
+        answer_read, answer_write = os.pipe()
+        parent = os.getpid()
+        # born with Ctrl-C and SIGTERM blocked (no KeyboardInterrupt can reach the child
+        # before it is inside the try below), then ignoring Ctrl-C
+        masking = hasattr(signal, "pthread_sigmask")
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS) if masking else None
+        pid = os.fork()
+        if pid == 0:                                # the child: serve, then leave at once
+            code = 1
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)   # not the parent's handler
+                if mask is not None:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+                os.close(job_write)
+                os.close(answer_read)
+                _serve(parent, job_read, answer_write)
+                code = 0
+            finally:
+                os._exit(code)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        os.close(job_read)
+        os.close(answer_write)
+        return cls(pid, job_write, answer_read)
+
+    def __enter__(self) -> FigureProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def draw(self, results: Mapping[str, Any], folder: Path,
+             meanwhile: Callable[[], None] | None = None) -> dict[str, str]:
+        """Write Figs. 1-4 of ``results`` into ``folder`` (the child draws them while this
+        process calls ``meanwhile``, the caller's other writing; this process draws what the
+        child did not write, a partial file of it replaced); returns {title: file name}."""
+        from udetask.results import plots
+
+        folder = Path(folder)
+        self.send(results, folder)
+        try:
+            if meanwhile is not None:
+                meanwhile()
+        finally:            # the child is waited for whatever happened here (no orphan writer)
+            written = self.wait()
+        missing = [title for title in TITLES if title not in written]
+        for title in missing:
+            (folder / plots.FILES[title]).unlink(missing_ok=True)
+        plots.draw(dict(results), folder, missing)
+        return {t: plots.FILES[t] for t in TITLES if (folder / plots.FILES[t]).exists()}
+
+    def send(self, results: Mapping[str, Any], folder: Path) -> None:
+        """Give the child its job: draw Figs. 1-4 of ``results`` into ``folder``.  The job is
+        written by a thread (the child may still be loading matplotlib): the caller goes on
+        at once and collects the answer with :meth:`wait`."""
+        if self.pid is None or self._jobs < 0:
+            return
+        job = pickle.dumps((dict(results), str(folder)), protocol=pickle.HIGHEST_PROTOCOL)
+        fd, self._jobs = self._jobs, -1
+
+        def write() -> None:
+            # (a dead child: wait() says so)
+            with contextlib.suppress(OSError), os.fdopen(fd, "wb") as pipe:
+                pipe.write(job)
+
+        self._sender = threading.Thread(target=write, name="udetask-figure-job", daemon=True)
+        self._sender.start()
+
+    def wait(self) -> frozenset[str]:
+        """The titles the child wrote (empty if it failed or died), once it has ended."""
+        if self.pid is None:
+            return frozenset()
+        if self._jobs >= 0:                             # never sent: the child ends unused
+            os.close(self._jobs)
+            self._jobs = -1
+        chunks = []
+        with contextlib.suppress(OSError):
+            while chunk := os.read(self._answers, 1 << 16):
+                chunks.append(chunk)
+        if self._sender is not None:
+            self._sender.join()
+        self._reap(block=True)
+        try:
+            titles = pickle.loads(b"".join(chunks))
+        except Exception:                               # nothing or a part: none written
+            return frozenset()
+        return frozenset(t for t in titles if t in TITLES)
+
+    def close(self) -> None:
+        """End the child if it got no job (it reads the end of the pipe after loading) and
+        reap it; nothing to do after :meth:`wait`."""
+        if self.pid is None:
+            return
+        if self._jobs >= 0:
+            os.close(self._jobs)
+            self._jobs = -1
+        self._reap(block=False)
+
+    def _reap(self, block: bool) -> None:
+        pid, self.pid = self.pid, None
+        if self._answers >= 0:
+            os.close(self._answers)
+            self._answers = -1
+        if pid is None:
+            return
+        with contextlib.suppress(ChildProcessError):
+            if block:
+                os.waitpid(pid, 0)
+            elif os.waitpid(pid, os.WNOHANG)[0] == 0:     # still loading: reaped when done
+                threading.Thread(target=_reap_later, args=(pid,), daemon=True,
+                                 name="udetask-figure-reaper").start()
+
+
+def _reap_later(pid: int) -> None:
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)
+
+
+def _serve(parent: int, jobs: int, answers: int) -> None:
+    """The child: load matplotlib, read the job (to the pipe's end), draw, answer."""
+    from udetask.results import plots
+
+    plots.preload()
+    with os.fdopen(jobs, "rb") as pipe:
+        job = pipe.read()
+    if not job:                                   # the parent needed no figures
+        return
+    from udetask.interrupts import die_with_parent
+
+    die_with_parent(parent)
+    results, folder = pickle.loads(job)
+    written = draw_halves(results, Path(folder), plots.draw)
+    with os.fdopen(answers, "wb") as pipe:
+        pipe.write(pickle.dumps(sorted(written)))
+
+
+def draw_halves(results: Mapping[str, Any], folder: Path,
+                draw: Callable[[Mapping[str, Any], Path, Iterable[str]], None]
+                ) -> set[str]:
+    """Draw :data:`HALVES` [0] here and [1] in a fork of this process, at once; the titles
+    whose files are complete."""
+    me = os.getpid()
+    fork = os.fork()
+    if fork == 0:
+        code = 1
+        try:
+            from udetask.interrupts import die_with_parent
+
+            die_with_parent(me)
+            draw(results, folder, HALVES[1])
+            code = 0
+        finally:
+            os._exit(code)
+    written: set[str] = set()
+    try:
+        draw(results, folder, HALVES[0])
+        written |= HALVES[0]
+    except Exception:                               # the parent draws what is missing
+        pass
+    finally:                                        # the fork is waited for in any case
+        _, status = os.waitpid(fork, 0)
+    if status == 0:
+        written |= HALVES[1]
+    return written
