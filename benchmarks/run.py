@@ -135,6 +135,20 @@ def whole_process(config: Path, repeats: int, *command: str) -> dict:
     return {"wall_s": statistics.median(times), "sympy_imported": sympy == "True"}
 
 
+def import_floor(repeats: int) -> dict:
+    """Median wall time of a process that only starts Python and imports what every run
+    needs before it can do anything (numpy, Pinocchio's bindings, pydantic): the floor under
+    a whole ``udetask run`` process on this machine, measured beside it."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    times = []
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import numpy, pinocchio, pydantic"],
+                       capture_output=True, env=env, check=True)
+        times.append(time.perf_counter() - t0)
+    return {"wall_s": statistics.median(times[1:])}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -169,13 +183,17 @@ def main() -> None:
                   f" per step outside stages {sp['per_step_outside_stages']:.2f} | "
                   f"{r['status']} RMS "
                   f"{', '.join(f'{v:.6f}' for v in r['rms_error'])}", flush=True)
+        floor = entry["import_floor"] = import_floor(args.repeats)
         cold = entry["udetask_run"] = whole_process(config, args.repeats, "run")
         print(f"{name:8s} whole `udetask run` process: {cold['wall_s']:.2f} s (sympy imported: "
-              f"{cold['sympy_imported']})", flush=True)
+              f"{cold['sympy_imported']}); a process importing only numpy, Pinocchio and "
+              f"pydantic: {floor['wall_s']:.2f} s", flush=True)
     paper = ROOT / "configs" / "twolink.yaml"
     cmp_ = report["compare_twolink"] = whole_process(paper, args.repeats, "compare")
+    floor = report["import_floor"] = import_floor(args.repeats)
     print(f"whole `udetask compare configs/twolink.yaml` process (3 controllers, figures): "
-          f"{cmp_['wall_s']:.2f} s", flush=True)
+          f"{cmp_['wall_s']:.2f} s; a process importing only numpy, Pinocchio and pydantic: "
+          f"{floor['wall_s']:.2f} s; load average {os.getloadavg()[0]:.2f}", flush=True)
     Path(args.out).write_text(json.dumps(report, indent=2))
     print(f"written {args.out}")
 

@@ -1,15 +1,20 @@
 """compare's figure process (udetask.figure_process): the files are the same whoever draws
 them (the child and its fork, or this process alone), a child that fails, dies or is
-interrupted leaves the missing figures to this process, and an unused child ends."""
+interrupted leaves the missing figures to this process, an unused child ends, a fork that
+cannot start leaves the signals as they were, and the child holds none of the caller's
+streams and leaves no folder of matplotlib's behind."""
 
 from __future__ import annotations
 
 import os
+import select
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
-from conftest import load
+from conftest import CONFIGS, ROOT, load
 
 from udetask.figure_process import HALVES, TITLES, FigureProcess
 from udetask.results import plots
@@ -112,3 +117,60 @@ def test_an_unused_child_ends_and_writes_nothing(tmp_path):
     else:
         pytest.fail("the unused figure process did not end")
     assert set(tmp_path.iterdir()) == before
+
+
+def test_a_fork_that_fails_draws_here_and_leaves_the_signals_as_they_were(monkeypatch):
+    def no_more_processes():
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    monkeypatch.setattr(os, "fork", no_more_processes)
+    with FigureProcess.start() as nobody:
+        assert nobody.pid is None
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+
+
+def _read_to_the_end(pipe) -> bytes | None:
+    """What ``pipe`` holds, if it reaches its end without waiting (nobody holds its writing
+    end any more), else None."""
+    os.set_blocking(pipe.fileno(), False)
+    data = b""
+    while select.select([pipe], [], [], 0)[0]:
+        chunk = os.read(pipe.fileno(), 65536)
+        if not chunk:
+            return data
+        data += chunk
+    return None
+
+
+def test_a_refused_compare_says_one_line_and_holds_no_stream_after_it_exits(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "udetask", "compare",
+                             str(CONFIGS / "twolink.yaml"), "--set", "simulation.dt=-1",
+                             "--out", str(tmp_path / "cmp")], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "MPLCONFIGDIR": "/proc/none/mpl"})
+    assert proc.wait(timeout=300) == 2
+    # the figure process (still loading matplotlib) holds neither the stdout nor the stderr,
+    # and says nothing (matplotlib's warning of an unwritable config folder included)
+    out, err = _read_to_the_end(proc.stdout), _read_to_the_end(proc.stderr)
+    assert out == b"" and err is not None, (out, err)
+    lines = err.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: simulation.dt"), lines
+    proc.stdout.close()
+    proc.stderr.close()
+    assert not (tmp_path / "cmp").exists()
+
+
+@pytest.mark.slow
+def test_matplotlibs_temporary_cache_folder_is_removed_and_its_warning_said_once(tmp_path):
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "MPLCONFIGDIR": "/proc/none/mpl", "TMPDIR": str(scratch)}
+    done = subprocess.run([sys.executable, "-m", "udetask", "compare",
+                           str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=0.5",
+                           "--out", str(tmp_path / "cmp"), "--quiet"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode in (0, 1), done.stderr
+    assert len(list((tmp_path / "cmp").glob("fig*.png"))) == 4
+    assert not list(scratch.glob("matplotlib-*"))           # removed by the child's exit
+    assert done.stderr.count("temporary cache directory") == 1, done.stderr

@@ -64,7 +64,8 @@ def test_a_live_non_daemon_thread_is_waited_for(tmp_path):
 def test_blas_gets_one_thread_unless_the_environment_says_otherwise(tmp_path):
     said = ("import os\n"
             "atexit.register(lambda: print('BLAS', os.environ.get('OPENBLAS_NUM_THREADS')))")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    counts = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS", "GOTO_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in counts}
     mine = subprocess.run([sys.executable, "-c", PROGRAM.format(before=said), "--version"],
                           capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert "BLAS 1" in mine.stdout, mine.stdout + mine.stderr
@@ -72,3 +73,7 @@ def test_blas_gets_one_thread_unless_the_environment_says_otherwise(tmp_path):
                             capture_output=True, text=True, cwd=ROOT, timeout=300,
                             env={**env, "OPENBLAS_NUM_THREADS": "2"})
     assert "BLAS 2" in theirs.stdout, theirs.stdout + theirs.stderr
+    omp = subprocess.run([sys.executable, "-c", PROGRAM.format(before=said), "--version"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300,
+                         env={**env, "OMP_NUM_THREADS": "3"})
+    assert "BLAS None" in omp.stdout, omp.stdout + omp.stderr      # theirs: left alone

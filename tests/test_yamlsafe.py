@@ -1,5 +1,6 @@
-"""udetask.yamlsafe's writing side: dump_text writes what PyYAML's pure-Python SafeDumper
-writes (libyaml's emitter where PyYAML has it), for every shipped config and awkward data."""
+"""udetask.yamlsafe's writing side: dump_text (libyaml's emitter where PyYAML has it) writes
+what PyYAML's pure-Python SafeDumper writes for every shipped config and awkward data, and
+where libyaml folds a long quoted string elsewhere the text still reads back the same."""
 
 from __future__ import annotations
 
@@ -29,3 +30,9 @@ def test_awkward_values_are_written_alike_and_read_back():
     assert text == _reference(data)
     assert list(yaml.safe_load(text)) == ["z", "a", "nested", "ü"]     # keys in their order
     assert yaml.safe_load(text) == data
+
+
+def test_a_long_quoted_string_reads_back_the_same_however_it_is_folded():
+    data = {"robot": {"urdf": "../robots/" + "dossier é/" * 10, "tab": "a\tb " * 30},
+            "": 1, "a\rb": 2}
+    assert yaml.safe_load(dump_text(data)) == data == yaml.safe_load(_reference(data))

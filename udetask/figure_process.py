@@ -8,11 +8,16 @@ Pinocchio, validates the config and resolves the runs, then waits.  Given the fi
 it draws half of the figures and a fork of it (matplotlib already loaded) the other half,
 while the parent writes the run folders; it answers with the titles it wrote.
 
-Nothing depends on it: where it cannot start (one core, no ``fork``), fails or dies, the
-parent draws the missing figures itself, and the files are the same either way.  The child
-ignores Ctrl-C (the parent decides what an interrupt means and still wants its figures),
-writes nothing unless given a job, and never outlives the parent once it has one (before
-that it only loads modules, then reads the end of its job pipe and leaves).
+Nothing depends on it: where it cannot start (one core, no ``fork``, a process limit),
+fails or dies, the parent draws the missing figures itself, and the files are the same
+either way.  The child ignores Ctrl-C (the parent decides what an interrupt means and still
+wants its figures), writes nothing unless given a job, holds none of the caller's streams
+(what it would say, matplotlib's warnings, is handed to the parent with its answer and said
+there: nothing on a refused config), runs its own exit handlers only, and never outlives the
+parent once it has a job.  Without a job (a refused config, Ctrl-C before any run finished)
+it finishes loading matplotlib, reads the end of its job pipe and leaves, at most about a
+second after the parent: it is not killed, since matplotlib may be writing its font cache
+(in place, under a lock file) the first time it runs on a machine.
 
 This module imports nothing heavy at its top: forking early is its point.
 """
@@ -62,7 +67,14 @@ class FigureProcess:
         # before it is inside the try below), then ignoring Ctrl-C
         masking = hasattr(signal, "pthread_sigmask")
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, WORKER_SIGNALS) if masking else None
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:                             # (a process limit): drawn here instead
+            if mask is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            for fd in (job_read, job_write, answer_read, answer_write):
+                os.close(fd)
+            return cls()
         if pid == 0:                                # the child: serve, then leave at once
             code = 1
             try:
@@ -75,7 +87,7 @@ class FigureProcess:
                 _serve(parent, job_read, answer_write)
                 code = 0
             finally:
-                os._exit(code)
+                _leave(code)
         if mask is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         os.close(job_read)
@@ -140,9 +152,13 @@ class FigureProcess:
             self._sender.join()
         self._reap(block=True)
         try:
-            titles = pickle.loads(b"".join(chunks))
+            titles, said = pickle.loads(b"".join(chunks))
         except Exception:                               # nothing or a part: none written
             return frozenset()
+        if said:                                        # the child's warnings, said here
+            import sys
+
+            sys.stderr.write(said)
         return frozenset(t for t in titles if t in TITLES)
 
     def close(self) -> None:
@@ -176,7 +192,22 @@ def _reap_later(pid: int) -> None:
 
 
 def _serve(parent: int, jobs: int, answers: int) -> None:
-    """The child: load matplotlib, read the job (to the pipe's end), draw, answer."""
+    """The child: load matplotlib, read the job (to the pipe's end), draw, answer with the
+    titles written and what was said meanwhile (warnings, log lines), which the parent
+    prints.  The child holds none of the caller's streams (0, 1 and 2 are /dev/null: a caller
+    reading the command's output sees its end when the parent exits) and runs only its own
+    exit handlers (matplotlib's, which removes a temporary cache folder it made)."""
+    import atexit
+    import io
+    import sys
+
+    atexit._clear()                 # the parent's handlers are the parent's to run
+    quiet = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):
+        os.dup2(quiet, fd)
+    os.close(quiet)
+    said = io.StringIO()
+    sys.stdout = sys.stderr = said
     from udetask.results import plots
 
     plots.preload()
@@ -190,14 +221,24 @@ def _serve(parent: int, jobs: int, answers: int) -> None:
     results, folder = pickle.loads(job)
     written = draw_halves(results, Path(folder), plots.draw)
     with os.fdopen(answers, "wb") as pipe:
-        pipe.write(pickle.dumps(sorted(written)))
+        pipe.write(pickle.dumps((sorted(written), said.getvalue())))
+
+
+def _leave(code: int) -> None:
+    """The child's end: its exit handlers, then out without Python's finalisation."""
+    import atexit
+
+    with contextlib.suppress(BaseException):
+        atexit._run_exitfuncs()
+    os._exit(code)
 
 
 def draw_halves(results: Mapping[str, Any], folder: Path,
                 draw: Callable[[Mapping[str, Any], Path, Iterable[str]], None]
                 ) -> set[str]:
     """Draw :data:`HALVES` [0] here and [1] in a fork of this process, at once; the titles
-    whose files are complete."""
+    whose files are complete.  The fork leaves without exit handlers (they are this
+    process's: matplotlib's removes a cache folder this process still reads)."""
     me = os.getpid()
     fork = os.fork()
     if fork == 0:

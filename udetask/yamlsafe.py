@@ -109,13 +109,15 @@ def load_bytes(data: bytes) -> Any:
     return load_text(text)
 
 
-#: libyaml's emitter where PyYAML was built with it (its wheels are): the same text as the
-#: pure-Python SafeDumper (tests/test_yamlsafe.py), 10-20 times faster (a run's config.yaml:
-#: 12-39 ms against 1-6 ms on the 2-core VM)
+#: libyaml's emitter where PyYAML was built with it (its wheels are), 10-20 times faster than
+#: the pure-Python SafeDumper (a run's config.yaml: 1-6 ms against 12-39 ms on the 2-core VM);
+#: the same text for every shipped config (tests/test_yamlsafe.py), though libyaml folds a
+#: long double-quoted string (one with a tab or non-ASCII text) at other places: what is read
+#: back is the same data either way
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 def dump_text(data: Any) -> str:
-    """Plain data as YAML text, keys in their order (what ``yaml.safe_dump(data,
-    sort_keys=False)`` writes)."""
+    """Plain data as YAML text, keys in their order (``yaml.safe_dump(data, sort_keys=False)``
+    with libyaml's emitter)."""
     return yaml.dump(data, Dumper=_DUMPER, sort_keys=False)

@@ -323,6 +323,23 @@ NB_MODULE(_engine, mod) {
 
   // ---- the parts, one function each (what the product's Python calls, and what the numpy
   // oracles of tests/oracles are checked against)
+  // A⁻¹ of a small SPD A as the terms compute it (terms.hpp), None where it refuses A;
+  // ``unrolled=False`` takes the any-size loops whatever n is (the two agree bit for bit)
+  mod.def("spd_inverse", [](const MatrixXd& A, bool unrolled) -> std::optional<MatrixXd> {
+        if (A.rows() != A.cols()) throw nb::value_error("spd_inverse needs a square matrix");
+        MatrixXd out, factor, inverse_factor;
+        const int n = static_cast<int>(A.rows());
+        if (!unrolled) {
+          if (!A.allFinite()) return std::nullopt;
+          out.resize(n, n); factor.resize(n, n); inverse_factor.resize(n, n);
+          if (!cholesky_inverse<0>(A.data(), out.data(), factor.data(),
+                                   inverse_factor.data(), n))
+            return std::nullopt;
+          return out;
+        }
+        if (!spd_inverse(A, out, factor, inverse_factor)) return std::nullopt;
+        return out;
+      }, nb::arg("A"), nb::arg("unrolled") = true);
   nb::class_<BoundArm>(mod, "Arm")
       .def(nb::new_([](nb::handle model, int frame_id, std::vector<int> axes, VectorXd origin,
                        double threshold, double damping) {

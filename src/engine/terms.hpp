@@ -32,29 +32,24 @@ struct SingularMatrix : std::runtime_error {
                            "(singular Jacobian)") {}
 };
 
-// out = A⁻¹ of a small SPD A (the arm's M, the task's Λ⁻¹): Cholesky A = L Lᵀ, W = L⁻¹,
-// A⁻¹ = Wᵀ W, in plain loops over preallocated scratch (``factor``, ``inverse_factor``; for
-// these sizes Eigen's LLT and triangular solves spent most of their time in dispatch:
-// benchmarks/run.py); false when A is not numerically positive definite, a pivot ≤ 0 or NaN
-// or inf anywhere (tests/oracles/linalg.py's spd_inverse refuses the same matrices).
-inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& factor,
-                        MatrixXd& inverse_factor) {
-  const int n = static_cast<int>(A.rows());
-  if (!A.allFinite()) return false;
-  MatrixXd& L = factor;
-  MatrixXd& W = inverse_factor;
-  L.resize(n, n);
-  W.resize(n, n);
-  out.resize(n, n);
+// The body of spd_inverse over column-major storage (a: A, o: A⁻¹, l: L, w: W = L⁻¹), for
+// N = n known at compile time (the loops unroll; N <= 8 covers every arm and task) or N = 0
+// for any n at run time; the same operations in the same order either way (no -march, no FP
+// contraction: the results agree bit for bit, tests/test_engine_terms.py).
+template <int N>
+inline bool cholesky_inverse(const double* a, double* o, double* l, double* w, int n_runtime) {
+  const int n = N > 0 ? N : n_runtime;
+  auto L = [&](int i, int j) -> double& { return l[i + j * n]; };
+  auto W = [&](int i, int j) -> double& { return w[i + j * n]; };
   for (int j = 0; j < n; ++j) {
-    double d = A(j, j);
+    double d = a[j + j * n];
     for (int k = 0; k < j; ++k) d -= L(j, k) * L(j, k);
     if (!(d > 0.0)) return false;
     const double ljj = std::sqrt(d);
     L(j, j) = ljj;
     W(j, j) = 1.0 / ljj;
     for (int i = j + 1; i < n; ++i) {
-      double s = A(i, j);
+      double s = a[i + j * n];
       for (int k = 0; k < j; ++k) s -= L(i, k) * L(j, k);
       L(i, j) = s * W(j, j);
     }
@@ -69,10 +64,38 @@ inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& factor,
     for (int j = i; j < n; ++j) {
       double s = 0.0;
       for (int k = j; k < n; ++k) s += W(k, i) * W(k, j);
-      out(i, j) = s;
-      out(j, i) = s;
+      o[i + j * n] = s;
+      o[j + i * n] = s;
     }
   return true;
+}
+
+// out = A⁻¹ of a small SPD A (the arm's M, the task's Λ⁻¹): Cholesky A = L Lᵀ, W = L⁻¹,
+// A⁻¹ = Wᵀ W, in plain loops (for these sizes Eigen's LLT and triangular solves spent most of
+// their time in dispatch: benchmarks/run.py), unrolled for n <= 8 with L and W on the stack,
+// else over the preallocated scratch ``factor``, ``inverse_factor``; false when A is not
+// numerically positive definite, a pivot <= 0 or NaN or inf anywhere
+// (tests/oracles/linalg.py's spd_inverse refuses the same matrices).
+inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& factor,
+                        MatrixXd& inverse_factor) {
+  const int n = static_cast<int>(A.rows());
+  if (!A.allFinite()) return false;
+  out.resize(n, n);
+  double l[64], w[64];
+  switch (n) {
+    case 1: return cholesky_inverse<1>(A.data(), out.data(), l, w, n);
+    case 2: return cholesky_inverse<2>(A.data(), out.data(), l, w, n);
+    case 3: return cholesky_inverse<3>(A.data(), out.data(), l, w, n);
+    case 4: return cholesky_inverse<4>(A.data(), out.data(), l, w, n);
+    case 5: return cholesky_inverse<5>(A.data(), out.data(), l, w, n);
+    case 6: return cholesky_inverse<6>(A.data(), out.data(), l, w, n);
+    case 7: return cholesky_inverse<7>(A.data(), out.data(), l, w, n);
+    case 8: return cholesky_inverse<8>(A.data(), out.data(), l, w, n);
+    default:
+      factor.resize(n, n);
+      inverse_factor.resize(n, n);
+      return cholesky_inverse<0>(A.data(), out.data(), factor.data(), inverse_factor.data(), n);
+  }
 }
 
 // σ_min(J), m <= 3, from the eigenvalues of J Jᵀ in closed form (udetask.linalg).
