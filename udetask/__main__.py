@@ -47,11 +47,11 @@ def command() -> None:
     is alive, the ordinary exit waits for it.
 
     BLAS runs one thread per process unless the user's environment sets a thread count
-    (OPENBLAS_, MKL_, OMP_ or GOTO_NUM_THREADS): udetask's
-    matrices are small (the step-size check's closed-loop Jacobian, a few hundred rows at
-    most), where OpenBLAS's threads cost more than they give (the adaptive NN's 173 x 173
-    eigenproblem: 29 ms in one thread, 36-93 ms in two on the 2-core VM), and a compare or a
-    campaign already keeps every core busy with processes (as Dask's workers do)."""
+    (OPENBLAS_, MKL_, OMP_ or GOTO_NUM_THREADS): udetask's matrices are small (the step-size
+    check's closed-loop Jacobian, a few hundred rows at most), where OpenBLAS's threads cost
+    more than they give (the adaptive NN's 173 x 173 eigenproblem: 29 ms in one thread, 36-93
+    ms in two on the 2-core VM), and a compare or a campaign already keeps every core busy
+    with processes (as Dask's workers do)."""
     import os
 
     counts = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS", "GOTO_NUM_THREADS")
