@@ -6,6 +6,7 @@ streams and leaves no folder of matplotlib's behind."""
 
 from __future__ import annotations
 
+import json
 import os
 import select
 import signal
@@ -174,3 +175,72 @@ def test_matplotlibs_temporary_cache_folder_is_removed_and_its_warning_said_once
     assert len(list((tmp_path / "cmp").glob("fig*.png"))) == 4
     assert not list(scratch.glob("matplotlib-*"))           # removed by the child's exit
     assert done.stderr.count("temporary cache directory") == 1, done.stderr
+
+
+def test_a_job_reaches_the_child_while_a_later_process_holds_its_pipe(compared, drawn_here,
+                                                                      tmp_path, monkeypatch):
+    # every process forked after the child (here a second figure process, in a program a
+    # pool's worker) holds the job pipe's writing end: the job is read by its length
+    from udetask import figure_process
+
+    monkeypatch.setattr(figure_process, "ANSWER_DEADLINE_S", 120.0)
+    with FigureProcess.start() as first, FigureProcess.start() as later:
+        first.send(compared, tmp_path)
+        assert first.wait() == frozenset(TITLES)       # not after the deadline, drawn here
+        assert later.pid is not None
+    _same_files(tmp_path, drawn_here)
+
+
+def test_a_stuck_child_is_ended_at_the_deadline_and_the_figures_drawn_here(
+        compared, drawn_here, tmp_path, monkeypatch):
+    from udetask import figure_process
+
+    monkeypatch.setattr(figure_process, "ANSWER_DEADLINE_S", 1.0)
+    with FigureProcess.start() as child:
+        pid = child.pid
+        os.kill(pid, signal.SIGSTOP)
+        written = child.draw(compared, tmp_path)
+    assert set(written.values()) == set(plots.FILES.values())
+    _same_files(tmp_path, drawn_here)
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)                   # ended and reaped
+
+
+def test_what_the_child_and_its_fork_say_is_said_here(compared, tmp_path, monkeypatch,
+                                                      capsys):
+    draw = plots.draw
+
+    def saying(results, folder, titles):
+        for title in sorted(titles):
+            print(f"drawing {title}", file=sys.stderr)
+        return draw(results, folder, titles)
+
+    monkeypatch.setattr(plots, "draw", saying)             # inherited by both
+    with FigureProcess.start() as child:
+        child.send(compared, tmp_path)
+        assert child.wait() == frozenset(TITLES)
+    said = capsys.readouterr().err
+    assert sorted(line for line in said.splitlines() if line.startswith("drawing")) == \
+        sorted(f"drawing {title}" for title in TITLES)
+
+
+def test_a_caller_with_its_stdout_closed_still_has_the_child_draw(tmp_path):
+    record = tmp_path / "drawn.json"
+    program = ("import json, sys\n"
+               "import udetask.figure_process as fp\n"
+               "wait = fp.FigureProcess.wait\n"
+               "def recorded(self):\n"
+               "    titles = wait(self)\n"
+               f"    open({str(record)!r}, 'w').write(json.dumps(sorted(titles)))\n"
+               "    return titles\n"
+               "fp.FigureProcess.wait = recorded\n"
+               f"sys.argv = ['udetask', 'compare', {str(CONFIGS / 'twolink.yaml')!r}, "
+               f"'--set', 'simulation.duration=0.3', '--out', {str(tmp_path / 'cmp')!r}, "
+               "'--quiet']\n"
+               "from udetask.__main__ import command\n"
+               "command()\n")
+    done = subprocess.run([sys.executable, "-c", program], cwd=ROOT, timeout=600,
+                          stderr=subprocess.PIPE, text=True,
+                          preexec_fn=lambda: os.close(1))     # started without a stdout
+    assert done.returncode in (0, 1), done.stderr
+    assert json.loads(record.read_text()) == sorted(TITLES)     # the child drew all four
