@@ -1,6 +1,7 @@
 """The ``udetask`` program (udetask.__main__.command): it leaves without Python's finalisation
 once the work is written, yet keeps the exit code, runs the exit handlers, and waits for a
-non-daemon thread; BLAS gets one thread unless the environment says otherwise."""
+non-daemon thread; BLAS gets one thread unless the environment says otherwise; an output
+that cannot be written is one line, not a traceback."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
+import pytest
 from conftest import CONFIGS, ROOT
 
 PROGRAM = ("import atexit, sys\n"
@@ -77,3 +80,17 @@ def test_blas_gets_one_thread_unless_the_environment_says_otherwise(tmp_path):
                          capture_output=True, text=True, cwd=ROOT, timeout=300,
                          env={**env, "OMP_NUM_THREADS": "3"})
     assert "BLAS None" in omp.stdout, omp.stdout + omp.stderr      # theirs: left alone
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_an_output_that_cannot_be_written_is_one_line_and_keeps_the_results(tmp_path):
+    out = tmp_path / "run"
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, "-m", "udetask", "run",
+                               str(CONFIGS / "twolink.yaml"), "--set", "simulation.duration=0.1",
+                               "--out", str(out)], stdout=full, stderr=subprocess.PIPE,
+                              text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 3, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0], done.stderr
+    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"

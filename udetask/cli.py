@@ -2,11 +2,13 @@
 
 Exit codes: 0 a run ended ``ok``; 1 a run ended otherwise (diverged, singular, constraint
 violated, interrupted: results are still written); 2 a bad config, file or option (nothing
-simulated, nothing written); 3 another udetask error.  ``--debug`` shows tracebacks.
+simulated, nothing written); 3 another udetask error, or an output that cannot be written
+(a full device: one line, what was written before is kept).  ``--debug`` shows tracebacks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -209,6 +211,13 @@ class _Group(click.Group):
             ignore_further()
             click.echo("error: interrupted; nothing was written", err=True)
             code = EXIT_INTERRUPTED
+        except OSError as exc:           # e.g. the output on a full device (ENOSPC; click
+            # itself ends a closed pipe, EPIPE, with exit 1)
+            where = f"'{exc.filename}'" if exc.filename else "the output"
+            with contextlib.suppress(OSError):
+                click.echo(f"error: cannot write {where}: {exc.strerror or exc}; what was "
+                           f"written before is kept", err=True)
+            code = 3
         except SystemExit as exc:
             code = exc.code
         # the work is done and said: a Ctrl-C from here on (while Python shuts down) is moot
