@@ -216,3 +216,18 @@ def test_the_csv_rows_are_numpy_savetxt_s_character_for_character():
         written = io.StringIO()
         np.savetxt(written, block, delimiter=",", fmt="%.10g")
         assert csv_rows(block) == written.getvalue(), shape
+
+
+def test_an_out_after_the_working_folder_was_removed(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from udetask.errors import ConfigError
+    from udetask.results.folders import check_out
+
+    def gone():
+        raise FileNotFoundError(2, "No such file or directory")
+
+    monkeypatch.setattr(Path, "cwd", staticmethod(gone))
+    assert check_out(tmp_path / "run") == tmp_path / "run"      # an absolute one still works
+    with pytest.raises(ConfigError, match="relative to a working folder that no longer"):
+        check_out("results/run")

@@ -53,10 +53,18 @@ def check_out(folder: str | Path, force: bool = False) -> Path:
 
 def _check_out(folder: Path, force: bool) -> Path:
     """:func:`check_out` of a non-empty path (an :class:`OSError` is the caller's to say)."""
+    try:
+        cwd: Path | None = Path.cwd().resolve()
+    except FileNotFoundError:        # the working folder was removed meanwhile
+        if not folder.is_absolute():
+            raise ConfigError("--out", f"{str(folder)!r} is relative to a working folder that "
+                              "no longer exists; give an absolute --out or change to an "
+                              "existing folder") from None
+        cwd = None
     _check_names(folder)
     full = folder.resolve()
-    cwd = Path.cwd().resolve()
-    if full == Path(full.anchor) or full == Path.home().resolve() or full in (cwd, *cwd.parents):
+    here = (cwd, *cwd.parents) if cwd is not None else ()
+    if full == Path(full.anchor) or full == Path.home().resolve() or full in here:
         raise ConfigError("--out", f"{str(folder)!r} is the working folder, one of its parents, "
                           "the home folder or the root; name a new folder for the results")
     if why := _not_writable_there(folder, force):
