@@ -167,3 +167,26 @@ def test_a_ctrl_c_that_lands_in_a_finaliser_is_raised_again_not_printed_and_lost
                           timeout=120)
     assert done.stdout.strip() == "interrupted", (done.stdout, done.stderr)
     assert "Exception ignored" not in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_ctrl_c_between_the_runs_end_and_its_writing_keeps_the_run(tmp_path, monkeypatch):
+    # (CI saw it once: a second Ctrl-C landed after the run's own flag handling had ended and
+    # before the folder's; the command's handler raised there and the run was lost)
+    from click.testing import CliRunner
+
+    from udetask import cli
+
+    clear = cli.clear
+
+    def ctrl_c_right_after_the_run():
+        clear()
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(cli, "clear", ctrl_c_right_after_the_run)
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli.main, ["run", str(CONFIGS / "twolink.yaml"), "--set",
+                                        "simulation.duration=0.2", "--out", str(out),
+                                        "--quiet"])
+    assert res.exit_code == 130, (res.exit_code, res.stderr)
+    assert "the finished results are complete" in res.stderr, res.stderr
+    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"

@@ -263,10 +263,13 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
     out = check_out(out if out is not None else _default_out(config, name), force)
     html = _check_viewer(viz, open_browser, html, host, serve_option="--viz")
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
-    with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
-        result = spec.run(bar)
-    clear()                             # the run has said whether it was interrupted
-    with as_flag(reset=False):          # a Ctrl-C while writing waits for a whole folder
+    # from the run's start to its folder written, Ctrl-C is a flag: the run stops at its next
+    # step, and one that lands between the run's end and the writing waits for a whole
+    # folder too (before, the command's handler was back there and the run was lost)
+    with as_flag():
+        with _Progress(cfg.simulation.duration, not (quiet or as_json), name) as bar:
+            result = spec.run(bar)
+        clear()                         # the run has said whether it was interrupted
         written = write_run(out, result, spec.config, force=force, checked=True,
                             extra={"versions": _versions(), "config_file": str(config),
                                    "controller_label": result.label,
@@ -287,7 +290,7 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 
         show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser,
                     host=host or LOOPBACK)
-    if interrupted():
+    if interrupted() and result.status != "interrupted":   # (a run that was: exit 1 below)
         click.echo(f"error: interrupted; the finished results are complete in {str(out)!r}",
                    err=True)
         sys.exit(EXIT_INTERRUPTED)
