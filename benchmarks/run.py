@@ -112,25 +112,32 @@ def bench_run(spec, repeats: int) -> dict:
             "status": m.status, "rms_error": m.rms_error}
 
 
+def _timed_processes(argv: list[str], repeats: int) -> tuple[list[float], str]:
+    """Wall times of ``repeats`` processes ``python -c ARGV`` (``{i}`` in an argument: the
+    process's index), after one unmeasured one, and the last one's stderr.  They keep
+    Python's bytecode cache, as a user's do: PYTHONDONTWRITEBYTECODE (set on some CI and
+    sandbox machines) is left out of their environment, since with it every process compiles
+    udetask's sources again (0.1-0.2 s on the 2-core VM); the unmeasured process writes it."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    times, stderr = [], ""
+    for i in range(-1, repeats):
+        t0 = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", *(a.replace("{i}", str(i)) for a in argv)],
+                             capture_output=True, text=True, env=env, check=False)
+        if i >= 0:
+            times.append(time.perf_counter() - t0)
+            stderr = out.stderr
+    return times, stderr
+
+
 def whole_process(config: Path, repeats: int, *command: str) -> dict:
     """Median wall time of `udetask COMMAND CONFIG --out ... --quiet`, interpreter included,
-    and whether sympy was imported.  The processes keep Python's bytecode cache, as a user's
-    do: PYTHONDONTWRITEBYTECODE (set on some CI and sandbox machines) is left out of their
-    environment, since with it every process compiles udetask's sources again (0.1-0.2 s on
-    the 2-core VM); one unmeasured process first writes the cache."""
-    times, imported = [], ""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    and whether sympy was imported."""
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run([sys.executable, "-c", PROBE, *command, str(config), "--out",
-                        f"{tmp}/warm-up", "--quiet"], capture_output=True, env=env, check=False)
-        for i in range(repeats):
-            t0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", PROBE, *command, str(config),
-                                  "--out", f"{tmp}/r{i}", "--quiet"], capture_output=True,
-                                 text=True, env=env, check=False)
-            times.append(time.perf_counter() - t0)
-            imported = next((ln for ln in out.stderr.splitlines() if ln.startswith("IMPORTED")),
-                            "IMPORTED ?")
+        times, stderr = _timed_processes([PROBE, *command, str(config), "--out",
+                                          f"{tmp}/r{{i}}", "--quiet"], repeats)
+    imported = next((ln for ln in stderr.splitlines() if ln.startswith("IMPORTED")),
+                    "IMPORTED ?")
     _, sympy = imported.split()
     return {"wall_s": statistics.median(times), "sympy_imported": sympy == "True"}
 
@@ -139,14 +146,8 @@ def import_floor(repeats: int) -> dict:
     """Median wall time of a process that only starts Python and imports what every run
     needs before it can do anything (numpy, Pinocchio's bindings, pydantic): the floor under
     a whole ``udetask run`` process on this machine, measured beside it."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    times = []
-    for _ in range(repeats + 1):
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import numpy, pinocchio, pydantic"],
-                       capture_output=True, env=env, check=True)
-        times.append(time.perf_counter() - t0)
-    return {"wall_s": statistics.median(times[1:])}
+    times, _ = _timed_processes(["import numpy, pinocchio, pydantic"], repeats)
+    return {"wall_s": statistics.median(times)}
 
 
 def main() -> None:

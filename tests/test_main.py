@@ -54,9 +54,13 @@ def test_bad_input_still_exits_2_and_a_failed_run_1(tmp_path):
 
 def test_a_live_non_daemon_thread_is_waited_for(tmp_path):
     mark = tmp_path / "thread-finished"
+    # the thread writes once the main thread has ended (Python's ordinary exit marks it so
+    # before it joins the other threads): only a process that waited for it has the file
     before = ("import threading, time\n"
               "def late():\n"
-              "    time.sleep(0.5)\n"
+              "    deadline = time.monotonic() + 120\n"
+              "    while threading.main_thread().is_alive() and time.monotonic() < deadline:\n"
+              "        time.sleep(0.01)\n"
               f"    open({str(mark)!r}, 'w').write('done')\n"
               "threading.Thread(target=late).start()")
     done = _program(tmp_path, "--version", before=before)

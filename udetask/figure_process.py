@@ -127,8 +127,8 @@ class FigureProcess:
         finally:            # the child is waited for whatever happened here (no orphan writer)
             written = self.wait()
         missing = [title for title in TITLES if title not in written]
-        for title in missing:
-            (folder / plots.FILES[title]).unlink(missing_ok=True)
+        for title in missing:     # a part the child wrote (``folder`` is the temporary
+            (folder / plots.FILES[title]).unlink(missing_ok=True)   # one udetask made)
         plots.draw(dict(results), folder, missing)
         return {t: plots.FILES[t] for t in TITLES if (folder / plots.FILES[t]).exists()}
 

@@ -328,16 +328,7 @@ NB_MODULE(_engine, mod) {
   mod.def("spd_inverse", [](const MatrixXd& A, bool unrolled) -> std::optional<MatrixXd> {
         if (A.rows() != A.cols()) throw nb::value_error("spd_inverse needs a square matrix");
         MatrixXd out, factor, inverse_factor;
-        const int n = static_cast<int>(A.rows());
-        if (!unrolled) {
-          if (!A.allFinite()) return std::nullopt;
-          out.resize(n, n); factor.resize(n, n); inverse_factor.resize(n, n);
-          if (!cholesky_inverse<0>(A.data(), out.data(), factor.data(),
-                                   inverse_factor.data(), n))
-            return std::nullopt;
-          return out;
-        }
-        if (!spd_inverse(A, out, factor, inverse_factor)) return std::nullopt;
+        if (!spd_inverse(A, out, factor, inverse_factor, unrolled)) return std::nullopt;
         return out;
       }, nb::arg("A"), nb::arg("unrolled") = true);
   nb::class_<BoundArm>(mod, "Arm")

@@ -75,14 +75,15 @@ inline bool cholesky_inverse(const double* a, double* o, double* l, double* w, i
 // their time in dispatch: benchmarks/run.py), unrolled for n <= 8 with L and W on the stack,
 // else over the preallocated scratch ``factor``, ``inverse_factor``; false when A is not
 // numerically positive definite, a pivot <= 0 or NaN or inf anywhere
-// (tests/oracles/linalg.py's spd_inverse refuses the same matrices).
+// (tests/oracles/linalg.py's spd_inverse refuses the same matrices).  ``unrolled = false``
+// takes the any-size loops whatever n is (the binding's check that the two agree).
 inline bool spd_inverse(const MatrixXd& A, MatrixXd& out, MatrixXd& factor,
-                        MatrixXd& inverse_factor) {
+                        MatrixXd& inverse_factor, bool unrolled = true) {
   const int n = static_cast<int>(A.rows());
   if (!A.allFinite()) return false;
   out.resize(n, n);
   double l[64], w[64];
-  switch (n) {
+  switch (unrolled ? n : 0) {
     case 1: return cholesky_inverse<1>(A.data(), out.data(), l, w, n);
     case 2: return cholesky_inverse<2>(A.data(), out.data(), l, w, n);
     case 3: return cholesky_inverse<3>(A.data(), out.data(), l, w, n);
