@@ -43,10 +43,14 @@ def test_the_lighter_passes_give_the_full_terms(config):
             error = float(np.max(np.abs(a - b))) / scale
             assert error <= 1e-12, (config, name, error)
             worst = max(worst, error)
-        assert (light.sigma_min, light.damped) == (full.sigma_min, full.damped)
+        assert abs(light.sigma_min - full.sigma_min) <= 1e-12 * max(1.0, full.sigma_min)
+        assert light.damped == full.damped
         assert not light.C.any()              # C itself is not formed on this path
         assert full.C.any()
     assert worst > 0.0 or config == "twolink.yaml"   # the paths differ in rounding, or agree
+    # every shipped arm's joints have one degree of freedom: the lighter passes take
+    # udetask's kinematics (one_dof_kinematics.hpp), not Pinocchio's pass
+    assert robot.arm.one_dof_kinematics
 
 
 def test_the_lighter_passes_are_what_a_compiled_run_uses():
@@ -105,6 +109,23 @@ EVERY_JOINT = [(0, pin.JointModelFreeFlyer()), (1, pin.JointModelRX()), (2, pin.
                (9, pin.JointModelRY()), (10, pin.JointModelHZ(0.2)), (11, pin.JointModelRZ())]
 
 
+def _unit(*v):
+    return np.array(v) / np.linalg.norm(v)
+
+
+# every joint udetask's own kinematics pass takes (one_dof_kinematics.hpp): revolute, continuous
+# and prismatic, about or along x, y, z or any axis, in one tree with branches
+ONE_DOF = [(0, pin.JointModelRZ()), (1, pin.JointModelRUBX()), (2, pin.JointModelPZ()),
+           (2, pin.JointModelRevoluteUnaligned(_unit(0.3, -0.5, 0.8))),
+           (4, pin.JointModelRevoluteUnboundedUnaligned()),   # axis x (no axis argument
+           # in Pinocchio's Python; robots/twolink.urdf's joints are this type about -y)
+           (5, pin.JointModelPrismaticUnaligned(_unit(0.6, 0.0, -0.8))),
+           (4, pin.JointModelRY()), (7, pin.JointModelPX()), (8, pin.JointModelRUBY()),
+           (7, pin.JointModelRX()), (10, pin.JointModelPY()), (11, pin.JointModelRUBZ())]
+# (in depth-first order, as Pinocchio's algorithms and its URDF reader have a tree's joints:
+# each joint's subtree is one range of q̇)
+
+
 def _composite():
     joint = pin.JointModelComposite()
     joint.addJoint(pin.JointModelRX(), pin.SE3.Identity())
@@ -122,10 +143,10 @@ MOVING_SUBSPACE = {
 
 @pytest.mark.parametrize(
     "joints",
-    [EVERY_JOINT, [(0, pin.JointModelRZ()), (1, pin.JointModelRY())]]
+    [EVERY_JOINT, ONE_DOF, [(0, pin.JointModelRZ()), (1, pin.JointModelRY())]]
     + [[(0, pin.JointModelRX()), (1, joint), (2, pin.JointModelRY())]
        for joint in MOVING_SUBSPACE.values()],
-    ids=["every-joint-tree", "two-joint", *MOVING_SUBSPACE])
+    ids=["every-joint-tree", "one-dof-tree", "two-joint", *MOVING_SUBSPACE])
 def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
     # M, G and C q̇ of the lighter passes against Pinocchio's CRBA, gravity and RNEA (an
     # independent reference: other algorithms, other frames), and Λ̇ẋ against the full
@@ -136,6 +157,8 @@ def test_the_one_sweep_dynamics_equal_pinocchios_passes(joints):
     data = model.createData()
     axes = [0, 1, 2] if model.nv >= 3 else [0, 2]
     arm = core().Arm(model, frame, axes, np.zeros(len(axes)), 1e-2, 1e-3)
+    # udetask's kinematics pass where every joint has one degree of freedom, else Pinocchio's
+    assert arm.one_dof_kinematics == all(j.nv == 1 for _, j in joints)
     compared = 0
     for _ in range(10):
         q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))

@@ -342,6 +342,9 @@ NB_MODULE(_engine, mod) {
       .def_prop_ro("n", [](const BoundArm& a) { return a.arm.n(); })
       .def_prop_ro("m", [](const BoundArm& a) { return a.arm.m(); })
       .def_prop_ro("nq", [](const BoundArm& a) { return static_cast<int>(a.arm.model.nq); })
+      // whether the lighter passes take udetask's kinematics for one-degree-of-freedom joints
+      // (one_dof_kinematics.hpp) instead of Pinocchio's (the tests check which one ran)
+      .def_prop_ro("one_dof_kinematics", [](const BoundArm& a) { return a.arm.one_dof; })
       // the terms at (q, q̇) into a Python TaskTerms (udetask.robot.task_space); ValueError
       // where M or J M⁻¹ Jᵀ is not positive definite
       // (coriolis_matrix=False: the closed loop's lighter passes, C left zero: what the

@@ -4,6 +4,8 @@
 // with an orientation hold, a0 = (J_ω N)⁺ (K_o e_R - D_o ω) + (I - (J_ω N)⁺ J_ω N) a_posture.
 #pragma once
 
+#include <limits>
+
 #include <pinocchio/spatial/explog.hpp>
 
 #include "seam.hpp"
@@ -17,7 +19,7 @@ struct Posture {
   VectorXd reference;
   VectorXd continuous;  // 1 for a continuous joint: its posture error is wrapped to (-π, π]
   bool has_edges = false;
-  VectorXd low, high;  // the limit bands' inner edges
+  VectorXd low, high;  // the limit bands' inner edges (-inf, +inf where a joint has no limit)
   bool hold = false;
   Eigen::Matrix3d target = Eigen::Matrix3d::Identity();
   double hold_stiffness = UNSET, hold_damping = UNSET;
@@ -33,9 +35,13 @@ struct Posture {
     require_number(limit_gain, "Posture.limit_gain");
     require_size(reference, n, "Posture.reference");
     require_size(continuous, n, "Posture.continuous");
-    if (has_edges) {
-      require_size(low, n, "Posture.low");
-      require_size(high, n, "Posture.high");
+    if (has_edges) {   // -inf, +inf: a joint without a position limit (no edge)
+      require(low.size() == n && high.size() == n, "Posture.low, Posture.high",
+              "need " + std::to_string(n) + " entries each");
+      const double inf = std::numeric_limits<double>::infinity();
+      require(!low.hasNaN() && !high.hasNaN() && (low.array() < inf).all() &&
+                  (high.array() > -inf).all(),
+              "Posture.low, Posture.high", "are NaN, or +inf below or -inf above");
     }
     if (hold) {
       require(target.allFinite(), "Posture.target", "is not finite");

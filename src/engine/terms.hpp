@@ -17,6 +17,7 @@
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
+#include "one_dof_kinematics.hpp"
 #include "world_dynamics.hpp"
 
 namespace udetask {
@@ -25,11 +26,15 @@ using Eigen::MatrixXd;
 using Eigen::VectorXd;
 using Matrix6Xd = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 
-// The task-space inertia or M is not positive definite: the loop ends "singular".
+// The joint-space inertia M or the task-space inertia's inverse J M⁻¹ Jᵀ is not positive
+// definite: the loop ends "singular"; the message says which.
 struct SingularMatrix : std::runtime_error {
-  SingularMatrix()
-      : std::runtime_error("the task-space inertia J M⁻¹ Jᵀ is not positive definite "
-                           "(singular Jacobian)") {}
+  explicit SingularMatrix(bool joint_space)
+      : std::runtime_error(joint_space
+                               ? "the joint-space inertia M is not positive definite (a joint "
+                                 "that moves no mass or inertia)"
+                               : "the task-space inertia J M⁻¹ Jᵀ is not positive definite "
+                                 "(singular Jacobian)") {}
 };
 
 // The body of spd_inverse over column-major storage (a: A, o: A⁻¹, l: L, w: W = L⁻¹), for
@@ -187,6 +192,8 @@ struct Arm {
     frame = static_cast<pinocchio::FrameIndex>(frame_id);
     q_neutral = pinocchio::neutral(model);
     sweep_applies = WorldDynamics::applies(model);
+    one_dof = OneDofKinematics::applies(model);
+    if (one_dof) kinematics = OneDofKinematics(model);
   }
 
   int n() const { return model.nv; }
@@ -200,17 +207,23 @@ struct Arm {
   // with other joints forms the Coriolis matrix whatever coriolis_matrix says.
   bool sweep_applies = false;
   bool light() const { return !coriolis_matrix && sweep_applies; }
+  // Whether the lighter passes' kinematics are udetask's one-degree-of-freedom pass
+  // (one_dof_kinematics.hpp) rather than Pinocchio's computeJointJacobiansTimeVariation.
+  bool one_dof = false;
+  OneDofKinematics kinematics;
 
   // The dynamics' part: M (upper triangle), G, C q̇ (or C itself), the frame's placement,
   // Jacobian and J̇.  With the Coriolis matrix: Pinocchio's CRBA, gravity and
   // computeCoriolisMatrix (C last: its joint Jacobians, J̇ and placements are the ones read).
-  // Without (light()): one Pinocchio pass for the joint Jacobians and their time variation
-  // (oMi, ov, J, dJ in the world frame), then M, G and C q̇ from them in one sweep
+  // Without (light()): one pass for the joint Jacobians and their time variation (oMi, ov,
+  // J, dJ in the world frame: one_dof_kinematics.hpp where every joint has one degree of
+  // freedom, else Pinocchio's), then M, G and C q̇ from them in one sweep
   // (world_dynamics.hpp), C q̇ into t.Cv.
   void dynamics(const VectorXd& q, const VectorXd& v, Terms& t) {
     using namespace pinocchio;
     if (light()) {
-      computeJointJacobiansTimeVariation(model, data, q, v);
+      if (one_dof) kinematics.compute(data, q, v);
+      else computeJointJacobiansTimeVariation(model, data, q, v);
       sweep.compute(model, data, v, t.Cv);
     } else {
       crba(model, data, q, Convention::LOCAL);
@@ -232,33 +245,45 @@ struct Arm {
   //   İ_i w = v_i ×* (I_i w) - I_i (v_i × w);
   // w and ẇ accumulate from the root, the two forces from the leaves.
   void mdot_times(const VectorXd& u, VectorXd& out) {
-    using namespace pinocchio;
+    using Eigen::Vector3d;
     const auto nj = static_cast<size_t>(model.njoints);
     w.resize(nj); wd.resize(nj); fa.resize(nj); fb.resize(nj);
     w[0].setZero(); wd[0].setZero();
-    for (JointIndex i = 1; i < nj; ++i) {
-      const JointIndex parent = model.parents[i];
+    for (size_t i = 1; i < nj; ++i) {
+      const size_t parent = model.parents[i];
       const int iv = model.idx_vs[i], nv = model.nvs[i];
-      Motion wi = w[parent], wdi = wd[parent];
+      Vector6 wi = w[parent], wdi = wd[parent];
       for (int k = 0; k < nv; ++k) {
-        wi += Motion(data.J.col(iv + k)) * u[iv + k];
-        wdi += Motion(data.dJ.col(iv + k)) * u[iv + k];
+        wi.noalias() += data.J.col(iv + k) * u[iv + k];
+        wdi.noalias() += data.dJ.col(iv + k) * u[iv + k];
       }
       w[i] = wi;
       wd[i] = wdi;
-      const Inertia& Ii = data.oinertias[i];
-      const Motion& vi = data.ov[i];
-      const Force Iw = Ii * wi;
-      fa[i] = Iw;
-      fb[i] = vi.cross(Iw) + Ii * (wdi - vi.cross(wi));   // İ w + I ẇ
+      // Pinocchio's Inertia * Motion and cross products, written out on 3-vectors (the
+      // same operations: 2x faster than through its Motion and Force types here)
+      const pinocchio::Inertia& I = data.oinertias[i];
+      const double mass = I.mass();
+      const Vector3d& c = I.lever();
+      const Vector3d& vl = data.ov[i].linear();
+      const Vector3d& va = data.ov[i].angular();
+      const Vector3d wl = wi.head<3>(), wa = wi.tail<3>();
+      const Vector3d f_lin = mass * (wl - c.cross(wa));                  // I w
+      const Vector3d f_ang = I.inertia() * wa + c.cross(f_lin);
+      const Vector3d e_lin = wdi.head<3>() - (va.cross(wl) + vl.cross(wa));   // ẇ - v × w
+      const Vector3d e_ang = wdi.tail<3>() - va.cross(wa);
+      Vector3d g_lin = mass * (e_lin - c.cross(e_ang));                  // I (ẇ - v × w)
+      Vector3d g_ang = I.inertia() * e_ang + c.cross(g_lin);
+      g_lin += va.cross(f_lin);                                          // + v ×* (I w)
+      g_ang += va.cross(f_ang) + vl.cross(f_lin);
+      fa[i] << f_lin, f_ang;
+      fb[i] << g_lin, g_ang;
     }
     out.setZero(model.nv);
-    for (JointIndex i = nj - 1; i > 0; --i) {
+    for (size_t i = nj - 1; i > 0; --i) {
       const int iv = model.idx_vs[i], nv = model.nvs[i];
       for (int k = 0; k < nv; ++k)
-        out[iv + k] = data.dJ.col(iv + k).dot(fa[i].toVector()) +
-                      data.J.col(iv + k).dot(fb[i].toVector());
-      const JointIndex parent = model.parents[i];
+        out[iv + k] = data.dJ.col(iv + k).dot(fa[i]) + data.J.col(iv + k).dot(fb[i]);
+      const size_t parent = model.parents[i];
       if (parent > 0) {
         fa[parent] += fa[i];
         fb[parent] += fb[i];
@@ -295,7 +320,8 @@ struct Arm {
     }
     t.sigma = 0.0;
     t.damped = false;
-    if (!spd_inverse(t.M, t.M_inv, t.factor_n, t.inverse_factor_n)) throw SingularMatrix();
+    if (!spd_inverse(t.M, t.M_inv, t.factor_n, t.inverse_factor_n))
+      throw SingularMatrix(true);
     // (summed in this order, the pinned metrics' rounding: tests/test_golden_metrics.py)
     for (int r = 0; r < m; ++r)
       for (int j = 0; j < n; ++j) {
@@ -319,7 +345,8 @@ struct Arm {
       const double rho2 = (1.0 - ratio * ratio) * damping * tr;
       for (int i = 0; i < m; ++i) t.Lam_inv(i, i) += rho2;
     }
-    if (!spd_inverse(t.Lam_inv, t.Lam, t.factor_m, t.inverse_factor_m)) throw SingularMatrix();
+    if (!spd_inverse(t.Lam_inv, t.Lam, t.factor_m, t.inverse_factor_m))
+      throw SingularMatrix(false);
     t.force_map.noalias() = t.Lam.lazyProduct(t.JMinv);
     t.J_dot_v.noalias() = t.J_dot.lazyProduct(v);
     t.x_dot.noalias() = t.J.lazyProduct(v);
@@ -346,8 +373,8 @@ struct Arm {
 
   WorldDynamics sweep;
   // scratch of mdot_times (per joint)
-  std::vector<pinocchio::Motion, Eigen::aligned_allocator<pinocchio::Motion>> w, wd;
-  std::vector<pinocchio::Force, Eigen::aligned_allocator<pinocchio::Force>> fa, fb;
+  using Vector6 = Eigen::Matrix<double, 6, 1>;   // a motion or force (linear, angular)
+  std::vector<Vector6, Eigen::aligned_allocator<Vector6>> w, wd, fa, fb;
 
   // q as n joint angles: the tangent vector from the neutral configuration.
   void angles(const VectorXd& q, VectorXd& out) const {

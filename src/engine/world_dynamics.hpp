@@ -60,32 +60,41 @@ struct WorldDynamics {
     fc.resize(nj);
     fg.resize(nj);
     coriolis.resize(model.nv);
-    const Motion minus_gravity = -model.gravity;
+    const Vector3 g_lin = -model.gravity.linear(), g_ang = -model.gravity.angular();
     data.oa[0].setZero();
     for (JointIndex i = 1; i < nj; ++i) {        // root to leaves: a_i, I_i and body wrenches
       const JointIndex parent = model.parents[i];
       const int iv = model.idx_vs[i], nv = model.nvs[i];
-      Motion a = data.oa[parent];
-      for (int k = 0; k < nv; ++k) a += Motion(data.dJ.col(iv + k)) * v[iv + k];
-      data.oa[i] = a;
+      Vector6 a = data.oa[parent].toVector();
+      for (int k = 0; k < nv; ++k) a.noalias() += data.dJ.col(iv + k) * v[iv + k];
+      data.oa[i] = Motion(a);
       const Inertia I = data.oMi[i].act(model.inertias[i]);
       data.oinertias[i] = I;
       data.oYcrb[i] = I;
-      const Motion& vi = data.ov[i];
-      fc[i] = I * a + vi.cross(I * vi);
-      fg[i] = I * minus_gravity;
+      const Vector3& vl = data.ov[i].linear();
+      const Vector3& va = data.ov[i].angular();
+      Vector3 ia_lin, ia_ang, iv_lin, iv_ang;
+      times(I, a.head<3>(), a.tail<3>(), ia_lin, ia_ang);     // I a
+      times(I, vl, va, iv_lin, iv_ang);                      // I v
+      fc[i] << ia_lin + va.cross(iv_lin), ia_ang + (va.cross(iv_ang) + vl.cross(iv_lin));
+      Vector3 weight_lin, weight_ang;
+      times(I, g_lin, g_ang, weight_lin, weight_ang);        // I (-g)
+      fg[i] << weight_lin, weight_ang;
     }
     for (JointIndex i = nj - 1; i > 0; --i) {    // leaves to root: composites and projections
       const JointIndex parent = model.parents[i];
       const int iv = model.idx_vs[i], nv = model.nvs[i], sub = data.nvSubtree[i];
+      const Inertia& composite = data.oYcrb[i];
       for (int k = 0; k < nv; ++k) {
-        const Motion s(data.J.col(iv + k));
-        data.Ag.col(iv + k) = (data.oYcrb[i] * s).toVector();
+        const auto s = data.J.col(iv + k);
+        Vector3 f_lin, f_ang;
+        times(composite, s.head<3>(), s.tail<3>(), f_lin, f_ang);
+        data.Ag.col(iv + k) << f_lin, f_ang;
         coriolis[iv + k] = s.dot(fc[i]);
         data.g[iv + k] = s.dot(fg[i]);
       }
       if (nv == 1) {   // one row of M: 6-vector dot products (most joints)
-        const Eigen::Matrix<double, 6, 1> s = data.J.col(iv);
+        const Vector6 s = data.J.col(iv);
         for (int c = iv; c < iv + sub; ++c) data.M(iv, c) = s.dot(data.Ag.col(c));
       } else {
         data.M.block(iv, iv, nv, sub).noalias() =
@@ -100,7 +109,19 @@ struct WorldDynamics {
   }
 
  private:
-  std::vector<Force, Eigen::aligned_allocator<Force>> fc, fg;   // subtree wrenches
+  using Vector3 = Eigen::Vector3d;
+  using Vector6 = Eigen::Matrix<double, 6, 1>;   // a motion or force (linear, angular)
+  std::vector<Vector6, Eigen::aligned_allocator<Vector6>> fc, fg;   // subtree wrenches
+
+  // f = I m for a spatial inertia and a motion (linear, angular), Pinocchio's formula on
+  // 3-vectors (its Motion and Force types cost twice as much here):
+  //   f_lin = mass (m_lin - c × m_ang),  f_ang = I_c m_ang + c × f_lin
+  template <class Lin, class Ang>
+  static void times(const Inertia& I, const Lin& m_lin, const Ang& m_ang, Vector3& f_lin,
+                    Vector3& f_ang) {
+    f_lin = I.mass() * (m_lin - I.lever().cross(m_ang));
+    f_ang = I.inertia() * m_ang + I.lever().cross(f_lin);
+  }
 };
 
 }  // namespace udetask
