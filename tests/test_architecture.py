@@ -17,7 +17,7 @@ TOP = "udetask"
 
 #: lowest first; a module may import only from its own layer's unit or lower layers
 LAYERS = [
-    ["errors", "files", "version"],
+    ["errors", "files", "strict_numbers", "version"],
     ["engine",                         # the compiled core (udetask._engine), loaded once
      "expressions", "interrupts", "settings", "vectors", "yamlsafe"],
     ["derivatives"],

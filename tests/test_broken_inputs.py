@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from conftest import CONFIGS, ROOT
 
 from udetask.cli import main
+from udetask.errors import RobotError
 
 URDF = (ROOT / "robots" / "twolink.urdf").read_text()
 BASE = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())
@@ -63,6 +64,19 @@ URDF_CASES = [
     ("origin-not-three-numbers", ('<origin xyz="0.175 0 0" rpy="0 0 0"/>',
                                   '<origin xyz="0.175 0" rpy="0 0 0"/>'), "not 3 numbers"),
     ("mass-not-a-number", ('<mass value="2.0"/>', '<mass value="heavy"/>'), "mass"),
+    # a joint that carries no mass: M is singular everywhere (was a LinAlgError traceback)
+    ("massless-last-link", ('<mass value="0.85"/>\n      <inertia ixx="0.0001" ixy="0" ixz="0" '
+                            'iyy="0.02042" iyz="0" izz="0.02042"/>',
+                            '<mass value="0"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" '
+                            'iyz="0" izz="0"/>'), "joint 'joint2' moves no mass"),
+    # <mimic>: Pinocchio reads the joints as independent; udetask would ignore the coupling
+    ("mimic-joint", ('<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>',
+                     '<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>\n'
+                     '    <mimic joint="joint1" multiplier="0.5" offset="0.1"/>'),
+     "joint 'joint2' of arm.urdf mimics 'joint1'"),
+    ("mimic-of-no-joint", ('<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>',
+                           '<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>\n'
+                           '    <mimic joint="nope"/>'), "mimics 'nope', which is not a joint"),
 ]
 
 
@@ -72,7 +86,50 @@ def test_unphysical_urdf(tmp_path, case, edit, needle):
     assert old in URDF, case
     res, before = _run_with_urdf(tmp_path, URDF.replace(old, new, 1))
     _check(res, needle, tmp_path, before)
-    assert "robot.urdf" in res.stderr
+    assert "robot.urdf" in res.stderr or "robot.locked_joints" in res.stderr
+
+
+def test_a_link_whose_mass_lies_on_its_joint_axis_is_refused_at_the_start(tmp_path):
+    # M_22 = 0 at every configuration (a point mass on joint2's axis, no inertia): the
+    # massless-joint check passes (there is mass), the start check refuses it
+    text = URDF.replace('<origin xyz="0.155 0 0" rpy="0 0 0"/>\n      <mass value="0.85"/>\n'
+                        '      <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.02042" iyz="0" '
+                        'izz="0.02042"/>', '<origin xyz="0 0 0" rpy="0 0 0"/>\n      <mass '
+                        'value="0.85"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" '
+                        'izz="0"/>', 1)
+    assert text != URDF
+    res, before = _run_with_urdf(tmp_path, text)
+    _check(res, "joint-space inertia M is singular at the start", tmp_path, before)
+    assert res.stderr.startswith("error: initial:")
+
+
+def test_locked_mimic_joints_that_keep_their_coupling_are_taken(tmp_path):
+    # as the Panda's fingers: a follower and its leader both locked, at values that keep the
+    # <mimic>; joint1 moves
+    finger = ('  <joint name="finger" type="prismatic">\n    <parent link="link2"/>\n'
+              '    <child link="pad"/>\n    <axis xyz="0 0 1"/>\n'
+              '    <limit effort="5.0" velocity="1.0" lower="-1" upper="1"/>\n'
+              '    <mimic joint="joint2" multiplier="2" offset="0.1"/>\n  </joint>\n'
+              '  <link name="pad">\n    <inertial>\n      <mass value="0.1"/>\n'
+              '      <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/>'
+              '\n    </inertial>\n  </link>\n</robot>')
+    text = URDF.replace("</robot>", finger, 1)
+    (tmp_path / "arm.urdf").write_text(text)
+    from udetask.robot.model import Robot
+
+    def robot(**locked):
+        return Robot.from_urdf(tmp_path / "arm.urdf", "tip", ["x"], load_visuals=False,
+                               locked_joints=locked)
+
+    assert robot(joint2=0.2, finger=0.5).n == 1
+    for locked, field, said in (
+            ({"joint2": 0.2, "finger": 0.4}, "robot.locked_joints.finger",
+             "2 * 0.2 + 0.1 = 0.5"),
+            ({"finger": 0.5}, "robot.locked_joints", "lock both"),
+            ({}, "robot.locked_joints", "mimics 'joint2'")):
+        with pytest.raises(RobotError) as caught:
+            robot(**locked)
+        assert (caught.value.field, said in caught.value.detail) == (field, True), caught.value
 
 
 YAML_CASES = [

@@ -57,3 +57,24 @@ def test_a_campaign_refuses_a_varied_key_under_a_section_that_does_not_exist():
                                 "{grid: [10, 20]}}}"])
     assert info.value.field == "campaign.vary.plnat.torque_limit"
     assert "cannot be set (plnat: unknown key" in info.value.detail
+
+
+def test_a_bug_keeps_its_traceback_and_exits_3(monkeypatch):
+    # anything but a udetask error is a bug in udetask: its traceback, one line saying so,
+    # exit 3 (not Python's 1, which means "a run ended otherwise")
+    from click.testing import CliRunner
+
+    import udetask.cli
+    from udetask.cli import main
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("an internal invariant broke")
+
+    monkeypatch.setattr(udetask.cli, "load_config", broken, raising=False)
+    monkeypatch.setattr("udetask.loading.load_config", broken)
+    res = CliRunner().invoke(main, ["validate", str(TWOLINK)])
+    assert res.exit_code == 3, (res.exit_code, res.output, res.stderr)
+    assert "Traceback" in res.stderr and "an internal invariant broke" in res.stderr
+    assert res.stderr.strip().splitlines()[-1] == (
+        "error: a bug in udetask (the traceback above); please report it with the command "
+        "that gave it")

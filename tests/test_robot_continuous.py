@@ -24,6 +24,18 @@ def _twolink_variant(tmp_path, elbow: str, name: str):
     return path
 
 
+def _limited_elbow(tmp_path, kind: str, lower: float, upper: float, name: str):
+    """robots/twolink.urdf with a ``kind`` (revolute or prismatic) elbow in [lower, upper]."""
+    return _twolink_variant(tmp_path, f"""
+  <joint name="joint2" type="{kind}">
+    <parent link="link1"/>
+    <child link="link2"/>
+    <origin xyz="0.35 0 0" rpy="0 0 0"/>
+    <axis xyz="0 -1 0"/>
+    <limit effort="5.0" velocity="100.0" lower="{lower}" upper="{upper}"/>
+  </joint>""", name)
+
+
 @pytest.mark.parametrize("angle", [0.7, -2.9, 3.1])
 def test_a_locked_continuous_joint_is_the_joint_fixed_at_that_angle(tmp_path, twolink, angle):
     locked = Robot.from_urdf(TWOLINK, "tip", ["x"], load_visuals=False,
@@ -66,14 +78,7 @@ def test_inverse_kinematics_clips_a_limited_joint_beside_a_continuous_one(tmp_pa
     needs the arm nearly straight, so the projected Newton step holds the elbow on its
     clip bound (2 % of the range inside the limit) while the shoulder, seeded either side
     of the ±π seam, turns to the one angle that puts the tip there."""
-    path = _twolink_variant(tmp_path, """
-  <joint name="joint2" type="revolute">
-    <parent link="link1"/>
-    <child link="link2"/>
-    <origin xyz="0.35 0 0" rpy="0 0 0"/>
-    <axis xyz="0 -1 0"/>
-    <limit effort="5.0" velocity="100.0" lower="0.2" upper="2.8"/>
-  </joint>""", "limited.urdf")
+    path = _limited_elbow(tmp_path, "revolute", 0.2, 2.8, "limited.urdf")
     arm = Robot.from_urdf(path, "tip", ["x"], load_visuals=False)
     bound = 0.2 + 0.02 * (2.8 - 0.2)
     reach_x = -0.654
@@ -98,14 +103,7 @@ def test_a_joint_is_locked_only_within_its_urdf_position_limits(tmp_path, kind, 
     """Inside [lower, upper] (ends included) the elbow locks; beyond either end it is refused
     naming robot.locked_joints.joint2 and the limits.  A continuous joint has none (the tests
     above lock one at any angle)."""
-    path = _twolink_variant(tmp_path, f"""
-  <joint name="joint2" type="{kind}">
-    <parent link="link1"/>
-    <child link="link2"/>
-    <origin xyz="0.35 0 0" rpy="0 0 0"/>
-    <axis xyz="0 -1 0"/>
-    <limit effort="5.0" velocity="100.0" lower="{lower}" upper="{upper}"/>
-  </joint>""", f"{kind}.urdf")
+    path = _limited_elbow(tmp_path, kind, lower, upper, f"{kind}.urdf")
     span = upper - lower
     for value in (lower, (lower + upper) / 2, upper):
         arm = Robot.from_urdf(path, "tip", ["x"], load_visuals=False,
@@ -117,3 +115,26 @@ def test_a_joint_is_locked_only_within_its_urdf_position_limits(tmp_path, kind, 
                             locked_joints={"joint2": value})
         assert refused.value.field == "robot.locked_joints.joint2"
         assert f"[{lower:g}, {upper:g}] {unit}" in refused.value.detail
+
+
+def test_a_redundant_arm_with_continuous_and_limited_joints_runs(tmp_path):
+    # joint1 continuous (no limit), joint2 revolute with limits, one task axis: the posture's
+    # limit band acts on joint2 alone (joint1's edges are -inf, +inf: no edge).  The engine
+    # refused such an arm ("Posture.low is not finite", a traceback) before.
+    from conftest import load
+
+    from udetask.spec import resolve
+
+    path = _limited_elbow(tmp_path, "revolute", 0.3, 2.8, "mixed.urdf")
+    spec = resolve(load("twolink.yaml", f"robot.urdf={path}", "task.axes=[x]",
+                        "task.origin=[0.0]", "reference.desired=['0.2*sin(pi*t)']",
+                        "reference.lower=['0.21']", "reference.upper=['0.21']",
+                        "initial.position=[0.0]", "initial.seed=[1.0, 2.0]",
+                        "initial.velocity=[0.0, 0.0]", "plant.disturbance=['sin(t)', 'sin(t)']",
+                        "controller.T=[0.014]", "simulation.duration=0.5"))
+    posture = spec.controller.setup.posture
+    low, high = posture._edges
+    assert np.isneginf(low[0]) and np.isposinf(high[0])      # the continuous joint: no edge
+    assert np.isclose(low[1], 0.3 + 0.1 * 2.5) and np.isclose(high[1], 2.8 - 0.1 * 2.5)
+    result = spec.run()
+    assert result.status == "ok", result.reason

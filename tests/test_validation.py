@@ -69,6 +69,11 @@ CASES = [
     ("bound-not-positive", {"reference.lower": ["0.01 - 0.03*sin(pi*t)", "0.21"]},
      "reference.lower[0]"),
     ("singular-start", {"initial": {"q": [0.3, 0.0]}}, "singular"),
+    ("start-beyond-velocity-limit", {"initial.velocity": [120.0, 0.0]},
+     "initial.velocity: the start moves joint 'joint1' at 120 rad/s, beyond its URDF velocity "
+     "limit 100 rad/s"),
+    ("start-beyond-max-velocity", {"initial.velocity": [0.0, 20.0], "simulation.max_velocity": 10},
+     "beyond simulation.max_velocity (divergence) 10 rad/s"),
     ("negative-gain", {"controller.c1": -5}, "controller.c1"),
     ("zero-filter", {"controller.T": 0}, "controller.T"),
     ("two-robot-sources", {"robot.name": "panda"}, "exactly one of robot.urdf"),
@@ -191,6 +196,40 @@ def test_force_replaces_a_udetask_results_folder(tmp_path):
     again = CliRunner().invoke(main, [*RUN, "--out", str(out), "--force"])
     assert again.exit_code == 0, again.stderr
     assert (out / "metrics.json").is_file() and not list(tmp_path.glob(".out.partial-*"))
+
+
+@pytest.mark.parametrize("added", ["notes.txt", "plots/", "plots/mine.png", "link@"])
+def test_force_deletes_nothing_udetask_did_not_write(tmp_path, added):
+    # a file, a folder, a file in a folder or a link the user put into a results folder:
+    # --force refuses naming it and deletes nothing (the marker lists what udetask wrote)
+    out = tmp_path / "out"
+    assert CliRunner().invoke(main, [*RUN, "--out", str(out)]).exit_code == 0
+    written = (out / ".udetask-results").read_text().splitlines()
+    assert written[1:] == ["config.yaml", "metrics.json", "timeseries.csv"]
+    path = out / added.rstrip("/@")
+    if added.endswith("/"):
+        path.mkdir()
+    elif added.endswith("@"):
+        path.symlink_to(tmp_path)
+    else:
+        path.parent.mkdir(exist_ok=True)
+        path.write_text("mine")
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    res = CliRunner().invoke(main, [*RUN, "--out", str(out), "--force"])
+    _check(res, "which udetask did not write")
+    named = {"notes.txt": "notes.txt", "plots/": "plots", "plots/mine.png": "plots",
+             "link@": "link"}[added]
+    assert f"holds {named!r}" in res.stderr
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+
+
+def test_force_refuses_a_folder_whose_marker_does_not_list_its_files(tmp_path):
+    out = tmp_path / "out"
+    assert CliRunner().invoke(main, [*RUN, "--out", str(out)]).exit_code == 0
+    (out / ".udetask-results").write_text("written by udetask; --force may replace this folder\n")
+    _check(CliRunner().invoke(main, [*RUN, "--out", str(out), "--force"]),
+           "did not record its files")
+    assert (out / "metrics.json").is_file()
 
 
 def test_a_partial_folder_of_a_killed_run_is_cleared(tmp_path):

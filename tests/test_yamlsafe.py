@@ -8,7 +8,7 @@ import yaml
 from conftest import CONFIGS
 
 from udetask.loading import load_config
-from udetask.yamlsafe import dump_text
+from udetask.yamlsafe import dump_text, load_text
 
 
 def _reference(data):
@@ -36,3 +36,13 @@ def test_a_long_quoted_string_reads_back_the_same_however_it_is_folded():
     data = {"robot": {"urdf": "../robots/" + "dossier é/" * 10, "tab": "a\tb " * 30},
             "": 1, "a\rb": 2}
     assert yaml.safe_load(dump_text(data)) == data == yaml.safe_load(_reference(data))
+
+
+def test_a_number_with_an_exponent_and_no_point_is_a_number():
+    # YAML 1.2 reads 5e-4 as a number, PyYAML (YAML 1.1) as text; a config's number fields
+    # refuse text (udetask.strict_numbers), so the loader must read it as the number it is
+    assert load_text("a: 5e-4\nb: -2E+5\nc: [1e3, 1_0e1]") == {"a": 5e-4, "b": -2e5,
+                                                               "c": [1e3, 100.0]}
+    # quoted, or not a number: text, as before
+    assert load_text("a: '5e-4'\nb: 5e\nc: e5\nd: 0x1e3") == {"a": "5e-4", "b": "5e",
+                                                             "c": "e5", "d": 0x1e3}

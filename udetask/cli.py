@@ -220,6 +220,16 @@ class _Group(click.Group):
             code = 3
         except SystemExit as exc:
             code = exc.code
+        except UdetaskError:             # only with --debug (_guard says it otherwise)
+            raise
+        except Exception:                # a bug in udetask: its traceback, then exit 3
+            import traceback
+
+            with contextlib.suppress(OSError):
+                traceback.print_exc()
+                click.echo("error: a bug in udetask (the traceback above); please report it "
+                           "with the command that gave it", err=True)
+            code = 3
         # the work is done and said: a Ctrl-C from here on (while Python shuts down) is moot
         ignore_further()
         sys.exit(code or 0)
@@ -260,7 +270,7 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 
     cfg = load_config(config, overrides)
     name = controller_name or cfg.controller.name
-    out = check_out(out if out is not None else _default_out(config, name), force)
+    out = check_out(out if out is not None else _default_out(config, name), force, whole=True)
     html = _check_viewer(viz, open_browser, html, host, serve_option="--viz")
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
     # from the run's start to its folder written, Ctrl-C is a flag: the run stops at its next

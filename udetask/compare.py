@@ -32,7 +32,13 @@ from udetask.interrupts import (
     worker_listens,
     workers_start_deaf,
 )
-from udetask.results.folders import MARKER, atomic_folder, check_out, write_run_files
+from udetask.results.folders import (
+    MARKER,
+    atomic_folder,
+    check_out,
+    marker_text,
+    write_run_files,
+)
 from udetask.results.format import number, numbers
 from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
 from udetask.results.result import SimResult
@@ -219,7 +225,7 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     Raises KeyboardInterrupt (nothing written) when Ctrl-C came before any run finished.
     """
     names = compared_controllers(cfg, names)
-    out = check_out(out, force)       # fail before running anything
+    out = check_out(out, force, whole=True)       # fail before running anything
     settings = cfg.simulation.model_copy(update={"on_violation": cfg.compare.on_violation})
     cfg = cfg.model_copy(update={"simulation": settings})
     specs = resolve_many(cfg, names)   # every run checked before any starts
@@ -259,7 +265,7 @@ def _write_comparison(cfg: Config, config_file: str | Path, names: list[str], ou
             for spec in done:
                 name = spec.controller_name
                 (tmp / name).mkdir()
-                (tmp / name / MARKER).write_text("written by udetask\n")
+                (tmp / name / MARKER).write_text(marker_text([]))   # (filled when placed)
                 cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config,
                                                     extra)
 

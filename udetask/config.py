@@ -29,6 +29,7 @@ from pydantic import (
 
 from udetask.errors import ConfigError, ControllerError, UnknownKeyError, UnknownParameterError
 from udetask.settings import ControlSettings, SimulationSettings
+from udetask.strict_numbers import NumbersAreNumbers
 from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
 
 Expr = str | float
@@ -55,7 +56,7 @@ def _controllers_of(info: ValidationInfo) -> ControllerLookup:
     return lookup
 
 
-class _Strict(BaseModel):
+class _Strict(NumbersAreNumbers):
     model_config = ConfigDict(extra="forbid")
 
 
@@ -73,11 +74,15 @@ class RobotConfig(_Strict):
     urdf: str | None = None
     name: str | None = None
     end_effector: str | None = None
-    package_dirs: list[str] = []
-    locked_joints: dict[str, FiniteFloat] = {}
+    package_dirs: list[str] = Field(default_factory=list)
+    locked_joints: dict[str, FiniteFloat] = Field(default_factory=dict)
     base: BaseConfig | None = None
     damping_threshold: PositiveFloat = 1e-2
     damping: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1e-3
+    urdf_sha256: Annotated[str, Field(pattern=r"^[0-9a-fA-F]{64}$")] | None = Field(
+        None, description="the URDF's sha256 (of robot.urdf, or of the bundled arm's file): "
+        "when given, the file must have it; a results folder's config.yaml records it")
+    _read_sha256: str | None = PrivateAttr(default=None)   # what the run read (spec sets it)
 
     @model_validator(mode="after")
     def _one_source(self) -> RobotConfig:
@@ -302,7 +307,7 @@ class CompareConfig(_Strict):
     """Controllers of ``udetask compare`` and their parameters (Table II)."""
 
     controllers: list[str] = Field(default=["ude", "adaptive_nn", "idcsmc"], min_length=1)
-    params: dict[str, dict[str, Any]] = {}
+    params: dict[str, dict[str, Any]] = Field(default_factory=dict)
     # every controller runs its whole duration unless its own law breaks (the UDE's NSDF
     # at the box, the NN's BLF): violations are counted, as the paper's comparison needs
     on_violation: Literal["stop", "continue"] = "continue"
@@ -403,7 +408,7 @@ class CampaignConfig(_Strict):
         0, description="run i's draws and seed derive from this and i alone (>= 0)")
     controllers: list[str] | None = Field(None, min_length=1, description="every sample is run "
                                           "with each of these (default: controller.name)")
-    vary: dict[str, Variation] = {}
+    vary: dict[str, Variation] = Field(default_factory=dict)
     keep: KeepConfig = KeepConfig()
 
     @field_validator("vary")
@@ -455,7 +460,7 @@ class TunePlants(_Strict):
     grid point from ``tune.seed`` (once per study: common random numbers)."""
 
     runs: Annotated[int, Field(ge=1, le=100_000)] = 20
-    vary: dict[str, Variation] = {}
+    vary: dict[str, Variation] = Field(default_factory=dict)
 
     @field_validator("vary")
     @classmethod
@@ -523,7 +528,7 @@ class TuneConfig(_Strict):
         default_factory=lambda: [TuneObjective(maximize="ok_rate"),
                                  TuneObjective(minimize="max_error.q95")],
         min_length=1, description="in order of priority (nsga2: a Pareto front)")
-    constraints: dict[str, TuneBound] = {}
+    constraints: dict[str, TuneBound] = Field(default_factory=dict)
     pruner: Literal["bound", "median", "none"] | None = Field(
         None, description="default: bound when ok_rate is maximised first, else none")
     rounds: Annotated[int, Field(ge=1, le=1000)] = Field(
@@ -656,6 +661,8 @@ class Config(_Strict):
         if robot.get("urdf"):
             robot["urdf"] = str(self.resolve(robot["urdf"]).resolve())
         robot["package_dirs"] = [str(self.resolve(d).resolve()) for d in robot["package_dirs"]]
+        robot["urdf_sha256"] = (self.robot.urdf_sha256.lower() if self.robot.urdf_sha256
+                                else self.robot._read_sha256)    # the model the run used
         for name, part in self.reference.data_parts().items():   # which data the run used
             if part.file is not None:
                 path = self.resolve(part.file).resolve()
@@ -749,6 +756,10 @@ def format_validation_error(exc: ValidationError, root: type[BaseModel] = BaseMo
         return unknown(name, f"{unknown_key}; {hint}")
     if kind == "missing":
         return error(name, "is required but missing; add it to the config")
+    if kind == "number":           # a boolean or text for a number (udetask.strict_numbers)
+        where = str(err["ctx"]["where"])
+        name = f"{name}.{where}" if name else where
+        return error(name.replace(".[", "["), str(err["ctx"]["why"]))
     msg = err.get("msg", "invalid value").replace("Value error, ", "")
     got = err.get("input")
     if kind in ("finite_number",):

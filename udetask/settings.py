@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
+
+from udetask.strict_numbers import NumbersAreNumbers
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -17,7 +19,7 @@ NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 MAX_STEPS = 10**9
 
 
-class SimulationSettings(BaseModel):
+class SimulationSettings(NumbersAreNumbers):
     """Fixed-step RK4 settings (the config's ``simulation`` section)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -88,7 +90,7 @@ class SimulationSettings(BaseModel):
         return max(1, int(round(self.log_interval / self.dt)))
 
 
-class NoiseSettings(BaseModel):
+class NoiseSettings(NumbersAreNumbers):
     """Standard deviations of the measurement noise on the joint angles q (rad or m) and on
     q̇ (rad/s or m/s)."""
 
@@ -98,7 +100,7 @@ class NoiseSettings(BaseModel):
     dq: NonNegative = 0.0
 
 
-class ControlSettings(BaseModel):
+class ControlSettings(NumbersAreNumbers):
     """Sampled-data control (the config's ``control`` section).
 
     Without any option the controller is evaluated at every RK4 stage on the exact state (the

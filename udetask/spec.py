@@ -12,7 +12,9 @@ pickles, so ``compare`` resolves once in the parent and sends specs to its worke
 from __future__ import annotations
 
 import difflib
+import hashlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -93,12 +95,28 @@ def load_robot(cfg: Config, *, load_visuals: bool = True) -> Robot:
     if frame is None:
         raise RobotError("robot.end_effector", "is required with robot.urdf; name the frame "
                          "whose position is the task output")
+    read = _urdf_sha256(urdf)
+    if rc.urdf_sha256 is not None and read != rc.urdf_sha256.lower():
+        raise RobotError("robot.urdf_sha256", f"{urdf.name} has sha256 {read[:16]}..., not "
+                         f"the {rc.urdf_sha256[:16].lower()}... this config records: the file "
+                         "changed since; remove robot.urdf_sha256 to run with it as it is now")
+    rc._read_sha256 = read
     base = (rc.base.position, rc.base.rpy) if rc.base is not None else None
-    return Robot.from_urdf(urdf, frame, cfg.task.axes, cfg.task.origin,
-                           package_dirs=[cfg.resolve(d) for d in rc.package_dirs],
-                           locked_joints=locked, load_visuals=load_visuals, name=name,
-                           damping_threshold=rc.damping_threshold, damping=rc.damping,
-                           base=base)
+    robot = Robot.from_urdf(urdf, frame, cfg.task.axes, cfg.task.origin,
+                            package_dirs=[cfg.resolve(d) for d in rc.package_dirs],
+                            locked_joints=locked, load_visuals=load_visuals, name=name,
+                            damping_threshold=rc.damping_threshold, damping=rc.damping,
+                            base=base)
+    robot.source_sha256 = read
+    return robot
+
+
+def _urdf_sha256(path: Path) -> str:
+    """The sha256 of the URDF's bytes (recorded with a run, checked against a config's)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise RobotError("robot.urdf", f"cannot read {str(path)!r}: {exc.strerror}") from None
 
 
 def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
@@ -351,6 +369,7 @@ class Parts:
         robot = self._robots.get(key)
         if robot is None:
             robot = self._keep(self._robots, key, load_robot(cfg, load_visuals=load_visuals))
+        rc._read_sha256 = robot.source_sha256       # config.yaml records the model read
         return robot, key
 
     def reference(self, cfg: Config, robot: Robot, robot_key: str
@@ -427,6 +446,11 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
         raise InfeasibleStartError("initial", f"the start is at a singular configuration "
                                    f"(sigma_min(J) = {sigma:.2e}); choose another initial.q "
                                    "or initial.seed (Assumption 1)")
+    if not robot.inertia_is_positive(q0):
+        raise InfeasibleStartError("initial", "the joint-space inertia M is singular at the "
+                                   "start (a joint whose links' mass lies on its axis, with no "
+                                   "inertia about it); give the links their URDF <inertia>, "
+                                   "or choose another initial.q or initial.seed")
     y0 = robot.task_position(q0)
     r0 = reference.at(0.0)
     for i in range(m):
@@ -443,6 +467,17 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
             "initial.q" if cfg.initial.q is not None else "initial.seed",
             f"the start puts joint {robot.model.names[j + 1]!r} at {angles[j]:.4g} rad, outside "
             f"its URDF limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]")
+    fast = np.flatnonzero((np.abs(v0) > robot.velocity_limit)
+                          | (np.abs(v0) > settings.max_velocity))
+    if fast.size:
+        j = int(fast[0])
+        bound, what = ((robot.velocity_limit[j], "its URDF velocity limit")
+                       if abs(v0[j]) > robot.velocity_limit[j] else
+                       (settings.max_velocity, "simulation.max_velocity (divergence)"))
+        unit = robot.joint_unit(j, velocity=True)
+        raise InfeasibleStartError(
+            "initial.velocity", f"the start moves joint {robot.model.names[j + 1]!r} at "
+            f"{v0[j]:.4g} {unit}, beyond {what} {bound:.4g} {unit}")
     return _Checked(robot, reference, limit, plant, q0, v0, tuple(warnings))
 
 

@@ -10,6 +10,7 @@ expands past :data:`MAX_NODES` values, nesting deeper than :data:`MAX_DEPTH`, fi
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import yaml
@@ -18,6 +19,12 @@ MAX_BYTES = 1 << 20
 MAX_ALIASES = 100
 MAX_DEPTH = 40
 MAX_NODES = 200_000   # values after aliases are expanded
+
+
+#: YAML 1.2's numbers with an exponent and no point (``5e-4``, ``1E3``): PyYAML follows YAML
+#: 1.1, which reads them as text; udetask reads them as the numbers they are (a schema field
+#: that wants a number refuses text: udetask.strict_numbers)
+EXPONENT_FLOAT = re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$")
 
 
 class YAMLInputError(ValueError):
@@ -62,6 +69,10 @@ class _BoundedLoader(yaml.SafeLoader):
                                      "keep one")
             seen[key] = key_node.start_mark.line
         return super().construct_mapping(node, deep=deep)
+
+
+_BoundedLoader.add_implicit_resolver("tag:yaml.org,2002:float", EXPONENT_FLOAT,
+                                     list("-+0123456789"))
 
 
 def load_text(text: str) -> Any:

@@ -24,12 +24,13 @@ from functools import cached_property
 from typing import Annotated, Any, ClassVar, Generic, NamedTuple, TypeVar, cast
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
 from udetask.engine import core, typed
 from udetask.errors import ContractError
 from udetask.references import ReferenceSample
 from udetask.robot.task_space import TaskTerms
+from udetask.strict_numbers import NumbersAreNumbers
 from udetask.vectors import as_vector
 
 #: a positive gain given as one number for every task axis or as one number per axis
@@ -37,7 +38,7 @@ Gain = Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=
                                                  Field(min_length=1)]
 
 
-class ControllerParams(BaseModel):
+class ControllerParams(NumbersAreNumbers):
     """Base of every controller's parameters: unknown keys are errors, values are frozen."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)

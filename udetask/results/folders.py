@@ -30,13 +30,68 @@ from udetask.yamlsafe import dump_text
 
 #: written into every results folder: ``--force`` replaces only folders that carry it
 MARKER = ".udetask-results"
+#: the first line of a run or compare folder's marker; the lines after it name every entry
+#: udetask wrote there (a folder ends in ``/``), so ``--force`` deletes nothing else
+MARKER_HEAD = "written by udetask; --force may replace this folder; it wrote:"
 
 
-def check_out(folder: str | Path, force: bool = False) -> Path:
+def marker_text(entries: list[str]) -> str:
+    """The marker of a folder holding ``entries`` (relative paths, folders ending in ``/``)."""
+    return "".join(f"{line}\n" for line in [MARKER_HEAD, *sorted(entries)])
+
+
+def folder_entries(folder: Path, prefix: str = "") -> list[str]:
+    """Every entry under ``folder`` as a relative path, folders ending in ``/`` and symbolic
+    links (never followed) in ``@``, the marker itself left out."""
+    entries: list[str] = []
+    with os.scandir(folder) as listing:
+        for entry in listing:
+            name = prefix + entry.name
+            if entry.is_symlink():
+                entries.append(name + "@")
+            elif entry.is_dir(follow_symlinks=False):
+                entries.append(name + "/")
+                entries.extend(folder_entries(Path(entry.path), name + "/"))
+            elif name != MARKER:
+                entries.append(name)
+    return entries
+
+
+def write_markers(folder: Path) -> None:
+    """Write the marker of ``folder`` and of every folder under it that carries one, each
+    naming what it holds (what udetask wrote there)."""
+    for path in [folder, *(Path(d) for d, _, files in os.walk(folder) if MARKER in files)]:
+        (path / MARKER).write_text(marker_text(folder_entries(path)))
+
+
+def foreign_entry(folder: Path) -> str:
+    """Why ``--force`` may not delete results folder ``folder`` ("" when every entry in it is
+    one its marker says udetask wrote)."""
+    marker = folder / MARKER
+    try:
+        lines = marker.read_text().splitlines() if marker.is_file() and not \
+            marker.is_symlink() else []
+    except (OSError, UnicodeDecodeError):
+        lines = []
+    if not lines or lines[0] != MARKER_HEAD:
+        return (f"{str(folder)!r} was written by a udetask that did not record its files, so "
+                "--force cannot tell yours from its own; remove it yourself or choose another "
+                "--out")
+    written = set(lines[1:])
+    for entry in sorted(folder_entries(folder)):
+        if entry not in written:
+            return (f"{str(folder)!r} holds {entry.rstrip('/@')!r}, which udetask did not "
+                    "write; move it away or choose another --out")
+    return ""
+
+
+def check_out(folder: str | Path, force: bool = False, *, whole: bool = False) -> Path:
     """Refuse, before anything is simulated, an ``--out`` that cannot or must not be written.
 
     ``--force`` may replace only a folder udetask wrote (it carries :data:`MARKER`); never the
     working folder or one of its parents, the home folder, ``/``, a file, or an empty path.
+    With ``whole`` (a run or compare folder, which ``--force`` replaces whole) every entry in
+    it must be one udetask wrote (:func:`foreign_entry`).
     The nearest existing parent must be a folder where udetask can create the temporary
     sibling it writes into (tried: a folder such as ``/proc`` says writable and is not), and
     every name, that sibling's included, must fit the file system (``NAME_MAX``).
@@ -45,13 +100,13 @@ def check_out(folder: str | Path, force: bool = False) -> Path:
         raise ConfigError("--out", "is an empty path; name a new folder, e.g. --out results/run1")
     folder = Path(folder).expanduser()
     try:
-        return _check_out(folder, force)
+        return _check_out(folder, force, whole)
     except OSError as exc:           # a name too long, a parent that is no folder, ...
         raise ConfigError("--out", f"cannot create {str(folder)!r} ({exc.strerror or exc}); "
                           "choose another --out") from None
 
 
-def _check_out(folder: Path, force: bool) -> Path:
+def _check_out(folder: Path, force: bool, whole: bool = False) -> Path:
     """:func:`check_out` of a non-empty path (an :class:`OSError` is the caller's to say)."""
     try:
         cwd: Path | None = Path.cwd().resolve()
@@ -68,6 +123,8 @@ def _check_out(folder: Path, force: bool) -> Path:
         raise ConfigError("--out", f"{str(folder)!r} is the working folder, one of its parents, "
                           "the home folder or the root; name a new folder for the results")
     if why := _not_writable_there(folder, force):
+        raise ConfigError("--out", why)
+    if whole and force and folder.is_dir() and (why := foreign_entry(folder)):
         raise ConfigError("--out", why)
     parent = full.parent
     while not parent.exists():
@@ -206,14 +263,14 @@ class AtomicFolder:
             folder = self._folder = Path(self.requested).expanduser()
             self._beside = bool(_not_writable_there(folder, self.force))
         else:
-            folder = self._folder = check_out(self.requested, self.force)
+            folder = self._folder = check_out(self.requested, self.force, whole=True)
         folder.parent.mkdir(parents=True, exist_ok=True)
         _clear_stale_partials(folder)
         tmp = self._tmp = Path(tempfile.mkdtemp(prefix=_partial_prefix(folder),
                                                 dir=folder.parent))
         try:
             os.chmod(tmp, folder_mode())
-            (tmp / MARKER).write_text("written by udetask; --force may replace this folder\n")
+            (tmp / MARKER).write_text(marker_text([]))
         except BaseException as exc:
             self._fail(exc)
             raise
@@ -234,8 +291,13 @@ class AtomicFolder:
         """Rename the filled temporary folder into place (or beside it); returns where."""
         folder, tmp = self._folder, self._tmp
         assert tmp is not None
+        write_markers(tmp)                 # what udetask wrote: all --force may delete
         if not self._beside:
             if self.force and not folder.is_symlink() and (folder / MARKER).is_file():
+                if foreign_entry(folder):      # something was added meanwhile: keep it
+                    beside = _beside(folder)
+                    _rename_no_replace(tmp, beside)
+                    return beside
                 shutil.rmtree(folder)
             try:
                 _rename_no_replace(tmp, folder)
@@ -307,7 +369,7 @@ def csv_rows(block: np.ndarray) -> str:
 def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
                     extra: dict[str, Any] | None = None) -> RunMetrics:
     """Write the three files of one run into an existing ``folder``; return its metrics."""
-    (folder / MARKER).write_text("written by udetask; --force may replace this folder\n")
+    (folder / MARKER).write_text(marker_text(["config.yaml", "metrics.json", "timeseries.csv"]))
     with open(folder / "timeseries.csv", "w") as fh:   # streamed: no copy of the whole run
         for header, block in result.row_blocks(rows=2048):
             if header is not None:

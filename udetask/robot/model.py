@@ -84,6 +84,59 @@ def _joint_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return lower, upper, velocity
 
 
+def check_mimic_joints(path: Path, locked: Mapping[str, float]) -> None:
+    """A URDF ``<mimic>`` couples a joint to another; udetask's model has independent joints
+    (Pinocchio's URDF reading does not couple them), so a mimic joint is taken only locked,
+    with the joint it mimics locked too at values that keep the coupling (the Panda's
+    fingers, both at 0); anything else is refused naming the joint (a run that ignored the
+    coupling would be wrong, however it ended)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()      # well-formed: udetask.robot.urdf_check read it
+    names = {j.get("name") for j in root.findall("joint")}
+    for joint in root.findall("joint"):
+        mimic = joint.find("mimic")
+        if mimic is None:
+            continue
+        name, leader = joint.get("name", "?"), mimic.get("joint", "")
+        if leader not in names:
+            raise RobotError("robot.urdf", f"{path.name}: joint {name!r} mimics {leader!r}, "
+                             "which is not a joint of the URDF")
+        try:
+            k, o = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
+        except ValueError:
+            raise RobotError("robot.urdf", f"{path.name}: joint {name!r}: its <mimic> "
+                             "multiplier or offset is not a number") from None
+        if name not in locked or leader not in locked:
+            raise RobotError("robot.locked_joints", f"joint {name!r} of {path.name} mimics "
+                             f"{leader!r} (<mimic>), a coupling udetask does not simulate; "
+                             f"lock both in robot.locked_joints (with {name} = "
+                             f"{k:g} * {leader} + {o:g}) or remove the <mimic>")
+        coupled = k * float(locked[leader]) + o
+        if abs(float(locked[name]) - coupled) > 1e-9 * max(1.0, abs(coupled)):
+            raise RobotError(f"robot.locked_joints.{name}", f"{float(locked[name]):g} breaks "
+                             f"its <mimic> of {leader!r}: {k:g} * {float(locked[leader]):g} "
+                             f"+ {o:g} = {coupled:g}; lock it there")
+
+
+def check_moving_mass(model: pin.Model, name: str) -> None:
+    """Refuse a joint that moves no mass: a prismatic joint whose links (its child and
+    everything beyond it) are massless, or a revolute one whose links have neither mass nor
+    inertia.  M is singular at every configuration then (its diagonal entry is zero), so no
+    run could start."""
+    kinds = _joint_kinds(model)[0]
+    for j in range(1, model.njoints):
+        beyond = [model.inertias[i] for i in model.subtrees[j]]
+        mass = sum(float(inertia.mass) for inertia in beyond)
+        spin = sum(float(np.abs(inertia.inertia).sum()) for inertia in beyond)
+        prismatic = kinds[model.joints[j].idx_v] == "prismatic"
+        if mass <= 0.0 and (prismatic or spin <= 0.0):
+            raise RobotError("robot.urdf", f"{name}: joint {model.names[j]!r} moves no mass "
+                             "(the links it carries have no <inertial> with a mass), so the "
+                             "joint-space inertia M is singular; give them their <inertial>, "
+                             "or make the joint fixed or lock it in robot.locked_joints")
+
+
 def _joint_kinds(model: pin.Model) -> tuple[list[str], np.ndarray]:
     """Per tangent coordinate: "prismatic" (m, m/s), "continuous" (an unbounded revolute
     joint stored as (cos, sin): its angle is defined modulo 2π) or "revolute" (rad, rad/s);
@@ -155,6 +208,8 @@ class Robot:
         self.q_neutral = pin.neutral(model)
         self.visual_model = visual_model
         self.source = source
+        #: the sha256 of the URDF it was read from (udetask.spec.load_robot sets it)
+        self.source_sha256: str | None = None
         self.name = name or model.name
         if not model.existFrame(end_effector):
             frames = [f.name for f in model.frames if f.name != "universe"]
@@ -243,6 +298,7 @@ class Robot:
                 raise RobotError("robot.urdf", f"cannot load the visual meshes of {str(path)!r} "
                                  f"({str(exc).splitlines()[0]}); add their folder to "
                                  "robot.package_dirs") from None
+        check_mimic_joints(path, locked_joints or {})
         if locked_joints:
             ids = []
             # q_ref = neutral ⊕ a: a revolute or prismatic joint at a, a continuous one at
@@ -283,6 +339,7 @@ class Robot:
             except ValueError as exc:
                 raise RobotError("robot.locked_joints", f"Pinocchio cannot lock these joints "
                                  f"of {path.name}: {str(exc).splitlines()[0]}") from None
+        check_moving_mass(model, path.name)
         if base is not None:
             place_base(model, visual, base[0], base[1])
         robot = cls(model, end_effector, axes, origin, visual_model=visual, source=str(path),
@@ -354,6 +411,17 @@ class Robot:
     def min_singular_value(self, q: np.ndarray) -> float:
         """Smallest singular value of J(q) (by LAPACK: the start check needs no kernel)."""
         return float(np.linalg.svd(self.task_jacobian(q), compute_uv=False)[-1])
+
+    def inertia_is_positive(self, q: np.ndarray) -> bool:
+        """Whether the joint-space inertia M(q) is positive definite (Pinocchio's CRBA and a
+        Cholesky factorisation: the start check)."""
+        mass = pin.crba(self.model, self.data, q)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        try:
+            np.linalg.cholesky(mass)
+        except np.linalg.LinAlgError:
+            return False
+        return bool(np.isfinite(mass).all())
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

@@ -1,0 +1,88 @@
+"""A number in a config is a number: YAML's ``true``/``yes``/``on`` and quoted text are refused
+where a schema field wants a number, instead of pydantic's lax reading (``true`` as 1.0,
+``"1.0"`` parsed).  :class:`NumbersAreNumbers` is the base of every schema's models (config
+sections, simulation settings, controller parameters); a field that also takes text (a
+reference expression) or a boolean keeps taking it."""
+
+from __future__ import annotations
+
+import types
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel, model_validator
+from pydantic_core import PydanticCustomError
+
+#: an option of a union that does not take the value at all (another option may)
+_OTHER = object()
+
+
+def _why_not(annotation: Any, value: Any) -> str | object | None:
+    """None when ``value`` may go to pydantic as ``annotation``; the entry and the reason
+    (``"[0]: is true, ..."``) when it is a boolean or text where only a number fits; _OTHER
+    when this type does not take it."""
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _why_not(get_args(annotation)[0], value)
+    if origin in (Union, types.UnionType):
+        reasons = [_why_not(option, value) for option in get_args(annotation)]
+        if any(r is None for r in reasons):
+            return None
+        said = [r for r in reasons if r is not _OTHER]
+        return said[0] if said else _OTHER
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            return _OTHER
+        args = [a for a in get_args(annotation) if a is not Ellipsis] or [Any]
+        for i, item in enumerate(value):
+            reason = _why_not(args[min(i, len(args) - 1)], item)
+            if reason is _OTHER:
+                return _OTHER
+            if reason is not None:
+                return f"[{i}]{reason}"
+        return None
+    if origin is dict:
+        if not isinstance(value, dict):
+            return _OTHER
+        args = get_args(annotation) or (Any, Any)
+        for key, item in value.items():
+            reason = _why_not(args[1], item)
+            if reason is _OTHER:
+                return _OTHER
+            if reason is not None:
+                return f".{key!s}{reason}"
+        return None
+    if origin is Literal:
+        return None if value in get_args(annotation) else _OTHER
+    if annotation in (float, int):
+        if isinstance(value, bool):
+            return (f": is {str(value).lower()}, a boolean (YAML reads true, yes, on, false, "
+                    "no, off so); give a number")
+        if isinstance(value, str):
+            return f": is text ({value!r}); give a number, without quotes"
+        return None if isinstance(value, (int, float)) else _OTHER
+    if annotation is str:
+        return None if isinstance(value, str) else _OTHER
+    if annotation is bool:
+        return None if isinstance(value, bool) else _OTHER
+    if annotation is type(None):
+        return None if value is None else _OTHER
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return None if isinstance(value, (dict, annotation)) else _OTHER
+    return None                          # anything else: pydantic's own rules
+
+
+class NumbersAreNumbers(BaseModel):
+    """A model whose number fields refuse booleans and text (the message names the entry)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers_are_numbers(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name, value in data.items():
+                field = cls.model_fields.get(name) if isinstance(name, str) else None
+                reason = None if field is None else _why_not(field.annotation, value)
+                if isinstance(reason, str):   # "[0]: is true, ...": the entry, then why
+                    where, why = reason.split(": ", 1)
+                    raise PydanticCustomError("number", "{why}",
+                                              {"where": f"{name}{where}", "why": why})
+        return data
