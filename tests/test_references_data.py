@@ -560,3 +560,211 @@ def test_only_splines_with_a_continuous_second_derivative_are_made():
     with pytest.raises(ConfigError, match="degree 1 is not one of quintic") as e:
         SampledFunctions(t, t, "reference.desired", degree=1)
     assert e.value.field == "reference.desired.interpolation"
+
+
+# ------------------------------------------------------------------ what cannot be read right
+def _temporal_files(folder, t):
+    """Files whose time or value column holds datetimes, durations, dates or times of day."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    us = (t * 1e6).astype("int64")
+    parquet = {"duration": ("t", pa.array(us, pa.duration("us"))),
+               "timestamp": ("t", pa.array(us, pa.timestamp("us"))),
+               "timestamp_tz": ("a", pa.array(us, pa.timestamp("us", tz="UTC"))),
+               "date": ("a", pa.array(np.arange(t.size, dtype="int32"), pa.date32())),
+               "time": ("t", pa.array(us, pa.time64("us")))}
+    for name, (column, array) in parquet.items():
+        cols = {"t": pa.array(t), "a": pa.array(np.sin(t))}
+        cols[column] = array
+        pq.write_table(pa.table(cols), folder / f"{name}.parquet")
+        yield folder / f"{name}.parquet", column
+    np.savez(folder / "timedelta.npz", t=(t * 1e9).astype("m8[ns]"), a=np.sin(t))
+    yield folder / "timedelta.npz", "t"
+    np.savez(folder / "datetime.npz", t=t, a=(t * 1e9).astype("M8[ns]"))
+    yield folder / "datetime.npz", "a"
+
+
+def test_a_column_of_datetimes_or_durations_is_refused_never_read_as_nanoseconds(tmp_path):
+    """Defect 8: pandas reads a duration or timestamp as nanoseconds, so 1 s became 1e9 s and
+    y_d froze; every kind of time value of parquet and npz is refused naming file and column."""
+    t = np.arange(0.0, 2.01, 0.01)
+    files = list(_temporal_files(tmp_path, t))
+    assert len(files) == 7
+    for path, column in files:
+        with pytest.raises(ConfigError) as e:
+            read_columns(path, "t", ["a"], "reference.desired")
+        message = str(e.value)
+        assert e.value.field == "reference.desired.file", message
+        assert str(path) in message and f"column {column!r}" in message, message
+        assert "not numbers" in message and "seconds" in message, message
+        if column == "t":
+            assert "give the times as numbers of seconds" in message, message
+        assert "\n" not in message
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_a_column_of_booleans_is_refused_not_read_as_0_and_1(tmp_path, suffix):
+    frame = pd.DataFrame({"t": np.arange(8.0), "a": [True, False] * 4})
+    path = tmp_path / f"d{suffix}"
+    write_csv(path, frame) if suffix == ".csv" else frame.to_parquet(path)
+    with pytest.raises(ConfigError, match=r"column 'a' holds true/false values, not numbers"):
+        read_columns(path, "t", ["a"], "reference.desired")
+
+
+def test_a_duration_time_column_is_refused_by_validate_and_run_writes_nothing(tmp_path):
+    frame = paper_frame(duration=2.0)
+    frame["t"] = pd.to_timedelta(frame["t"], unit="s")
+    frame.to_parquet(tmp_path / "paper.parquet")
+    path = config_file(tmp_path, data_parts("paper.parquet"), **{"simulation.duration": 2.0})
+    out = tmp_path / "out"
+    for args in (["validate", str(path)], ["run", str(path), "--out", str(out), "-q"]):
+        proc = subprocess.run([sys.executable, "-m", "udetask", *args], capture_output=True,
+                              text=True, timeout=300)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "column 't' holds duration[ns]" in lines[0], proc.stderr
+        assert str(tmp_path / "paper.parquet") in lines[0]
+    assert not out.exists()
+
+
+def test_a_value_too_large_to_fit_names_its_column_and_sample_without_numpy_warnings():
+    """Defect 9: 1e308 overflowed the spline (three numpy warnings, then "undefined at t=0,
+    give data that cover the run"); now one error naming the column, the sample and time."""
+    t = np.arange(0.0, 2.01, 0.01)
+    values = np.column_stack([np.sin(t), np.cos(t)])
+    values[20, 1] = 1e308
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ConfigError, match=r"'z' at sample 20 \(t=0.2\) is 1e\+308, too "
+                           r"large to fit: the spline through it overflows") as e:
+            SampledFunctions(t, values, "reference.upper", columns=["x", "z"])
+        assert e.value.field == "reference.upper"
+        # 1e300 fits, with finite derivatives, as recorded; played 1e6 times faster its
+        # second derivative (S''/s², s = 1e-6) would overflow: refused, naming the time scale
+        values[20, 1] = 1e300
+        f = SampledFunctions(t, values, "reference.upper", columns=["x", "z"])
+        assert np.all(np.isfinite(f.evaluate(np.linspace(0.0, 2.0, 401))))
+        with pytest.raises(ConfigError, match=r"'z' at sample 20 .* derivative overflows at "
+                           r"time_scale 1e-06"):
+            SampledFunctions(t, values, "reference.upper", columns=["x", "z"],
+                             time_scale=1e-6)
+
+
+def test_validate_names_a_value_too_large_in_one_line(tmp_path):
+    frame = paper_frame(duration=2.0)
+    frame.loc[20, "yd_x"] = 1e308
+    write_csv(tmp_path / "paper.csv", frame)
+    path = config_file(tmp_path, data_parts(), **{"simulation.duration": 2.0})
+    proc = subprocess.run([sys.executable, "-m", "udetask", "validate", str(path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr               # no "warning: overflow encountered"
+    assert "reference.desired:" in lines[0] and "'yd_x' at sample 20 (t=0.2)" in lines[0]
+    assert "too large to fit" in lines[0] and "cover the run" not in lines[0]
+
+
+def test_a_value_that_is_not_finite_inside_the_data_is_not_blamed_on_the_span():
+    f = SampledFunctions(np.arange(7.0), np.zeros((7, 2)), "reference.desired",
+                         columns=["x", "z"])
+    times = np.array([0.0, 3.0, 9.0])
+    vals = f.evaluate(times)                          # 9 s is beyond the data: NaN
+    vals[1, 2, 1] = np.inf
+    with pytest.raises(ConfigError, match=r"'z' is not finite at t=3, inside its data") as e:
+        f.check_finite(times, vals)
+    assert e.value.field == "reference.desired[1]"
+    vals[1, 2, 1] = 0.0
+    with pytest.raises(ConfigError, match=r"'x' is undefined at t=9 .* cover the run"):
+        f.check_finite(times, vals)
+
+
+def test_times_closer_than_a_spline_resolves_are_refused_naming_the_samples():
+    t = np.arange(10.0)
+    t[5] = t[4] + 1e-15
+    with pytest.raises(ConfigError, match=r"times 4.0 and 4.000000000000001 \(samples 4 and "
+                       r"5\) are not distinct enough") as e:
+        SampledFunctions(t, np.sin(t), "reference.lower")
+    assert e.value.field == "reference.lower"
+    t[5] = t[4] + 1e-7                                # 1e-7 s apart over 9 s: resolved
+    f = SampledFunctions(t, np.sin(t), "reference.lower")
+    np.testing.assert_allclose(f.evaluate(t)[:, 0, 0], np.sin(t), atol=1e-9)
+
+
+def test_a_folder_is_named_a_folder(tmp_path):
+    (tmp_path / "d.csv").mkdir()
+    with pytest.raises(ConfigError, match=r"d.csv is a folder, not a data file") as e:
+        read_columns(tmp_path / "d.csv", "t", ["a"], "reference.desired")
+    assert e.value.field == "reference.desired.file"
+
+
+def _refused_without_blocking(path):
+    """read_columns and file_sha256 of ``path`` in a thread: they must refuse, not block."""
+    import threading
+
+    from udetask.data_reference import file_sha256
+
+    outcome = {}
+
+    def attempt():
+        try:
+            read_columns(path, "t", ["a"], "reference.desired")
+        except ConfigError as exc:
+            outcome["error"] = exc
+        try:
+            file_sha256(path)
+        except OSError as exc:
+            outcome["sha256"] = exc
+
+    worker = threading.Thread(target=attempt, daemon=True)
+    worker.start()
+    worker.join(timeout=60)               # returns at once unless the read blocks
+    assert not worker.is_alive(), f"reading {path} blocked"
+    assert "sha256" in outcome
+    return outcome["error"]
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_is_named_and_never_opened_to_block(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "d.csv")
+    os.symlink(tmp_path / "d.csv", tmp_path / "link.csv")
+    for name in ("d.csv", "link.csv"):
+        error = _refused_without_blocking(tmp_path / name)
+        assert "is not a regular file (it is a named pipe (FIFO))" in str(error), str(error)
+        assert error.field == "reference.desired.file"
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/zero"), reason="no /dev/zero")
+def test_a_device_is_named_and_never_read_without_end():
+    from pathlib import Path
+
+    error = _refused_without_blocking(Path("/dev/zero"))
+    assert "/dev/zero is not a regular file (it is a character device)" in str(error)
+
+
+def test_a_file_over_the_size_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    from udetask import data_reference
+
+    assert data_reference.MAX_FILE_BYTES == 256 * 2**20        # as the README says
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as handle:                            # sparse: no disk, no time
+        handle.truncate(3 * 2**30)
+    monkeypatch.setattr(data_reference, "_read_fd",
+                        lambda *a, **k: pytest.fail("read a file over the limit"))
+    with pytest.raises(ConfigError, match=r"big.csv has 3072.0 MiB, over the 256 MiB a data "
+                       r"file may have") as e:
+        read_columns(big, "t", ["a"], "reference.desired")
+    assert e.value.field == "reference.desired.file"
+    monkeypatch.undo()
+    # the limit itself: a file of exactly MAX_FILE_BYTES is read, one byte more is not
+    text = b"t,a\n" + b"".join(b"%d,%d\n" % (k, k) for k in range(8))
+    (tmp_path / "d.csv").write_bytes(text)
+    monkeypatch.setattr(data_reference, "MAX_FILE_BYTES", len(text))
+    read_columns(tmp_path / "d.csv", "t", ["a"], "reference.desired")
+    (tmp_path / "d.csv").write_bytes(text + b"\n")
+    with pytest.raises(ConfigError, match="over the 0 MiB"):
+        read_columns(tmp_path / "d.csv", "t", ["a"], "reference.desired")

@@ -30,8 +30,11 @@ state which data it used.
 from __future__ import annotations
 
 import difflib
+import errno
 import hashlib
 import io
+import os
+import stat
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -57,11 +60,48 @@ SPAN_TOLERANCE = 1e-9
 MAX_TIME_SCALE = 1e6
 #: the largest |offset| (m of the task axes, or the constraint's unit): a thousand km is a typo
 MAX_OFFSET = 1e6
+#: the largest data file read, in bytes (256 MiB: ten million rows of a dozen 17-digit
+#: columns; a file is refused by its size before a byte of it is read)
+MAX_FILE_BYTES = 256 * 2**20
+#: pandas' inferred kinds of a column of times, dates or durations, not of numbers
+TEMPORAL_KINDS = ("datetime64", "datetime", "date", "timedelta64", "timedelta", "time",
+                  "period", "interval")
+
+
+def _open_flags() -> int:
+    """Read-only, never blocking on a FIFO opened in a race after its check, not inherited."""
+    return (os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+            | getattr(os, "O_BINARY", 0))
+
+
+def _read_fd(fd: int, limit: int | None = None, sink: Any = None) -> bytes:
+    """At most ``limit`` bytes of an open file, or every chunk fed to ``sink``; ``fd`` closed."""
+    chunks, total = [], 0
+    try:
+        while limit is None or total < limit:
+            chunk = os.read(fd, 2**20 if limit is None else min(2**20, limit - total))
+            if not chunk:
+                break
+            total += len(chunk)
+            if sink is None:
+                chunks.append(chunk)
+            else:
+                sink(chunk)
+    finally:
+        os.close(fd)
+    return b"".join(chunks)
 
 
 def file_sha256(path: str | Path) -> str:
-    """The sha256 (hex) of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The sha256 (hex) of a regular file's bytes; an OSError for anything else (a folder, a
+    FIFO, a device: it is never read, so never blocks or reads without end)."""
+    fd = os.open(path, _open_flags())
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, "not a regular file", str(path))
+    digest = hashlib.sha256()
+    _read_fd(fd, sink=digest.update)
+    return digest.hexdigest()
 
 
 class SampledFunctions:
@@ -107,8 +147,10 @@ class SampledFunctions:
             raise ConfigError(f"{field}.time_scale", f"{self.time_scale:g} is outside "
                               f"[{1 / MAX_TIME_SCALE:g}, {MAX_TIME_SCALE:g}]; give the factor "
                               "the data are played slower by (1 plays them as recorded)")
-        spline = make_interp_spline(self.times, self.values, k=self.degree, axis=0)
-        self._splines = (spline, spline.derivative(1), spline.derivative(2))
+        with np.errstate(all="ignore"):     # an overflow is found and named just below
+            spline = make_interp_spline(self.times, self.values, k=self.degree, axis=0)
+            self._splines = (spline, spline.derivative(1), spline.derivative(2))
+        self._check_fit()
         self.first, self.last = float(self.times[0]), float(self.times[-1])
         self._tolerance = SPAN_TOLERANCE * max(1.0, self.last - self.first)
 
@@ -139,6 +181,15 @@ class SampledFunctions:
             k, i = bad_v[0]
             raise ConfigError(self.field, f"{self.source}: {self.columns[i]!r} at sample {k} "
                               f"(t={t[k]:.9g}) is {v[k, i]} (not finite); give finite values")
+        resolution = SPAN_TOLERANCE * max(1.0, float(t[-1] - t[0])) if t.size else 0.0
+        close = np.flatnonzero(np.diff(t) < resolution)
+        if close.size:
+            k = int(close[0])
+            raise ConfigError(self.field, f"{self.source}: times {float(t[k])!r} and "
+                              f"{float(t[k + 1])!r} (samples {k} and {k + 1}) are not distinct "
+                              f"enough: {float(t[k + 1] - t[k]):.3g} s apart, below the "
+                              f"{resolution:.3g} s (1e-9 of the span, at least 1e-9 s) a spline "
+                              "through these data resolves; drop one of them or fix the times")
         need = self.degree + 1
         if t.size < need:
             name = {5: "quintic", 3: "cubic"}.get(self.degree, f"degree-{self.degree}")
@@ -146,6 +197,25 @@ class SampledFunctions:
             raise ConfigError(self.field, f"{self.source}: {t.size} samples are too few for a "
                               f"{name} spline (it needs at least {need}); give more "
                               f"samples{lower}")
+
+    def _check_fit(self) -> None:
+        """The spline and its two derivatives at this time scale are finite with room to spare
+        (|S^(j)| <= max |coefficient| of a B-spline, so no evaluation overflows), or the
+        column and the sample of its largest value are named."""
+        for order, spline in enumerate(self._splines):
+            with np.errstate(all="ignore"):
+                bound = 2 * np.max(np.abs(spline.c), axis=0) / self.time_scale ** order
+            bad = np.flatnonzero(~np.isfinite(np.atleast_1d(bound)))
+            if bad.size:
+                i = int(bad[0])
+                k = int(np.argmax(np.abs(self.values[:, i])))
+                what = ("the spline through it", "the spline's first derivative",
+                        "the spline's second derivative")[order]
+                scale = f" at time_scale {self.time_scale:g}" if self.time_scale != 1 else ""
+                raise ConfigError(self.field, f"{self.source}: {self.columns[i]!r} at sample "
+                                  f"{k} (t={self.times[k]:.9g}) is {self.values[k, i]:.6g}, too "
+                                  f"large to fit: {what} overflows{scale}; fix the value or give "
+                                  "the data in larger units")
 
     def _offsets(self, offset: float | Sequence[float]) -> np.ndarray:
         c = np.atleast_1d(np.asarray(offset, dtype=float))
@@ -214,6 +284,11 @@ class SampledFunctions:
             return
         k, _, i = np.argwhere(bad)[0]
         start, end = self.span()
+        tol = self._tolerance * self.time_scale
+        if start - tol <= times[k] <= end + tol:        # inside the data: not a matter of span
+            raise ConfigError(f"{self.field}[{i}]", f"{self.source} column "
+                              f"{self.columns[i]!r} is not finite at t={times[k]:.6g}, inside "
+                              f"its data ([{start:.6g}, {end:.6g}] s); fix the data")
         raise ConfigError(f"{self.field}[{i}]", f"{self.source} column {self.columns[i]!r} is "
                           f"undefined at t={times[k]:.6g} (its data cover [{start:.6g}, "
                           f"{end:.6g}] s); give data that cover the run or extrapolate: hold")
@@ -246,11 +321,28 @@ def _missing(path: Path, name: str, have: Sequence[str], field: str) -> ConfigEr
                        f"{listed or 'none'}")
 
 
-def _numeric(path: Path, name: str, column: Any, field: str) -> np.ndarray:
-    """A column as finite floats, or the first cell that is not a number named."""
+def _not_numbers(path: Path, name: str, kind: str, field: str, time: bool) -> ConfigError:
+    """A column of times, dates, durations or booleans refused: never read as nanoseconds."""
+    if kind == "boolean":
+        return ConfigError(field, f"{path}: column {name!r} holds true/false values, not "
+                           "numbers; give numbers")
+    give = ("give the times as numbers of seconds (0.0, 0.01, ...)" if time else
+            "give numbers (and the times as numbers of seconds)")
+    return ConfigError(field, f"{path}: column {name!r} holds {kind} values (times, dates or "
+                       f"durations), not numbers; {give}")
+
+
+def _numeric(path: Path, name: str, column: Any, field: str, time: bool = False
+             ) -> np.ndarray:
+    """A column as finite floats, or the first cell that is not a number named; a column of
+    datetimes, durations, dates or booleans is refused as a whole (pandas would give
+    nanoseconds or 0/1)."""
     import pandas as pd
 
     series = pd.Series(column)
+    kind = pd.api.types.infer_dtype(series, skipna=True)
+    if kind in TEMPORAL_KINDS or kind == "boolean":
+        raise _not_numbers(path, name, kind, field, time)
     numbers = pd.to_numeric(series, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
     bad = np.flatnonzero(~np.isfinite(numbers))
     if bad.size:
@@ -275,12 +367,15 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
                         raise _missing(path, name, have, f"{field}.time" if name == names[0]
                                        else columns_field)
                     arr = archive[name]
+                    if arr.dtype.kind in "mM":         # timedelta64 is a numpy "number"
+                        raise _not_numbers(path, name, str(arr.dtype), file_field,
+                                           name == names[0])
                     if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.number) \
                             or np.iscomplexobj(arr):
                         raise ConfigError(file_field, f"{path}: array {name!r} must be a 1-D "
                                           f"array of real numbers (it is {arr.dtype} of shape "
                                           f"{arr.shape})")
-                    out[name] = _numeric(path, name, arr, file_field)
+                    out[name] = _numeric(path, name, arr, file_field, name == names[0])
         except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise ConfigError(file_field, f"{path} cannot be read as npz "
                               f"({_one_line(exc)})") from None
@@ -310,6 +405,12 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
                 if name not in have:
                     raise _missing(path, name, have, f"{field}.time" if name == names[0]
                                    else columns_field)
+                kind = table.schema_arrow.field(name).type
+                if pa.types.is_dictionary(kind):
+                    kind = kind.value_type
+                if pa.types.is_temporal(kind) or pa.types.is_boolean(kind):
+                    raise _not_numbers(path, name, "boolean" if pa.types.is_boolean(kind)
+                                       else str(kind), file_field, name == names[0])
             frame = table.read(columns=list(dict.fromkeys(names))).to_pandas()
         except (pa.ArrowException, OSError, ValueError) as exc:
             raise ConfigError(file_field, f"{path} cannot be read as parquet "
@@ -322,7 +423,65 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
         if name not in have:
             raise _missing(path, name, have, f"{field}.time" if name == names[0]
                            else columns_field)
-    return {name: _numeric(path, name, frame[name], file_field) for name in names}
+    return {name: _numeric(path, name, frame[name], file_field, name == names[0])
+            for name in names}
+
+
+def _formats() -> str:
+    return f"{', '.join(FORMATS[:-1])} or {FORMATS[-1]}"
+
+
+def _kind(mode: int) -> str:
+    """What a file that is not a regular file is, for a message."""
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe (FIFO)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "of another kind"
+
+
+def _check_regular(path: Path, info: os.stat_result, file_field: str) -> None:
+    """A regular file of at most :data:`MAX_FILE_BYTES`, or one line saying what it is."""
+    if stat.S_ISDIR(info.st_mode):
+        raise ConfigError(file_field, f"{path} is a folder, not a data file; give the path of "
+                          f"a {_formats()} file")
+    if not stat.S_ISREG(info.st_mode):
+        raise ConfigError(file_field, f"{path} is not a regular file (it is "
+                          f"{_kind(info.st_mode)}); give the path of a {_formats()} file")
+    if info.st_size > MAX_FILE_BYTES:
+        raise ConfigError(file_field, f"{path} has {info.st_size / 2**20:.1f} MiB, over the "
+                          f"{MAX_FILE_BYTES // 2**20} MiB a data file may have; give fewer "
+                          "samples (decimate the recording) or a shorter one")
+
+
+def _read_bytes(path: Path, file_field: str) -> bytes:
+    """The bytes of a regular data file, checked by ``stat`` before it is opened (a folder, a
+    FIFO or a device is named, never read, so never blocks) and by its size before it is read;
+    opened without blocking and checked again on the open file (it may have been swapped)."""
+    try:
+        _check_regular(path, os.stat(path), file_field)
+        fd = os.open(path, _open_flags())
+    except (FileNotFoundError, NotADirectoryError):
+        raise ConfigError(file_field, f"{path}: no such file (a relative path is relative to "
+                          "the config file's folder)") from None
+    except OSError as exc:
+        raise ConfigError(file_field, f"{path} cannot be read "
+                          f"({exc.strerror or _one_line(exc)})") from None
+    try:
+        try:
+            _check_regular(path, os.fstat(fd), file_field)
+        except BaseException:
+            os.close(fd)
+            raise
+        raw = _read_fd(fd, MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(file_field, f"{path} cannot be read "
+                          f"({exc.strerror or _one_line(exc)})") from None
+    if len(raw) > MAX_FILE_BYTES:                       # it grew while being read
+        raise ConfigError(file_field, f"{path} has more than {MAX_FILE_BYTES // 2**20} MiB, "
+                          "the most a data file may have; give fewer samples")
+    return raw
 
 
 def read_columns(path: Path, time: str, columns: Sequence[str], field: str
@@ -332,14 +491,7 @@ def read_columns(path: Path, time: str, columns: Sequence[str], field: str
     Every problem is one :class:`ConfigError` naming ``field.file`` (cannot be read),
     ``field.time`` or ``field.columns`` (a column it lacks) and the path.
     """
-    file_field = f"{field}.file"
-    if not path.is_file():
-        raise ConfigError(file_field, f"{path}: no such file (a relative path is relative to "
-                          "the config file's folder)")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(file_field, f"{path} cannot be read ({exc.strerror})") from None
+    raw = _read_bytes(path, f"{field}.file")
     table = _read_table(raw, path, [time, *columns], field)
     values = np.column_stack([table[c] for c in columns])
     return table[time], values, hashlib.sha256(raw).hexdigest()
