@@ -190,3 +190,68 @@ def test_a_ctrl_c_between_the_runs_end_and_its_writing_keeps_the_run(tmp_path, m
     assert res.exit_code == 130, (res.exit_code, res.stderr)
     assert "the finished results are complete" in res.stderr, res.stderr
     assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+
+
+def test_a_ctrl_c_while_a_campaign_writes_its_report_completes_it(tmp_path, monkeypatch):
+    # (an outside tester: a Ctrl-C while the summary, kept runs and report were written said
+    # "nothing written" and left no report, though every row was kept)
+    from click.testing import CliRunner
+
+    import udetask.campaign as campaign_package
+    from udetask import cli
+
+    finish = campaign_package.finish
+
+    def ctrl_c_as_it_writes(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)      # handled before the next line
+        os.kill(os.getpid(), signal.SIGTERM)     # and a SIGTERM too: neither stops it
+        return finish(*args, **kwargs)
+
+    monkeypatch.setattr(campaign_package, "finish", ctrl_c_as_it_writes)
+    out = tmp_path / "camp"
+    res = CliRunner().invoke(cli.main, ["campaign", str(CONFIGS / "twolink-montecarlo.yaml"),
+                                        "--runs", "2", "--workers", "1", "--out", str(out),
+                                        "--quiet", "--set", "simulation.duration=0.2"])
+    assert res.exit_code == 130, (res.exit_code, res.stderr)
+    # 2 samples x the 3 controllers of the config: every row kept, the report written
+    assert f"interrupted: 6 of 6 runs are in {str(out)!r}" in res.stderr, res.stderr
+    assert (out / "report.md").is_file() and (out / "summary.parquet").is_file()
+
+
+def test_a_ctrl_c_during_a_tune_keeps_its_trials_and_writes_its_report(tmp_path, monkeypatch):
+    # the cut trial is told as interrupted (not failed, not running: a later call redoes it);
+    # the report is written without running more plants; exit 130 naming the folder
+    from click.testing import CliRunner
+    from test_tune import TUNE, short
+
+    from udetask import cli
+    from udetask.tune.study import Tuner
+
+    trial = Tuner._trial
+
+    def cut_the_third(self, t, reference):
+        if t.number == 2:
+            raise KeyboardInterrupt
+        return trial(self, t, reference)
+
+    monkeypatch.setattr(Tuner, "_trial", cut_the_third)
+    out = tmp_path / "tune"
+    res = CliRunner().invoke(cli.main, ["tune", str(TUNE), "--trials", "4", "--workers", "1",
+                                        "--out", str(out), "--quiet",
+                                        *(a for o in short() for a in ("--set", o))])
+    assert res.exit_code == 130, (res.exit_code, res.stderr)
+    assert f"the report is in {str(out)!r}" in res.stderr, res.stderr
+    import pandas as pd
+
+    states = pd.read_parquet(out / "trials.parquet")["state"].tolist()
+    assert states[:2] != ["FAIL", "FAIL"] and states[2] == "INTERRUPTED", states
+    assert "it was interrupted, and the trial it cut is run again" in \
+        (out / "report.md").read_text()
+    monkeypatch.setattr(Tuner, "_trial", trial)           # a later call redoes trial 2
+    again = CliRunner().invoke(cli.main, ["tune", str(TUNE), "--trials", "3", "--workers",
+                                          "1", "--out", str(out), "--quiet",
+                                          *(a for o in short() for a in ("--set", o))])
+    assert again.exit_code == 0, again.stderr
+    states = pd.read_parquet(out / "trials.parquet")["state"].tolist()
+    assert states.count("INTERRUPTED") == 1 and len([s for s in states if s != "INTERRUPTED"
+                                                     ]) == 3, states

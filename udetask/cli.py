@@ -22,7 +22,14 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from udetask.errors import ConfigError, UdetaskError
-from udetask.interrupts import as_flag, clear, ignore_further, interrupted
+from udetask.interrupts import (
+    as_flag,
+    clear,
+    deferred,
+    ignore_further,
+    interrupted,
+    terminate_as_interrupt,
+)
 
 if TYPE_CHECKING:
     from udetask.results.metrics import RunMetrics
@@ -449,17 +456,24 @@ def campaign(config: Path, runs: int | None, out: Path | None, workers: int | No
         done = len(store.rows)
         if done and not quiet:
             click.echo(f"{out}: resuming, {done} of {plan_.total} runs already done", err=True)
-        try:
-            outcome = _with_progress(lambda p: execute(plan_, executor, store=store,
-                                                       workers=workers, progress=p), quiet)
-        finally:
-            if client is not None:
-                client.close()
-        df = table(outcome.rows)
-        finish(out, df, plan_, outcome)
+        # from the runs to the report, Ctrl-C and SIGTERM are a flag (the runs stop, the rows
+        # are kept), and while the summary, kept runs and report are written only remembered:
+        # they are completed, then the command exits 130 naming the folder
+        with as_flag():
+            try:
+                outcome = _with_progress(lambda p: execute(plan_, executor, store=store,
+                                                           workers=workers, progress=p), quiet)
+            finally:
+                if client is not None:
+                    client.close()
+            with deferred() as came:
+                df = table(outcome.rows)
+                finish(out, df, plan_, outcome)
+                _WRITTEN.append(out)
+        if (came[0] or interrupted()) and not outcome.stopped:
+            outcome.stopped = "interrupted"
     finally:
         store.close()
-    _WRITTEN.append(out)
     if not quiet:
         _print_campaign(df, plan_, out, outcome)
     if outcome.missing or outcome.stopped == "interrupted":
@@ -517,12 +531,13 @@ def tune(config: Path, trials: int | None, out: Path | None, workers: int | None
                    f"{': ' + values if values else ''}{'; ' + why if why else ''}", err=True)
 
     try:
-        result = run(plan_, trials, out=out, storage=storage, executor=executor,
-                     workers=workers, parallel=parallel, progress=progress)
+        with terminate_as_interrupt():   # SIGTERM as Ctrl-C: the cut trial told, the report
+            result = run(plan_, trials, out=out, storage=storage, executor=executor,
+                         workers=workers, parallel=parallel, progress=progress)
+            _WRITTEN.append(out)
     finally:
         if client is not None:
             client.close()
-    _WRITTEN.append(out)
     outcome, summary = result.outcome, result.summary
     if not quiet:
         click.echo(f"{out}: {summary['trials']} trials in the study, {outcome.ran} run now in "
@@ -542,6 +557,11 @@ def tune(config: Path, trials: int | None, out: Path | None, workers: int | None
                 t.add_row(*row)
             _console().print(t)
             click.echo(f"best.yaml, trials.parquet, report.md: {out}/")
+    if outcome.stopped == "interrupted":
+        click.echo(f"error: interrupted: the study holds {summary.get('trials', 0)} trials "
+                   f"(the cut one is run again next time); the report is in {str(out)!r}; run "
+                   "the same command again to continue", err=True)
+        sys.exit(EXIT_INTERRUPTED)
 
 
 def _with_progress(body, quiet: bool):

@@ -126,6 +126,49 @@ def as_flag(reset: bool = True) -> Iterator[None]:
             signal.signal(sig, previous)
 
 
+@contextlib.contextmanager
+def deferred() -> Iterator[list[bool]]:
+    """On the main thread, SIGINT and SIGTERM are only remembered while the body runs (a
+    summary, a report: what must be whole once begun); yields ``[came]``, True once one came,
+    for the caller to act on afterwards.  The handlers before are put back."""
+    came = [False]
+
+    def remember(signum: int | None = None, frame: object = None) -> None:
+        came[0] = True
+        RECEIVED[0] = True
+
+    installed = []
+    if threading.current_thread() is threading.main_thread():
+        installed = [(sig, signal.signal(sig, remember))
+                     for sig in (signal.SIGINT, signal.SIGTERM)]
+    try:
+        yield came
+    finally:
+        for sig, previous in installed:
+            signal.signal(sig, previous)
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """On the main thread, SIGTERM raises KeyboardInterrupt as Ctrl-C does (where it still
+    has its default action, which kills the process without a word): for work that handles
+    KeyboardInterrupt itself (a tune's study tells the cut trial and writes its report)."""
+    previous = None
+    if threading.current_thread() is threading.main_thread() and \
+            signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int | None = None, frame: object = None) -> None:
+    RECEIVED[0] = True
+    raise KeyboardInterrupt
+
+
 def die_with_parent(parent: int) -> None:
     """In a worker process: never outlive ``parent``.  On Linux the kernel kills the worker when
     the parent dies (PR_SET_PDEATHSIG); elsewhere a watchdog thread notices and exits."""

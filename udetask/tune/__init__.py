@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from udetask.interrupts import deferred
 from udetask.tune.plan import TunePlan, plan
 
 __all__ = ["TunePlan", "TuneResult", "plan", "run"]
@@ -76,10 +77,17 @@ def run(spec: TunePlan | str | Path, trials: int | None = None, *,
             parallel = workers
         parallel = parallel or 1
         tuner = Tuner(plan_, study, executor, parallel, progress)
-        outcome = tuner.run(trials)       # Ctrl-C: the finished trials are in the study
+        try:
+            outcome = tuner.run(trials)   # Ctrl-C: the finished trials are in the study
+        except KeyboardInterrupt:         # the cut trial is told (interrupted), the rest kept
+            outcome = tuner.outcome
+            outcome.stopped = "interrupted"
         summary: dict[str, Any] = {}
-        if folder is not None:
-            with folders.locked(folder):
-                summary = report.write(folder, plan_, study, outcome, executor, parallel)
+        if folder is not None:            # whole once begun; after an interrupt, no more runs
+            with deferred() as came, folders.locked(folder):
+                summary = report.write(folder, plan_, study, outcome, executor, parallel,
+                                       simulate=not outcome.stopped)
+            if came[0] and not outcome.stopped:
+                outcome.stopped = "interrupted"
     return TuneResult(study, report.trials_table(plan_, study), best_trial(plan_, study),
                       outcome, summary, folder)

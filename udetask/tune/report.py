@@ -18,6 +18,7 @@ and its figures.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tempfile
@@ -34,13 +35,28 @@ from udetask.results.metrics import plain_json
 from udetask.tune.evaluate import rounds, run_plants
 from udetask.tune.objective import OK_RATE, run_value
 from udetask.tune.plan import TunePlan
-from udetask.tune.study import REASON, REFERENCE, Outcome, best_trial, judgement_of
+from udetask.tune.study import (
+    INTERRUPTED,
+    REASON,
+    REFERENCE,
+    Outcome,
+    best_trial,
+    judgement_of,
+)
 from udetask.yamlsafe import dump_text
 
 #: the quantiles of the per-plant metrics the report puts side by side
 QUANTILES = (5, 50, 95)
 #: the per-plant metrics always compared (beside those of the objectives)
 COMPARED = ("max_error", "rms_error", "min_constraint_margin", "tau_commanded_max")
+
+
+def _best_yaml(plan_: TunePlan, study: Any, df: Any, best: Any) -> str:
+    """best.yaml: the config with the best trial's gains, under a header saying whence."""
+    header = (f"# written by udetask tune: the best of {len(df)} trials of study "
+              f"{study.study_name} (trial {best.number})\n# on {len(plan_.plants)} plants "
+              f"of {plan_.config_file}; see report.md\n")
+    return header + dump_text(plain_json(best_config(plan_, best.params)))
 
 
 def trials_table(plan_: TunePlan, study: Any) -> Any:
@@ -50,7 +66,10 @@ def trials_table(plan_: TunePlan, study: Any) -> Any:
     rows = []
     for t in study.get_trials(deepcopy=False):
         j = judgement_of(t)
-        row: dict[str, Any] = {"number": t.number, "state": t.state.name}
+        state = t.state.name
+        if state == "FAIL" and t.user_attrs.get(INTERRUPTED):
+            state = "INTERRUPTED"            # cut by Ctrl-C: not a failure of its gains
+        row: dict[str, Any] = {"number": t.number, "state": state}
         if plan_.multi_objective:
             for o, v in zip(plan_.objectives.items, t.values or [None] * len(
                     plan_.objectives.items)):
@@ -241,8 +260,10 @@ def _figures(folder: Path, plan_: TunePlan, study: Any, df: Any,
 
 
 def write(folder: Path, plan_: TunePlan, study: Any, outcome: Outcome, executor: Executor,
-          parallel: int = 1) -> dict[str, Any]:
-    """Write the results (module docstring); returns a summary for the command line."""
+          parallel: int = 1, *, simulate: bool = True) -> dict[str, Any]:
+    """Write the results (module docstring); returns a summary for the command line.
+    ``simulate=False`` (after an interrupt) runs no plant: a comparison whose runs this call
+    does not hold is left out, said in the report."""
     import pandas as pd
 
     df = trials_table(plan_, study)
@@ -251,7 +272,14 @@ def write(folder: Path, plan_: TunePlan, study: Any, outcome: Outcome, executor:
     summary: dict[str, Any] = {"trials": len(df), "states": df["state"].value_counts()
                                .to_dict() if len(df) else {}, "best": None}
     own_rows = best_rows = None
-    if best is not None:
+    if best is not None and not simulate and (
+            "own" not in outcome.rows or str(best.number) not in outcome.rows):
+        atomic_text(folder / "best.yaml", _best_yaml(plan_, study, df, best))
+        summary["best"] = {"number": best.number, "params": dict(best.params),
+                           "comparison": None}
+        with contextlib.suppress(FileNotFoundError):   # an earlier best's runs: not these
+            (folder / "plants.parquet").unlink()
+    elif best is not None:
         own_rows = outcome.rows.get("own")
         if own_rows is None:
             own_rows, _ = run_plants(plan_, plan_.data, executor, parallel)
@@ -263,11 +291,7 @@ def write(folder: Path, plan_: TunePlan, study: Any, outcome: Outcome, executor:
         _atomic_parquet(plants.astype({c: "string" for c in plants.columns
                                        if plants[c].dtype == object}),
                         folder / "plants.parquet")
-        data = best_config(plan_, best.params)
-        header = (f"# written by udetask tune: the best of {len(df)} trials of study "
-                  f"{study.study_name} (trial {best.number})\n# on {len(plan_.plants)} plants "
-                  f"of {plan_.config_file}; see report.md\n")
-        atomic_text(folder / "best.yaml", header + dump_text(plain_json(data)))
+        atomic_text(folder / "best.yaml", _best_yaml(plan_, study, df, best))
         summary["best"] = {"number": best.number, "params": dict(best.params),
                            "comparison": comparison(plan_, own_rows, best_rows)}
     figures = _figures(folder, plan_, study, df, own_rows, best_rows)
@@ -284,7 +308,9 @@ def _markdown(plan_: TunePlan, study: Any, df: Any, best: Any, summary: dict[str
              f"({', '.join(f'{n} {s.lower()}' for s, n in summary['states'].items())}); "
              f"sampler {t.sampler}, pruner {plan_.pruner}, {len(plan_.plants)} plants "
              f"(seed {t.seed}) in {len(rounds(len(plan_.plants), t.rounds))} rounds.  "
-             f"This call ran {outcome.ran} trials in {outcome.wall_s:.1f} s.", "",
+             f"This call ran {outcome.ran} trials in {outcome.wall_s:.1f} s" +
+             ("; it was interrupted, and the trial it cut is run again by the next call."
+              if outcome.stopped == "interrupted" else "."), "",
              "Objectives, in order of priority: " +
              ", ".join(f"{o.direction} `{o.text}`" for o in plan_.objectives.items) +
              (" (a Pareto front)" if plan_.multi_objective else "") + ".", ""]
@@ -306,8 +332,12 @@ def _markdown(plan_: TunePlan, study: Any, df: Any, best: Any, summary: dict[str
                                                       best.params.items()) +
                   "; the config's own: " + ", ".join(f"`{k}` = {v}" for k, v in own.items())
                   + ".", "", "| | config's own gains | best gains | change |", "|---|---|---|---|"]
-        lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in
-                  summary["best"]["comparison"]]
+        if summary["best"]["comparison"] is None:
+            lines += ["| (not computed: the tune was interrupted before it; run the command "
+                      "again) | | | |"]
+        else:
+            lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in
+                      summary["best"]["comparison"]]
         if best.number == 0 and plan_.own_in_range() is not None:
             lines += ["", "The config's own gains are the best trial: tuning found nothing "
                       "better on these plants."]

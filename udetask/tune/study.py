@@ -47,6 +47,9 @@ from udetask.tune.plan import CONSTRAINED_SAMPLERS, TunePlan
 #: the user attributes a trial carries
 JUDGEMENT = "judgement"
 REASON = "reason"
+#: a trial cut by Ctrl-C or SIGTERM (told failed, as Optuna needs, without a reason: not a
+#: finished trial, so a later call runs it again; its row says INTERRUPTED)
+INTERRUPTED = "interrupted"
 REFERENCE = "reference"
 #: trials of the median pruner before it prunes (Optuna's default)
 MEDIAN_STARTUP = 5
@@ -240,9 +243,11 @@ class Tuner:
                 try:
                     state, reference = self._trial(trial, reference)
                 except BaseException as exc:
+                    cut = isinstance(exc, KeyboardInterrupt)
+                    if cut:
+                        trial.set_user_attr(INTERRUPTED, True)
                     self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
-                    self.outcome.stopped = ("interrupted" if isinstance(exc, KeyboardInterrupt)
-                                            else str(exc))
+                    self.outcome.stopped = "interrupted" if cut else str(exc)
                     raise
                 self.outcome.ran += 1
                 setattr(self.outcome, state, getattr(self.outcome, state) + 1)
