@@ -41,14 +41,16 @@ START_UP = {"importing the command": "udetask.interrupts", "reading the config":
             "validating": "udetask.robot.urdf_check"}
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("moment", list(START_UP))
 def test_sigint_during_start_up_exits_130_with_nothing_written(tmp_path, udetask_command,
-                                                               moment):
+                                                               moment, sig):
+    # (SIGTERM's default action killed the process without a word: exit -15)
     out = tmp_path / "run"
     cmd = udetask_command(*RUN_400_S, "--out", str(out), cwd=tmp_path)
     cmd.wait_for(imported(START_UP[moment]), moment)
-    cmd.signal(signal.SIGINT)
-    cmd.signal(signal.SIGINT)                   # a second Ctrl-C changes nothing
+    cmd.signal(sig)
+    cmd.signal(sig)                             # a second one changes nothing
     code, err = cmd.finish()
     assert code == 130, (code, err)
     assert "Traceback" not in err and "nothing" in err, err

@@ -7,22 +7,31 @@ from __future__ import annotations
 import sys
 
 
+def _terminated(signum: int | None = None, frame: object = None) -> None:
+    """SIGTERM before udetask's own handlers are in place: as Ctrl-C (its default action
+    killed the process without a word)."""
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     """Entry point of the ``udetask`` command."""
+    import signal
+
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         from udetask.interrupts import STANDALONE, interrupt_again, standalone_handler
 
         STANDALONE[0] = True
-        import signal
-
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             signal.signal(signal.SIGINT, standalone_handler)
             sys.unraisablehook = interrupt_again
+        if signal.getsignal(signal.SIGTERM) is _terminated:      # SIGTERM: as Ctrl-C
+            signal.signal(signal.SIGTERM, standalone_handler)
         from udetask.cli import main as cli
     except KeyboardInterrupt:
-        import signal
-
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         sys.stderr.write("error: interrupted; nothing was written\n")
         _exit(130)
     try:

@@ -22,10 +22,12 @@ RECEIVED = [False]
 
 
 def standalone_handler(signum: int | None = None, frame: object = None) -> None:
-    """SIGINT handler of the ``udetask`` command outside runs and writes: the first Ctrl-C
-    raises KeyboardInterrupt (handled into one line and exit 130), later ones are ignored,
-    so a second Ctrl-C while the first is being handled cannot kill the process mid-message."""
+    """SIGINT and SIGTERM handler of the ``udetask`` command outside runs and writes: the
+    first Ctrl-C or SIGTERM raises KeyboardInterrupt (handled into one line and exit 130),
+    later ones are ignored, so a second one while the first is being handled cannot kill the
+    process mid-message (SIGTERM's default action killed it without a word)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     RECEIVED[0] = True
     _FLAG[0] = True      # should a library swallow the KeyboardInterrupt, the run still stops
     raise KeyboardInterrupt
@@ -99,6 +101,7 @@ def ignore_further() -> None:
     Ctrl-Cs while it prints and exits change nothing (a no-op inside another program)."""
     if STANDALONE[0] and threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def interrupted() -> bool:
@@ -114,7 +117,7 @@ def as_flag(reset: bool = True) -> Iterator[None]:
     installed = []
     if threading.current_thread() is threading.main_thread():
         for sig, defaults in ((signal.SIGINT, (signal.default_int_handler, standalone_handler)),
-                              (signal.SIGTERM, (signal.SIG_DFL,))):
+                              (signal.SIGTERM, (signal.SIG_DFL, standalone_handler))):
             if signal.getsignal(sig) in defaults:
                 installed.append((sig, signal.signal(sig, request_interrupt)))
         if reset and any(sig == signal.SIGINT for sig, _ in installed):
@@ -155,7 +158,7 @@ def terminate_as_interrupt() -> Iterator[None]:
     KeyboardInterrupt itself (a tune's study tells the cut trial and writes its report)."""
     previous = None
     if threading.current_thread() is threading.main_thread() and \
-            signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, standalone_handler):
         previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         yield
