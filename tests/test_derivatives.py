@@ -42,7 +42,7 @@ def test_a_cache_hit_gives_exactly_what_sympy_gave(cache, monkeypatch):
     times = np.linspace(-1.0, 3.0, 101)
     fresh = TimeFunctions(TEXTS, "reference.desired").evaluate(times)
     assert cache.is_dir()
-    assert len(list(cache.iterdir())) == len(TEXTS) - 1            # constants are not cached
+    assert len(list(cache.glob("*.json"))) == len(TEXTS) - 1       # constants are not cached
     data = _entry(TEXTS[0])
     assert data["format"] == derivatives.FORMAT and data["key"] == TEXTS[0]
     assert data["producer"] == derivatives.producer()

@@ -99,7 +99,7 @@ def test_nan_entries_do_not_fail_a_valid_config(tmp_path, monkeypatch):
     monkeypatch.setattr(derivatives, "_MEMORY", {})
     args = ["validate", str(CONFIGS / "twolink.yaml")]
     assert CliRunner().invoke(main, args).exit_code == 0
-    entries = list((tmp_path / "derivatives").iterdir())
+    entries = list((tmp_path / "derivatives").glob("*.json"))
     assert entries
     for path in entries:
         data = json.loads(path.read_text())
@@ -122,7 +122,7 @@ def test_an_entry_of_another_udetask_or_sympy_is_never_used(cache, monkeypatch):
     got, warned = _values(monkeypatch)
     np.testing.assert_array_equal(got, want)
     assert warned == []                                   # not damaged: another key
-    assert len(list(cache.iterdir())) == 2
+    assert len(list(cache.glob("*.json"))) == 2
 
 
 def test_an_entry_of_another_text_is_not_used(cache, monkeypatch):
@@ -241,7 +241,8 @@ def test_an_unwritable_cache_never_fails_a_run_and_leaves_nothing(tmp_path, monk
             got, warned = _values(m)
         np.testing.assert_array_equal(got, want)
         assert warned == []
-        leftover = list((tmp_path / "derivatives").iterdir())
+        leftover = [p for p in (tmp_path / "derivatives").iterdir()
+                    if p.name != derivatives.SECRET]
         assert leftover == [], leftover          # no entry, no temporary file
 
 
@@ -253,3 +254,36 @@ def test_the_cache_folder_follows_the_environment(monkeypatch, tmp_path):
     assert derivatives.cache_dir().parent.parent.is_absolute()
     monkeypatch.setenv("UDETASK_CACHE_DIR", str(tmp_path / "mine"))
     assert derivatives.cache_dir() == tmp_path / "mine" / "derivatives"
+
+
+@pytest.mark.parametrize("seal", ["sha256", "hmac"])
+def test_an_entry_forged_with_a_recomputed_checksum_is_not_used(cache, monkeypatch, seal):
+    # (an outside tester's forgery: the first derivative plus a narrow bump between the
+    # finite-difference check's times, with the entry's plain SHA-256 recomputed, passed and
+    # changed a run's results) the entries are sealed with an HMAC keyed by the cache's
+    # secret, which a forger without it cannot recompute
+    import hashlib
+
+    want = _fresh(monkeypatch)
+    bump = ["mul", ["num", 0.5], ["fn", "exp", ["neg", ["pow", ["div", ["sub", ["t"],
+            ["num", 1.5]], ["num", 0.03]], ["int", 2]]]]]
+    path = derivatives.entry_path(TEXT)
+    data = json.loads(path.read_text())
+    data["trees"][1] = ["add", data["trees"][1], bump]
+    digest = hashlib.sha256(json.dumps(data["trees"], separators=(",", ":")).encode())
+    data[seal] = digest.hexdigest()
+    path.write_text(json.dumps(data, separators=(",", ":")))
+    got, warned = _values(monkeypatch)
+    np.testing.assert_array_equal(got, want)
+    assert len(warned) == 1
+
+
+def test_the_secret_is_the_owners_and_a_foreign_one_trusts_nothing(cache, monkeypatch):
+    secret = cache / derivatives.SECRET
+    assert secret.stat().st_mode & 0o077 == 0                 # readable by its owner only
+    secret.unlink()
+    secret.symlink_to(cache / "elsewhere")                  # not a secret udetask made
+    want = _fresh(monkeypatch)
+    got, _ = _values(monkeypatch)                             # computed: no entry is trusted
+    np.testing.assert_array_equal(got, want)
+    assert not (cache / "elsewhere").exists()                # nothing written through it

@@ -18,7 +18,8 @@ by the SHA-256 of the text, its parameter names and :func:`producer` (udetask's 
 source digest, sympy's version), so an entry another udetask or sympy wrote is never found.
 An entry is used only when it is a regular file (read with ``O_NONBLOCK | O_NOFOLLOW``: a
 FIFO, a device or a symlink is never opened in a way that can block, nor followed), written
-by udetask (its header), holds valid trees for the same text and producer, and agrees with
+by udetask (its header), holds valid trees for the same text and producer sealed with the
+cache's secret (an HMAC: :func:`_checksum`), and agrees with
 central finite differences of the parsed expression (:func:`agrees_with_differences`, both
 derivatives).  Anything else is recomputed by sympy: a damaged or altered entry with one
 warning (:class:`DerivativeCacheWarning`) naming the field and the text, after which it is
@@ -33,6 +34,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import hashlib
+import hmac
 import importlib.util
 import json
 import math
@@ -42,6 +44,7 @@ import select
 import stat
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import warnings
@@ -64,7 +67,7 @@ from udetask.expressions import (
 from udetask.files import read_regular, write_atomic
 from udetask.version import __version__
 
-FORMAT = "udetask-derivatives-2"
+FORMAT = "udetask-derivatives-3"
 #: how every entry udetask writes begins (``json.dumps`` keeps the key order)
 HEADER = f'{{"format":"{FORMAT}",'.encode()
 #: the highest derivative kept (the NSDF needs two)
@@ -267,7 +270,8 @@ def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
     if not isinstance(entry, dict) or entry.get("producer") != producer() \
             or entry.get("key") != key or not isinstance(entry.get("trees"), list) \
             or len(entry["trees"]) != ORDERS \
-            or entry.get("sha256") != _checksum(entry["trees"]):
+            or (seal := _checksum(entry["trees"])) is None \
+            or not hmac.compare_digest(str(entry.get("hmac")), seal):
         return "damaged", None
     trees = [valid_tree(v) for v in entry["trees"]]
     if any(t is None for t in trees):
@@ -275,11 +279,51 @@ def _read_entry(path: Path, key: str) -> tuple[str, list[Node] | None]:
     return "ours", trees  # type: ignore[return-value]
 
 
-def _checksum(trees: object) -> str:
-    """The SHA-256 of the trees as written: an entry whose numbers were edited, however
-    slightly, no longer matches (the finite-difference check then only guards against an
-    entry forged with its checksum)."""
-    return hashlib.sha256(json.dumps(trees, separators=(",", ":")).encode()).hexdigest()
+#: the cache's secret: 32 random bytes in hex, a file of the cache folder readable only by
+#: its owner, made once (a file written whole, then linked into place: two processes that
+#: make it at once agree on the one that was linked first)
+SECRET = ".secret"
+
+
+def _secret() -> bytes | None:
+    """The cache's secret key (made on first use); None where it can be neither read nor
+    made (then no entry is trusted and none is written)."""
+    folder = cache_dir()
+    path = folder / SECRET
+    for _ in range(2):
+        data = read_regular(path, 64)
+        if data is not None and re.fullmatch(rb"[0-9a-f]{64}", data):
+            return data
+        if data is not None or os.path.lexists(path):
+            return None                  # not a secret udetask made: trust nothing here
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".secret-", dir=folder)   # mode 0o600
+            try:
+                os.write(fd, os.urandom(32).hex().encode())
+            finally:
+                os.close(fd)
+            try:
+                os.link(tmp, path)       # never over a file that exists (another process's)
+            except FileExistsError:
+                pass
+            finally:
+                os.unlink(tmp)
+        except OSError:
+            return None
+    return None
+
+
+def _checksum(trees: object) -> str | None:
+    """The HMAC-SHA256 of the trees as written, keyed by the cache's secret: an entry whose
+    numbers were edited, however slightly, or one written with a recomputed plain checksum
+    (an outside tester forged one whose derivative had a bump between the check times) no
+    longer matches.  None without a secret."""
+    key = _secret()
+    if key is None:
+        return None
+    return hmac.new(key, json.dumps(trees, separators=(",", ":")).encode(),
+                    hashlib.sha256).hexdigest()
 
 
 def _is_ours(path: Path) -> bool:
@@ -297,9 +341,10 @@ def _touch(path: Path) -> None:
 def _write(path: Path, key: str, trees: list[Node]) -> None:
     """Write one entry atomically (a temporary file of the folder, then ``os.replace``), never
     over a file udetask did not write, then keep the folder within :data:`MAX_CACHE_BYTES`."""
+    seal = _checksum(trees)
     data = json.dumps({"format": FORMAT, "producer": producer(), "key": key, "trees": trees,
-                       "sha256": _checksum(trees)}, separators=(",", ":")).encode()
-    if len(data) > MAX_ENTRY_BYTES:
+                       "hmac": seal}, separators=(",", ":")).encode()
+    if seal is None or len(data) > MAX_ENTRY_BYTES:
         return
     with contextlib.suppress(OSError):
         path.parent.mkdir(parents=True, exist_ok=True)
