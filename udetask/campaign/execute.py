@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from udetask.campaign.planning import CampaignPlan, configured, identity
+from udetask.campaign.planning import CampaignPlan, configured, identity, input_files
 from udetask.campaign.sampling import Sample, iter_samples, sample_at
 from udetask.config import read_yaml, set_dotted, set_value
 from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
@@ -99,7 +99,8 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> CampaignPlan
                 raise UnknownKeyError(f"campaign.vary.{key}", f"cannot be set ({exc.field}: "
                                       f"{exc.detail})") from None
     return CampaignPlan(str(path), tuple(overrides), plain, base_dir, campaign, controllers,
-                        joints, axes, nominal.settings.steps)
+                        joints, axes, nominal.settings.steps,
+                        input_files(plain, base_dir, campaign))
 
 
 # ----------------------------------------------------------------------------- one run

@@ -13,17 +13,40 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from udetask.campaign.sampling import Sample, columns_of, count
 from udetask.config import CampaignConfig, set_value
+
+if TYPE_CHECKING:
+    from udetask.config import Config
+
+
+class InputFile(NamedTuple):
+    """A file the runs read whose bytes change their results: ``label`` names it where it
+    is the same on any machine (as the config gives it, relative to the config's folder, or
+    inside the bundled arms' package), ``path`` is where it is here."""
+
+    label: str
+    path: str
+    sha256: str
+
+
+def recorded_inputs(inputs: tuple[InputFile, ...]) -> dict[str, str]:
+    """{label: sha256}: what a folder records of the input files (and a fingerprint hashes:
+    a folder moved with its config and files is the same campaign)."""
+    return {f.label: f.sha256 for f in inputs}
 
 
 @dataclass(frozen=True)
 class CampaignPlan:
     """A resolved campaign: the config's data (campaign section removed), the campaign, the
-    controllers each sample runs with, and the arm's sizes (for ``size: joints | axes``)."""
+    controllers each sample runs with, the arm's sizes (for ``size: joints | axes``) and the
+    sha256 of every file the runs read whose bytes change their results (:func:`input_files`)."""
 
     config_file: str
     overrides: tuple[str, ...]
@@ -34,6 +57,7 @@ class CampaignPlan:
     joints: int
     axes: int
     steps: int
+    inputs: tuple[InputFile, ...] = ()
 
     @property
     def samples(self) -> int:
@@ -46,9 +70,12 @@ class CampaignPlan:
         return self.samples * len(self.controllers)
 
     def fingerprint(self) -> str:
-        """What makes two campaigns the same: the config data, the campaign, the controllers."""
+        """What makes two campaigns the same: the config data, the campaign, the controllers
+        and the bytes of the files the runs read (the URDF, data references)."""
         text = json.dumps({"data": self.data, "campaign": self.campaign.model_dump(mode="json"),
-                           "controllers": self.controllers}, sort_keys=True, default=str)
+                           "controllers": self.controllers,
+                           "inputs": recorded_inputs(self.inputs)},
+                          sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
     def describe(self) -> dict[str, Any]:
@@ -56,7 +83,100 @@ class CampaignPlan:
         return {"config": self.config_file, "overrides": list(self.overrides),
                 "fingerprint": self.fingerprint(), "samples": self.samples,
                 "controllers": list(self.controllers), "runs_total": self.total,
+                "inputs": recorded_inputs(self.inputs),
                 "campaign": self.campaign.model_dump(mode="json")}
+
+
+#: the sha256 recorded for an input file that cannot be read (a choice naming a missing file)
+UNREADABLE = "unreadable"
+#: the config sections whose values name files the runs read
+_FILE_SECTIONS = ("robot", "reference")
+
+
+def _files_of(cfg: Config) -> Iterator[Path]:
+    """The files a run of ``cfg`` reads whose bytes change its results: the URDF (the bundled
+    arm's for ``robot.name``, as :func:`udetask.spec.load_robot` finds it) and the file of
+    every data reference."""
+    rc = cfg.robot
+    if rc.name is not None:
+        from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
+
+        known = KNOWN_ROBOTS.get(rc.name)
+        if known is not None:
+            yield example_robot_data_dir() / known.urdf
+    elif rc.urdf:
+        yield cfg.resolve(rc.urdf)
+    for part in cfg.reference.data_parts().values():
+        if part.file:
+            yield cfg.resolve(part.file)
+
+
+def _label(path: Path, base_dir: Path) -> str:
+    """Where ``path`` is, said the same way on any machine: inside the bundled arms' package
+    (``example-robot-data:ur_description/urdf/ur5.urdf``), else relative to the config's
+    folder."""
+    from udetask.errors import ConfigError
+
+    full = path.resolve()
+    try:
+        from udetask.robot.catalogue import example_robot_data_dir
+
+        bundled = example_robot_data_dir().resolve()
+        if full.is_relative_to(bundled):
+            return f"example-robot-data:{full.relative_to(bundled).as_posix()}"
+    except ConfigError:                   # not installed: no file can be in it
+        pass
+    return Path(os.path.relpath(full, base_dir.resolve())).as_posix()
+
+
+def input_files(data: dict[str, Any], base_dir: str | Path, campaign: CampaignConfig
+                ) -> tuple[InputFile, ...]:
+    """Every file the campaign's runs read whose bytes change results (:func:`_files_of`),
+    with its sha256: the config's, and those a grid or choice of a ``robot.*`` or
+    ``reference.*`` key names.  A resume after one of them changed would mix results of the
+    old and the new file."""
+    from udetask.data_reference import file_sha256
+    from udetask.errors import ConfigError
+    from udetask.loading import config_from_dict
+
+    variants = [data]
+    for key, spec in campaign.vary.items():
+        if key.split(".")[0] in _FILE_SECTIONS and spec.kind in ("grid", "choice"):
+            for value in spec.grid if spec.kind == "grid" else spec.choice:
+                trial = copy.deepcopy(data)
+                try:
+                    set_value(trial, key, value, f"campaign.vary.{key}")
+                except ConfigError:
+                    continue
+                variants.append(trial)
+    out: dict[str, InputFile] = {}
+    for variant in variants:
+        try:
+            cfg = config_from_dict(variant, Path(base_dir))
+            paths = list(_files_of(cfg))
+        except ConfigError:               # an invalid draw: its runs are invalid rows
+            continue
+        for path in paths:
+            label = _label(path, Path(base_dir))
+            if label not in out:
+                try:
+                    sha = file_sha256(path)
+                except OSError:
+                    sha = UNREADABLE
+                out[label] = InputFile(label, str(path.resolve()), sha)
+    return tuple(out[k] for k in sorted(out))
+
+
+def changed_input(recorded: Any, inputs: tuple[InputFile, ...]) -> str:
+    """Where the first file of ``inputs`` is whose sha256 is not the one ``recorded`` (a
+    folder's :func:`recorded_inputs`) says ("" when none: a file named only on one side
+    comes with a config that differs, which says more)."""
+    if not isinstance(recorded, dict):
+        return ""
+    for f in inputs:
+        if f.label in recorded and recorded[f.label] != f.sha256:
+            return f.path
+    return ""
 
 
 #: the metrics of a row (:func:`~udetask.campaign.execute.row_of`) and their units; a vector

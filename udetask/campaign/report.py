@@ -6,7 +6,9 @@ over the runs that ran (status ok or a stop the run reports), the worst runs by 
 metric, and the figures: each metric's distribution per controller, the chosen metric against
 each varied value, and for two grid entries the region where runs end ok.  ``runs/`` holds the
 whole results folder of the worst runs and of runs that did not end ok (``campaign.keep``),
-each computed again (the runs are deterministic, so it is the same run).
+each computed again (the runs are deterministic, so it is the same run).  A kept folder is
+taken as it is only when it is complete and agrees with its row (:func:`kept_problem`); every
+file is written whole into a name udetask checked is its own (never through a link).
 
 Columns are typed from their values, not from the first row: integers stay integers (nullable
 ``Int64``), a column of numbers is float, of booleans ``boolean``, of strings text, and a column
@@ -18,16 +20,55 @@ values) and every controller the colour its class declares, as in the compare fi
 
 from __future__ import annotations
 
+import functools
+import io
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from udetask.campaign.planning import METRICS, CampaignPlan, configured
 from udetask.campaign.sampling import samples
-from udetask.results.folders import atomic_text
+from udetask.errors import ConfigError
+from udetask.files import MOVE_IT, EntryRefused, read_regular
+from udetask.files import append_own as _append_own
+from udetask.files import check_entry as _check_entry
+from udetask.files import open_own as _open_own
+from udetask.files import replace_own as _replace_own
+from udetask.results.folders import MARKER
 from udetask.results.metrics import STATUSES
+
+#: what :func:`finish <udetask.campaign.finish>` writes into a campaign's folder
+SUMMARY_CSV, SUMMARY_PARQUET, REPORT = "summary.csv", "summary.parquet", "report.md"
+FIGURES = ("fig_distributions.png", "fig_metric_vs_values.png", "fig_success_region.png")
+#: the folder of the kept runs, and the files of each (a results folder of ``udetask run``)
+KEPT = "runs"
+RUN_FILES = (MARKER, "config.yaml", "metrics.json", "timeseries.csv")
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _refused_as_out(fn: _F) -> _F:
+    """``fn`` of :mod:`udetask.files` with its :class:`~udetask.files.EntryRefused` said as
+    one line of ``--out`` (a :class:`ConfigError`, exit 2)."""
+    @functools.wraps(fn)
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except EntryRefused as exc:
+            raise ConfigError("--out", str(exc)) from None
+
+    return wrapped  # type: ignore[return-value]
+
+
+#: the campaign's and the tune's folder entries, checked, opened, appended to and replaced
+#: never through a link (:mod:`udetask.files`), refusals naming ``--out``
+check_entry = _refused_as_out(_check_entry)
+open_own = _refused_as_out(_open_own)
+append_own = _refused_as_out(_append_own)
+replace_own = _refused_as_out(_replace_own)
 
 FIRST = ["run", "controller", "seed"]
 #: the metrics the report tabulates (prefixes of summary columns)
@@ -99,11 +140,12 @@ def _metric_columns(df: Any) -> list[str]:
 
 
 def write_summary(folder: Path, df: Any) -> None:
-    """summary.csv and summary.parquet, each written whole or not at all."""
-    atomic_text(folder / "summary.csv", df.to_csv(index=False))
-    tmp = folder / ".summary.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    tmp.replace(folder / "summary.parquet")
+    """summary.csv and summary.parquet, each written whole or not at all (a temporary file of
+    a unique name renamed into place), never through a link."""
+    replace_own(folder / SUMMARY_CSV, df.to_csv(index=False).encode())
+    buffer = io.BytesIO()
+    df.to_parquet(buffer, index=False)
+    replace_own(folder / SUMMARY_PARQUET, buffer.getvalue())
 
 
 def ranking(df: Any, metric: str) -> Any:
@@ -145,17 +187,68 @@ def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str
     from udetask.spec import resolve
 
     kept = kept_runs(df, plan)
-    (folder / "runs").mkdir(exist_ok=True)
+    check_entry(folder / KEPT, "folder")
+    (folder / KEPT).mkdir(exist_ok=True)
     by_index = {s.index: s for s in samples(plan.campaign, plan.joints, plan.axes,
                                              sorted({r for r, _, _ in kept}))}
+    status = {(int(r), str(c)): s for r, c, s in zip(df["run"], df["controller"], df["status"])}
     for run, ctrl, _why in kept:
-        target = folder / "runs" / f"{run:05d}-{ctrl}"
-        if (target / "metrics.json").is_file():
-            continue
+        target = folder / KEPT / f"{run:05d}-{ctrl}"
+        if not kept_problem(target, ctrl, status[(run, ctrl)]):
+            continue                  # complete, and the run of its row: computed already
         cfg = config_from_dict(configured(plan.data, by_index[run]), Path(plan.base_dir))
         spec = resolve(cfg, ctrl)
         write_run(target, spec.run(), spec.config, force=True)
     return kept
+
+
+def foreign_in_run(target: Path) -> str:
+    """The first entry of the kept folder ``target`` udetask did not write there ("" when
+    none): a name not of a results folder, a link, a folder, a FIFO."""
+    try:
+        names = sorted(p.name for p in target.iterdir())
+    except OSError:
+        return ""
+    for name in names:
+        try:
+            check_entry(target / name)
+        except ConfigError:
+            return name
+        if name not in RUN_FILES:
+            return name
+    return ""
+
+
+def kept_problem(target: Path, controller: str, status: str) -> str:
+    """Why the kept folder ``target`` is not the complete run of its row ("" when it is):
+    missing, or lacking a file, or its ``metrics.json`` not the row's (controller, status)
+    or its ``timeseries.csv`` not as long as ``metrics.json`` says.  An entry of it
+    udetask did not write (or ``target`` not a real folder udetask wrote) is refused: a
+    :class:`ConfigError` naming it, ``--out``, and nothing is replaced."""
+    if not check_entry(target, "folder"):
+        return "missing"
+    if not check_entry(target / MARKER):
+        raise ConfigError("--out", f"{str(target)!r} is a folder udetask did not write; "
+                          f"{MOVE_IT}")
+    if name := foreign_in_run(target):
+        raise ConfigError("--out", f"{str(target)!r} holds {name!r}, which udetask did not "
+                          f"write; {MOVE_IT}")
+    files = {name: read_regular(target / name, 1 << 34) for name in RUN_FILES}
+    if any(not data for data in files.values()):
+        return "incomplete"
+    try:
+        metrics = json.loads(files["metrics.json"])
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return "metrics.json is not JSON"
+    if not isinstance(metrics, dict) or metrics.get("status") != status \
+            or metrics.get("controller") != controller:
+        return "metrics.json is not the run of its row"
+    samples_ = metrics.get("samples")
+    lines = files["timeseries.csv"]
+    if not isinstance(samples_, int) or not lines.startswith(b"t,") \
+            or not lines.endswith(b"\n") or lines.count(b"\n") != samples_ + 1:
+        return "timeseries.csv is not the run of metrics.json"
+    return ""
 
 
 def _quantiles(values: Any) -> list[float]:
@@ -213,8 +306,8 @@ def report(folder: Path, df: Any, plan: CampaignPlan, kept: list[tuple[int, str,
     figures = _figures(folder, df, plan)
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
-    path = folder / "report.md"
-    atomic_text(path, "\n".join(lines) + "\n")
+    path = folder / REPORT
+    replace_own(path, ("\n".join(lines) + "\n").encode())
     return path
 
 
@@ -242,8 +335,10 @@ def _figures(folder: Path, df: Any, plan: CampaignPlan) -> list[Path]:
 
     paths = []
     for name, fig in figures(df, plan).items():
-        fig.savefig(folder / name, dpi=110)
+        buffer = io.BytesIO()             # then written whole, never through a link
+        fig.savefig(buffer, format="png", dpi=110)
         plt.close(fig)
+        replace_own(folder / name, buffer.getvalue())
         paths.append(folder / name)
     return paths
 

@@ -7,7 +7,6 @@ no folder or a complete one.  Reading one back (:func:`load_run`) gives the same
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import json
 import os
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from udetask.errors import ConfigError, ResultsError
-from udetask.files import write_atomic
+from udetask.files import umask, write_atomic
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import CORE_COLUMNS, SimResult
 from udetask.yamlsafe import dump_text
@@ -206,21 +205,10 @@ def _clear_stale_partials(folder: Path) -> None:
             continue
 
 
-def _umask() -> int:
-    """The process's umask (read from /proc on Linux, where reading it changes nothing)."""
-    with contextlib.suppress(OSError, ValueError), open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    mask = os.umask(0o022)          # elsewhere: the only portable way is to set it and back
-    os.umask(mask)
-    return mask
-
-
 def folder_mode() -> int:
     """The permissions of a new results folder: what ``mkdir`` gives, 0o777 less the umask
     (a temporary folder is created 0o700, unreadable to a group that shares the results)."""
-    return 0o777 & ~_umask()
+    return 0o777 & ~umask()
 
 
 def atomic_text(path: Path, text: str) -> None:

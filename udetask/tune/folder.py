@@ -2,7 +2,9 @@
 the default study ``DIR/study.db`` and the results.  ``DIR/.tune.lock`` (the campaign's
 ``flock``) is held only while the folder is checked and while results are written, so
 several processes may run trials of the same study from the same folder; another tune in
-the folder is refused before anything runs.
+the folder (or this one after a file its runs read changed: the URDF, a data reference) is
+refused before anything runs.  Nothing is written through a link: an entry udetask writes
+here that is a symbolic link, a FIFO or a folder is refused in one line naming it.
 """
 
 from __future__ import annotations
@@ -13,9 +15,11 @@ from pathlib import Path
 
 import yaml
 
-from udetask.campaign.store import FolderLock
+from udetask.campaign.planning import changed_input
+from udetask.campaign.store import FolderLock, check_entry, replace_own
 from udetask.errors import ConfigError
-from udetask.results.folders import MARKER, atomic_text, check_out
+from udetask.files import read_regular
+from udetask.results.folders import MARKER, check_out
 from udetask.results.metrics import plain_json
 from udetask.tune.plan import TunePlan
 from udetask.yamlsafe import dump_text
@@ -23,6 +27,12 @@ from udetask.yamlsafe import dump_text
 PLAN_FILE = "tune.yaml"
 LOCK_FILE = ".tune.lock"
 STUDY_FILE = "study.db"
+#: the files udetask writes here (tune.report's and SQLite's among them): each must be a
+#: regular file, never a link it would write through
+OWN_FILES = (MARKER, PLAN_FILE, STUDY_FILE, f"{STUDY_FILE}-journal", f"{STUDY_FILE}-wal",
+             f"{STUDY_FILE}-shm", f"{STUDY_FILE}.lock", "best.yaml", "trials.parquet",
+             "plants.parquet", "report.md", "history.png", "importances.png", "pareto.png",
+             "own-vs-best.png")
 
 
 def default_storage(folder: Path) -> str:
@@ -55,17 +65,25 @@ def prepare(folder: str | Path, plan_: TunePlan) -> Path:
         if entries:
             if MARKER not in entries:
                 check_out(folder, True)          # refuses a folder udetask did not write
-            previous = None
+            for name in OWN_FILES:
+                check_entry(folder / name)
+            recorded: dict = {}
             with contextlib.suppress(Exception):
-                previous = yaml.safe_load(plan_file.read_text()).get("fingerprint")
+                loaded = yaml.safe_load(read_regular(plan_file, 1 << 24) or b"")
+                recorded = loaded if isinstance(loaded, dict) else {}
+            previous = recorded.get("fingerprint")
             if previous is None:
                 raise ConfigError("--out", f"{str(folder)!r} is a results folder of another "
                                   "udetask command; choose another --out")
             if previous != plan_.fingerprint():
+                if changed := changed_input(recorded.get("inputs"), plan_.inputs):
+                    raise ConfigError("--out", f"{str(folder)!r} holds this tune's study, its "
+                                      f"trials run with another {changed!r} (its sha256 "
+                                      "changed since); choose another --out")
                 raise ConfigError("--out", f"{str(folder)!r} holds another tune (its config, "
                                   "params, plants, objectives or constraints differ); choose "
                                   "another --out")
             return folder
-        (folder / MARKER).write_text("written by udetask tune\n")
-        atomic_text(plan_file, dump_text(plain_json(plan_.describe())))
+        replace_own(folder / MARKER, b"written by udetask tune\n")
+        replace_own(plan_file, dump_text(plain_json(plan_.describe())).encode())
     return folder

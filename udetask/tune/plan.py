@@ -24,6 +24,7 @@ from typing import Any
 from udetask.campaign import CampaignPlan, Sample
 from udetask.campaign import plan as campaign_plan
 from udetask.campaign.checks import check_effect
+from udetask.campaign.planning import InputFile, recorded_inputs
 from udetask.campaign.sampling import samples
 from udetask.config import (
     CampaignConfig,
@@ -90,13 +91,20 @@ class TunePlan:
 
     def fingerprint(self) -> str:
         """What makes two tunes the same study: the config data, the controller, the tuned
-        ranges, the plants, the objectives and constraints (not the number of trials, the
-        sampler or the pruning: a study may go on with more trials or another sampler)."""
+        ranges, the plants, the objectives and constraints, and the bytes of the files the
+        runs read (the URDF, data references: :attr:`inputs`); not the number of trials, the
+        sampler or the pruning (a study may go on with more trials or another sampler)."""
         t = self.tune.model_dump(mode="json", include={"seed", "params", "plants",
                                                        "objective", "constraints"})
-        text = json.dumps({"data": self.data, "controller": self.controller, "tune": t},
-                          sort_keys=True, default=str)
+        text = json.dumps({"data": self.data, "controller": self.controller, "tune": t,
+                           "inputs": recorded_inputs(self.inputs)}, sort_keys=True,
+                          default=str)
         return hashlib.sha256(text.encode()).hexdigest()
+
+    @property
+    def inputs(self) -> tuple[InputFile, ...]:
+        """The files the plants' runs read, with their sha256 (the plants' plan's)."""
+        return self.plants_plan.inputs
 
     def study_name(self) -> str:
         return f"udetask-{Path(self.config_file).stem}-{self.fingerprint()[:12]}"
@@ -106,7 +114,8 @@ class TunePlan:
         return {"config": self.config_file, "overrides": list(self.overrides),
                 "study": self.study_name(), "fingerprint": self.fingerprint(),
                 "controller": self.controller, "plants": len(self.plants),
-                "pruner": self.pruner, "tune": self.tune.model_dump(mode="json")}
+                "pruner": self.pruner, "inputs": recorded_inputs(self.inputs),
+                "tune": self.tune.model_dump(mode="json")}
 
 
 def _renamed(exc: ConfigError, old: str, new: str) -> ConfigError:
