@@ -82,7 +82,7 @@ def test_locked_joints_at_values_and_a_rotated_base_reach_mujoco_too():
     arms = [
         Robot.from_urdf(path, "panda_hand_tcp", ["x", "y", "z"], load_visuals=False,
                         locked_joints={"panda_joint7": 0.5, "panda_finger_joint1": 0.03,
-                                       "panda_finger_joint2": 0.01},
+                                       "panda_finger_joint2": 0.03},   # (its <mimic>)
                         base=([0.1, -0.2, 0.3], [0.4, -0.3, 1.1])),
         Robot.from_urdf(CONFIGS.parent / "robots" / "twolink.urdf", "tip", ["x"],
                         load_visuals=False, locked_joints={"joint2": 2.5},

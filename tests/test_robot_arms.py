@@ -58,14 +58,16 @@ def test_null_space_torque_does_not_move_the_task(panda):
 def test_locked_joint_reduction_matches_the_full_model():
     r = KNOWN_ROBOTS["panda"]
     path = example_robot_data_dir() / r.urdf
-    full = Robot.from_urdf(path, r.end_effector, ["x", "y", "z"], load_visuals=False)
+    # (the fingers are coupled by a <mimic>: udetask takes them only locked together)
+    fingers = {"panda_finger_joint1": 0.01, "panda_finger_joint2": 0.01}
+    full = Robot.from_urdf(path, r.end_effector, ["x", "y", "z"], load_visuals=False,
+                           locked_joints=fingers)
     reduced = Robot.from_urdf(path, r.end_effector, ["x", "y", "z"], load_visuals=False,
-                              locked_joints={"panda_joint7": 0.5, "panda_finger_joint1": 0.01,
-                                             "panda_finger_joint2": 0.01})
-    assert full.n == 9 and reduced.n == 6
+                              locked_joints={"panda_joint7": 0.5, **fingers})
+    assert full.n == 7 and reduced.n == 6
     assert "panda_joint7" not in reduced.model.names
     angles = np.array([0.1, -0.6, 0.2, -2.2, 0.1, 1.7])
-    q_full = full.configuration(np.r_[angles, 0.5, 0.01, 0.01])
+    q_full = full.configuration(np.r_[angles, 0.5])
     np.testing.assert_allclose(reduced.task_position(reduced.configuration(angles)),
                                full.task_position(q_full), atol=1e-12)
     with pytest.raises(RobotError, match=r"no joint 'wrist'"):

@@ -298,7 +298,6 @@ class Robot:
                 raise RobotError("robot.urdf", f"cannot load the visual meshes of {str(path)!r} "
                                  f"({str(exc).splitlines()[0]}); add their folder to "
                                  "robot.package_dirs") from None
-        check_mimic_joints(path, locked_joints or {})
         if locked_joints:
             ids = []
             # q_ref = neutral ⊕ a: a revolute or prismatic joint at a, a continuous one at
@@ -339,6 +338,7 @@ class Robot:
             except ValueError as exc:
                 raise RobotError("robot.locked_joints", f"Pinocchio cannot lock these joints "
                                  f"of {path.name}: {str(exc).splitlines()[0]}") from None
+        check_mimic_joints(path, locked_joints or {})     # (after the locked names' checks)
         check_moving_mass(model, path.name)
         if base is not None:
             place_base(model, visual, base[0], base[1])
