@@ -71,6 +71,15 @@ def _why_not(annotation: Any, value: Any) -> str | object | None:
     return None                          # anything else: pydantic's own rules
 
 
+def _plain(value: Any) -> bool:
+    """A number (not a boolean), None, or a list of such: acceptable wherever it goes (a
+    campaign validates a config per sample, so this check comes first)."""
+    kind = type(value)
+    if kind is float or kind is int or value is None:
+        return True
+    return kind is list and all(type(v) is float or type(v) is int for v in value)
+
+
 class NumbersAreNumbers(BaseModel):
     """A model whose number fields refuse booleans and text (the message names the entry)."""
 
@@ -79,6 +88,8 @@ class NumbersAreNumbers(BaseModel):
     def _numbers_are_numbers(cls, data: Any) -> Any:
         if isinstance(data, dict):
             for name, value in data.items():
+                if _plain(value):    # numbers, or a list of them: nothing to refuse (fast)
+                    continue
                 field = cls.model_fields.get(name) if isinstance(name, str) else None
                 reason = None if field is None else _why_not(field.annotation, value)
                 if isinstance(reason, str):   # "[0]: is true, ...": the entry, then why
