@@ -31,9 +31,10 @@ def _check(result, needle, tmp_path, before):
     assert sorted(p.name for p in tmp_path.iterdir()) == before, "something was written"
 
 
-def _run_with_urdf(tmp_path, text):
+def _run_with_urdf(tmp_path, text, **sections):
     (tmp_path / "arm.urdf").write_text(text)
-    cfg = dict(BASE, robot={"urdf": str(tmp_path / "arm.urdf"), "end_effector": "tip"})
+    cfg = dict(BASE, robot={"urdf": str(tmp_path / "arm.urdf"), "end_effector": "tip"},
+               **sections)
     (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
     before = sorted(p.name for p in tmp_path.iterdir())
     res = CliRunner().invoke(main, ["run", str(tmp_path / "cfg.yaml"), "--out",
@@ -101,6 +102,81 @@ def test_a_link_whose_mass_lies_on_its_joint_axis_is_refused_at_the_start(tmp_pa
     res, before = _run_with_urdf(tmp_path, text)
     _check(res, "joint-space inertia M is singular at the start", tmp_path, before)
     assert res.stderr.startswith("error: initial:")
+
+
+def test_two_coaxial_joints_are_refused_at_the_start(tmp_path):
+    # (an outside review: joint2 on joint1's axis with a massless link between: M singular,
+    # yet its Cholesky factorisation succeeded on rounding, and validate ended in a traceback)
+    text = URDF.replace('<origin xyz="0.35 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>',
+                        '<origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>', 1)
+    text = text.replace('<mass value="2.0"/>\n      <inertia ixx="0.0001" ixy="0" ixz="0" '
+                        'iyy="0.06125" iyz="0" izz="0.06125"/>', '<mass value="0"/>\n      '
+                        '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>', 1)
+    assert text.count('mass value="0"') == 1 and '<origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis' \
+        in text
+    res, before = _run_with_urdf(tmp_path, text, initial={"q": [0.3, 0.2]})
+    _check(res, "error: initial: the start is at a singular", tmp_path, before)   # (J too)
+    from udetask.robot.model import Robot
+
+    arm = Robot.from_urdf(tmp_path / "arm.urdf", "tip", ["x"], load_visuals=False)
+    assert not arm.inertia_is_positive(arm.configuration([0.3, 0.2]))    # M: by its spectrum
+
+
+@pytest.mark.parametrize("mimic,locked,ok", [
+    ('<mimic joint="finger"/>', {"joint2": 0.2, "finger": 0.5}, "mimics itself"),
+    ('<mimic joint="joint2" multiplier="2" offset="0.1"/>', {"joint2": 0.2, "finger": 0.5},
+     ""),
+])
+def test_mimic_edge_cases(tmp_path, mimic, locked, ok):
+    finger = ('  <joint name="finger" type="prismatic">\n    <parent link="link2"/>\n'
+              '    <child link="pad"/>\n    <axis xyz="0 0 1"/>\n'
+              '    <limit effort="5.0" velocity="1.0" lower="-1" upper="1"/>\n'
+              f'    {mimic}\n  </joint>\n'
+              '  <link name="pad">\n    <inertial>\n      <mass value="0.1"/>\n'
+              '      <inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/>'
+              '\n    </inertial>\n  </link>\n</robot>')
+    (tmp_path / "arm.urdf").write_text(URDF.replace("</robot>", finger, 1))
+    from udetask.robot.model import Robot
+
+    def robot():
+        return Robot.from_urdf(tmp_path / "arm.urdf", "tip", ["x"], load_visuals=False,
+                               locked_joints=locked)
+
+    if ok:
+        with pytest.raises(RobotError, match=ok):
+            robot()
+    else:
+        assert robot().n == 1
+
+
+def test_a_mimic_on_a_fixed_joint_and_a_continuous_follower_modulo_two_pi(tmp_path):
+    # a fixed joint's <mimic> moves nothing (ignored); a continuous follower locked 2π away
+    # from its coupled angle keeps the coupling
+    text = URDF.replace('<joint name="tip_joint" type="fixed">',
+                        '<joint name="tip_joint" type="fixed">\n    <mimic joint="joint1"/>', 1)
+    text = text.replace('<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>',
+                        '<axis xyz="0 -1 0"/>\n    <limit effort="5.0" velocity="100.0"/>\n'
+                        '    <mimic joint="joint1" multiplier="1" offset="0.1"/>', 1)
+    (tmp_path / "arm.urdf").write_text(text)
+    import math
+
+    from udetask.robot.model import Robot
+    with pytest.raises(RobotError):     # joint2 mimics joint1, which moves: refused
+        Robot.from_urdf(tmp_path / "arm.urdf", "tip", ["x"], load_visuals=False)
+    text = text.replace('<joint name="joint1" type="continuous">',
+                        '<joint name="joint0" type="continuous">\n    <parent link="base_link"/>'
+                        '\n    <child link="link0"/>\n    <axis xyz="0 0 1"/>\n'
+                        '    <limit effort="5.0" velocity="100.0"/>\n  </joint>\n'
+                        '  <link name="link0">\n    <inertial>\n      <mass value="1"/>\n'
+                        '      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" '
+                        'izz="0.01"/>\n    </inertial>\n  </link>\n'
+                        '  <joint name="joint1" type="continuous">', 1).replace(
+        '<parent link="base_link"/>\n    <child link="link1"/>',
+        '<parent link="link0"/>\n    <child link="link1"/>', 1)
+    (tmp_path / "arm.urdf").write_text(text)
+    arm = Robot.from_urdf(tmp_path / "arm.urdf", "tip", ["x"], load_visuals=False,
+                          locked_joints={"joint1": 0.3, "joint2": 0.4 + 2 * math.pi})
+    assert arm.n == 1
 
 
 def test_locked_mimic_joints_that_keep_their_coupling_are_taken(tmp_path):

@@ -281,6 +281,11 @@ def test_an_entry_forged_with_a_recomputed_checksum_is_not_used(cache, monkeypat
 def test_the_secret_is_the_owners_and_a_foreign_one_trusts_nothing(cache, monkeypatch):
     secret = cache / derivatives.SECRET
     assert secret.stat().st_mode & 0o077 == 0                 # readable by its owner only
+    for mode in (0o644, 0o660):                              # readable or writable by others
+        secret.chmod(mode)
+        assert derivatives._secret() is None
+    secret.chmod(0o600)
+    assert derivatives._secret() is not None
     secret.unlink()
     secret.symlink_to(cache / "elsewhere")                  # not a secret udetask made
     want = _fresh(monkeypatch)

@@ -55,6 +55,7 @@ def test_sigint_during_compare_keeps_every_prefix(tmp_path, udetask_command):
     cmd.signal(signal.SIGINT)
     code, err = cmd.finish()
     assert "Traceback" not in err, err
+    assert (out / "comparison.json").is_file(), (code, err)
     cmp = json.loads((out / "comparison.json").read_text())
     statuses = {n: r["status"] for n, r in cmp["runs"].items()}
     assert set(statuses.values()) == {"interrupted"}, statuses

@@ -112,6 +112,23 @@ def test_sigint_while_compare_starts_its_workers(tmp_path, udetask_command, mome
         assert code == 130 and "nothing" in err
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_to_compares_process_alone_stops_its_runs(tmp_path, udetask_command, sig):
+    # (an outside tester: `kill PID`, as a scheduler sends it, reached the parent only; the
+    # runs went on to their end and the command exited 0) runs far longer than any test
+    # waits: only a stop ends them
+    out = tmp_path / "cmp"
+    cmd = udetask_command(*COMPARE_400_S, "--set", f"simulation.duration={LONG_S:g}",
+                          "--out", str(out), cwd=tmp_path)
+    wait_until(lambda: len(ready_workers(cmd.pid)) >= 3, "the three workers' handlers")
+    cmd.signal(sig, group=False)
+    code, err = cmd.finish()
+    assert code == 1 and "Traceback" not in err, (code, err)
+    runs = json.loads((out / "comparison.json").read_text())["runs"]
+    assert sorted(r["status"] for r in runs.values()) == ["interrupted"] * 3, runs
+
+
 def _alive(pid):
     try:
         with open(f"/proc/{pid}/stat") as fh:     # a zombie is not running

@@ -205,7 +205,8 @@ def test_force_deletes_nothing_udetask_did_not_write(tmp_path, added):
     out = tmp_path / "out"
     assert CliRunner().invoke(main, [*RUN, "--out", str(out)]).exit_code == 0
     written = (out / ".udetask-results").read_text().splitlines()
-    assert written[1:] == ["config.yaml", "metrics.json", "timeseries.csv"]
+    assert [w.split("\t")[0] for w in written[1:]] == ["config.yaml", "metrics.json",
+                                                      "timeseries.csv"]
     path = out / added.rstrip("/@")
     if added.endswith("/"):
         path.mkdir()
@@ -221,6 +222,17 @@ def test_force_deletes_nothing_udetask_did_not_write(tmp_path, added):
              "link@": "link"}[added]
     assert f"holds {named!r}" in res.stderr
     assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+
+
+def test_force_deletes_no_file_the_user_rewrote(tmp_path):
+    # (an outside review: the marker named the files only, so a config.yaml the user had
+    # rewritten was deleted) each file is listed with its size and modification time
+    out = tmp_path / "out"
+    assert CliRunner().invoke(main, [*RUN, "--out", str(out)]).exit_code == 0
+    (out / "config.yaml").write_text("my own notes\n")
+    _check(CliRunner().invoke(main, [*RUN, "--out", str(out), "--force"]),
+           "holds 'config.yaml', which was changed since udetask wrote it")
+    assert (out / "config.yaml").read_text() == "my own notes\n"
 
 
 def test_force_refuses_a_folder_whose_marker_does_not_list_its_files(tmp_path):

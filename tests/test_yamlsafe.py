@@ -43,6 +43,8 @@ def test_a_number_with_an_exponent_and_no_point_is_a_number():
     # refuse text (udetask.strict_numbers), so the loader must read it as the number it is
     assert load_text("a: 5e-4\nb: -2E+5\nc: [1e3, 1_0e1]") == {"a": 5e-4, "b": -2e5,
                                                                "c": [1e3, 100.0]}
+    # and with a point but an unsigned exponent (an outside review: 4.0e1 became text)
+    assert load_text("a: [4.0e1, 1.5E3, .4e2, -2.e-3]") == {"a": [40.0, 1500.0, 40.0, -0.002]}
     # quoted, or not a number: text, as before
     assert load_text("a: '5e-4'\nb: 5e\nc: e5\nd: 0x1e3") == {"a": "5e-4", "b": "5e",
                                                              "c": "e5", "d": 0x1e3}

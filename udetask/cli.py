@@ -558,9 +558,10 @@ def tune(config: Path, trials: int | None, out: Path | None, workers: int | None
             _console().print(t)
             click.echo(f"best.yaml, trials.parquet, report.md: {out}/")
     if outcome.stopped == "interrupted":
-        click.echo(f"error: interrupted: the study holds {summary.get('trials', 0)} trials "
-                   f"(the cut one is run again next time); the report is in {str(out)!r}; run "
-                   "the same command again to continue", err=True)
+        cut = " (the cut one is run again next time)" if outcome.cut else ""
+        click.echo(f"error: interrupted: the study holds {summary.get('trials', 0)} trials"
+                   f"{cut}; the report is in {str(out)!r}; run the same command again to "
+                   "continue", err=True)
         sys.exit(EXIT_INTERRUPTED)
 
 

@@ -11,8 +11,10 @@ and the paper's "improvement of the proposed controller" rows), Figs. 1-4 as PNG
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,18 +173,34 @@ def _run_all(specs: list[RunSpec], workers: int
                              initargs=(os.getpid(),)) as pool:
         with workers_start_deaf():      # the workers are forked by the first submit
             futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
-        for name, fut in futures.items():
-            while True:
-                try:
-                    results[name] = fut.result()
-                    break
-                except KeyboardInterrupt:
-                    continue        # the workers are finishing their interrupted runs
-                except Exception as exc:   # a worker that died (killed, out of memory)
-                    failed[name] = f"{type(exc).__name__}: {exc}" if str(exc) else \
-                        type(exc).__name__
-                    break
+        pending, told = dict(futures), False
+        while pending:
+            try:              # (a Ctrl-C anywhere in here comes back to the loop)
+                for name in list(pending):
+                    try:
+                        results[name] = pending[name].result()
+                    except Exception as exc:   # a worker that died (killed, out of memory)
+                        failed[name] = f"{type(exc).__name__}: {exc}" if str(exc) else \
+                            type(exc).__name__
+                    del pending[name]
+            except KeyboardInterrupt:
+                if not told:    # a signal to this process alone (kill PID, a scheduler)
+                    told = True         # reaches the workers too: their runs stop
+                    _interrupt_workers(pool)
+                # the workers are finishing their interrupted runs: collect them
     return results, failed
+
+
+def _interrupt_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGINT to every worker of ``pool`` (each stops its run at the next step and returns
+    its prefix); a Ctrl-C at the terminal reached them already, and a second is ignored."""
+    try:
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+    except RuntimeError:         # changed while read (a worker replaced): the others stop
+        processes = []
+    for process in processes:
+        with contextlib.suppress(OSError, AttributeError, TypeError):
+            os.kill(process.pid, signal.SIGINT)
 
 
 def compared_controllers(cfg: Config, names: list[str] | None,

@@ -293,6 +293,14 @@ def _secret() -> bytes | None:
     for _ in range(2):
         data = read_regular(path, 64)
         if data is not None and re.fullmatch(rb"[0-9a-f]{64}", data):
+            try:
+                seen = os.lstat(path)
+            except OSError:
+                return None
+            # this user's, and no one else's to read or change (a secret another account
+            # could have planted or read seals nothing)
+            if seen.st_uid != os.geteuid() or seen.st_mode & 0o077:
+                return None
             return data
         if data is not None or os.path.lexists(path):
             return None                  # not a secret udetask made: trust nothing here

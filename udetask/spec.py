@@ -535,7 +535,12 @@ def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller, spec: Run
         return
     from udetask.sim.compiled import derivative_function
 
-    derivative = derivative_function(spec.simulation())
+    try:
+        derivative = derivative_function(spec.simulation())
+    except np.linalg.LinAlgError as exc:      # M or J M⁻¹ Jᵀ singular at the start
+        raise InfeasibleStartError("initial", f"the closed loop cannot start here: {exc}; "
+                                   "choose another initial.q or initial.seed, or check the "
+                                   "URDF's joints and inertias") from None
     mode = fastest_mode(c.robot, c.plant, ctrl, c.reference, c.q0, c.v0, derivative)
     if mode is None or dt <= mode.max_stable_dt:
         return

@@ -21,10 +21,11 @@ MAX_DEPTH = 40
 MAX_NODES = 200_000   # values after aliases are expanded
 
 
-#: YAML 1.2's numbers with an exponent and no point (``5e-4``, ``1E3``): PyYAML follows YAML
-#: 1.1, which reads them as text; udetask reads them as the numbers they are (a schema field
-#: that wants a number refuses text: udetask.strict_numbers)
-EXPONENT_FLOAT = re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$")
+#: YAML 1.2's numbers with an exponent that YAML 1.1 reads as text (``5e-4``, ``1E3``,
+#: ``4.0e1``, ``.4e2``: PyYAML follows 1.1, which wants a point and a signed exponent); udetask
+#: reads them as the numbers they are (a schema field that wants a number refuses text:
+#: udetask.strict_numbers)
+EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
 
 
 class YAMLInputError(ValueError):
@@ -72,7 +73,7 @@ class _BoundedLoader(yaml.SafeLoader):
 
 
 _BoundedLoader.add_implicit_resolver("tag:yaml.org,2002:float", EXPONENT_FLOAT,
-                                     list("-+0123456789"))
+                                     list("-+0123456789."))
 
 
 def load_text(text: str) -> Any:

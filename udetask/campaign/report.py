@@ -198,7 +198,7 @@ def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str
             continue                  # complete, and the run of its row: computed already
         cfg = config_from_dict(configured(plan.data, by_index[run]), Path(plan.base_dir))
         spec = resolve(cfg, ctrl)
-        write_run(target, spec.run(), spec.config, force=True)
+        write_run(target, spec.run(), spec.config, force=True, contents=False)
     return kept
 
 

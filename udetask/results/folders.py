@@ -40,8 +40,10 @@ def marker_text(entries: list[str]) -> str:
 
 
 def folder_entries(folder: Path, prefix: str = "") -> list[str]:
-    """Every entry under ``folder`` as a relative path, folders ending in ``/`` and symbolic
-    links (never followed) in ``@``, the marker itself left out."""
+    """Every entry under ``folder`` as a relative path, folders ending in ``/``, symbolic
+    links (never followed) in ``@``, a file followed by its size and modification time
+    (``name<TAB>size<TAB>mtime_ns``: a file rewritten since is another file), the marker
+    itself left out."""
     entries: list[str] = []
     with os.scandir(folder) as listing:
         for entry in listing:
@@ -52,20 +54,24 @@ def folder_entries(folder: Path, prefix: str = "") -> list[str]:
                 entries.append(name + "/")
                 entries.extend(folder_entries(Path(entry.path), name + "/"))
             elif name != MARKER:
-                entries.append(name)
+                seen = entry.stat(follow_symlinks=False)
+                entries.append(f"{name}\t{seen.st_size}\t{seen.st_mtime_ns}")
     return entries
 
 
 def write_markers(folder: Path) -> None:
-    """Write the marker of ``folder`` and of every folder under it that carries one, each
-    naming what it holds (what udetask wrote there)."""
-    for path in [folder, *(Path(d) for d, _, files in os.walk(folder) if MARKER in files)]:
+    """Write the marker of every folder under ``folder`` that carries one, the deepest
+    first, then of ``folder``: each names what it holds (what udetask wrote there), so a
+    folder's marker sees its subfolders' markers as written."""
+    inner = [Path(d) for d, _, files in os.walk(folder) if MARKER in files and Path(d) != folder]
+    for path in [*sorted(inner, key=lambda p: -len(p.parts)), folder]:
         (path / MARKER).write_text(marker_text(folder_entries(path)))
 
 
-def foreign_entry(folder: Path) -> str:
+def foreign_entry(folder: Path, contents: bool = True) -> str:
     """Why ``--force`` may not delete results folder ``folder`` ("" when every entry in it is
-    one its marker says udetask wrote)."""
+    one its marker says udetask wrote, and with ``contents`` unchanged since: its size and
+    modification time)."""
     marker = folder / MARKER
     try:
         lines = marker.read_text().splitlines() if marker.is_file() and not \
@@ -77,14 +83,20 @@ def foreign_entry(folder: Path) -> str:
                 "--force cannot tell yours from its own; remove it yourself or choose another "
                 "--out")
     written = set(lines[1:])
+    if not contents:              # the names alone (a campaign's repair of its kept runs)
+        written = {w.split("\t")[0] for w in written}
     for entry in sorted(folder_entries(folder)):
-        if entry not in written:
-            return (f"{str(folder)!r} holds {entry.rstrip('/@')!r}, which udetask did not "
-                    "write; move it away or choose another --out")
+        if (entry if contents else entry.split("\t")[0]) not in written:
+            name = entry.split("\t")[0].rstrip("/@")
+            said = ("was changed since udetask wrote it" if entry.split("\t")[0] in
+                    {w.split("\t")[0] for w in written} else "udetask did not write")
+            return (f"{str(folder)!r} holds {name!r}, which {said}; move it away or choose "
+                    "another --out")
     return ""
 
 
-def check_out(folder: str | Path, force: bool = False, *, whole: bool = False) -> Path:
+def check_out(folder: str | Path, force: bool = False, *, whole: bool = False,
+              contents: bool = True) -> Path:
     """Refuse, before anything is simulated, an ``--out`` that cannot or must not be written.
 
     ``--force`` may replace only a folder udetask wrote (it carries :data:`MARKER`); never the
@@ -99,13 +111,13 @@ def check_out(folder: str | Path, force: bool = False, *, whole: bool = False) -
         raise ConfigError("--out", "is an empty path; name a new folder, e.g. --out results/run1")
     folder = Path(folder).expanduser()
     try:
-        return _check_out(folder, force, whole)
+        return _check_out(folder, force, whole, contents)
     except OSError as exc:           # a name too long, a parent that is no folder, ...
         raise ConfigError("--out", f"cannot create {str(folder)!r} ({exc.strerror or exc}); "
                           "choose another --out") from None
 
 
-def _check_out(folder: Path, force: bool, whole: bool = False) -> Path:
+def _check_out(folder: Path, force: bool, whole: bool = False, contents: bool = True) -> Path:
     """:func:`check_out` of a non-empty path (an :class:`OSError` is the caller's to say)."""
     try:
         cwd: Path | None = Path.cwd().resolve()
@@ -123,7 +135,7 @@ def _check_out(folder: Path, force: bool, whole: bool = False) -> Path:
                           "the home folder or the root; name a new folder for the results")
     if why := _not_writable_there(folder, force):
         raise ConfigError("--out", why)
-    if whole and force and folder.is_dir() and (why := foreign_entry(folder)):
+    if whole and force and folder.is_dir() and (why := foreign_entry(folder, contents)):
         raise ConfigError("--out", why)
     parent = full.parent
     while not parent.exists():
@@ -233,13 +245,17 @@ class AtomicFolder:
     caller holds the answer: nothing module-wide is set.
     """
 
-    def __init__(self, folder: str | Path, force: bool = False, *, checked: bool = False
+    def __init__(self, folder: str | Path, force: bool = False, *, checked: bool = False,
+                 contents: bool = True
                  ) -> None:
         self.requested = folder
         self.force = force
         #: True when the caller ran :func:`check_out` before computing: a folder that appeared
         #: since is another process's, and the results go beside it instead of being refused
         self.checked = checked
+        #: False: with ``force``, udetask's own files may be replaced even if changed since
+        #: (a campaign repairing a kept run it found damaged); anything else still refuses
+        self.contents = contents
         #: where the results are once the ``with`` block ended without an error
         self.written: Path | None = None
         self._folder = Path(folder)
@@ -251,7 +267,8 @@ class AtomicFolder:
             folder = self._folder = Path(self.requested).expanduser()
             self._beside = bool(_not_writable_there(folder, self.force))
         else:
-            folder = self._folder = check_out(self.requested, self.force, whole=True)
+            folder = self._folder = check_out(self.requested, self.force, whole=True,
+                                              contents=self.contents)
         folder.parent.mkdir(parents=True, exist_ok=True)
         _clear_stale_partials(folder)
         tmp = self._tmp = Path(tempfile.mkdtemp(prefix=_partial_prefix(folder),
@@ -282,7 +299,7 @@ class AtomicFolder:
         write_markers(tmp)                 # what udetask wrote: all --force may delete
         if not self._beside:
             if self.force and not folder.is_symlink() and (folder / MARKER).is_file():
-                if foreign_entry(folder):      # something was added meanwhile: keep it
+                if foreign_entry(folder, self.contents):   # added meanwhile: keep it
                     beside = _beside(folder)
                     _rename_no_replace(tmp, beside)
                     return beside
@@ -357,7 +374,7 @@ def csv_rows(block: np.ndarray) -> str:
 def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
                     extra: dict[str, Any] | None = None) -> RunMetrics:
     """Write the three files of one run into an existing ``folder``; return its metrics."""
-    (folder / MARKER).write_text(marker_text(["config.yaml", "metrics.json", "timeseries.csv"]))
+    (folder / MARKER).write_text(marker_text([]))   # (its entries: written when placed)
     with open(folder / "timeseries.csv", "w") as fh:   # streamed: no copy of the whole run
         for header, block in result.row_blocks(rows=2048):
             if header is not None:
@@ -374,11 +391,11 @@ def write_run_files(folder: Path, result: SimResult, config: dict[str, Any],
 
 def write_run(folder: str | Path, result: SimResult, config: dict[str, Any], *,
               force: bool = False, extra: dict[str, Any] | None = None,
-              checked: bool = False) -> WrittenRun:
+              checked: bool = False, contents: bool = True) -> WrittenRun:
     """Write a whole results folder atomically (see the module docstring); return where it
     went and its metrics, so callers print them from memory.  ``checked``: the caller ran
-    :func:`check_out` before the run (see :class:`AtomicFolder`)."""
-    target = AtomicFolder(folder, force, checked=checked)
+    :func:`check_out` before the run; ``contents`` (see :class:`AtomicFolder`)."""
+    target = AtomicFolder(folder, force, checked=checked, contents=contents)
     with target as tmp:
         metrics = write_run_files(tmp, result, config, extra)
     assert target.written is not None

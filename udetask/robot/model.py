@@ -10,6 +10,7 @@ so a resolved run can be sent to worker processes.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import tempfile
@@ -93,29 +94,38 @@ def check_mimic_joints(path: Path, locked: Mapping[str, float]) -> None:
     import xml.etree.ElementTree as ET
 
     root = ET.parse(path).getroot()      # well-formed: udetask.robot.urdf_check read it
-    names = {j.get("name") for j in root.findall("joint")}
+    kinds = {j.get("name"): j.get("type", "") for j in root.findall("joint")}
     for joint in root.findall("joint"):
         mimic = joint.find("mimic")
-        if mimic is None:
+        if mimic is None or joint.get("type") == "fixed":   # a fixed joint moves with nothing
             continue
         name, leader = joint.get("name", "?"), mimic.get("joint", "")
-        if leader not in names:
+        if leader not in kinds:
             raise RobotError("robot.urdf", f"{path.name}: joint {name!r} mimics {leader!r}, "
                              "which is not a joint of the URDF")
+        if leader == name:
+            raise RobotError("robot.urdf", f"{path.name}: joint {name!r} mimics itself; "
+                             "remove the <mimic>")
         try:
             k, o = float(mimic.get("multiplier", "1")), float(mimic.get("offset", "0"))
         except ValueError:
             raise RobotError("robot.urdf", f"{path.name}: joint {name!r}: its <mimic> "
                              "multiplier or offset is not a number") from None
-        if name not in locked or leader not in locked:
+        fixed_leader = kinds[leader] == "fixed"      # at 0: the follower is held at o
+        if name not in locked or (leader not in locked and not fixed_leader):
+            both = f"lock {name!r}" if fixed_leader else "lock both"
             raise RobotError("robot.locked_joints", f"joint {name!r} of {path.name} mimics "
                              f"{leader!r} (<mimic>), a coupling udetask does not simulate; "
-                             f"lock both in robot.locked_joints (with {name} = "
+                             f"{both} in robot.locked_joints (with {name} = "
                              f"{k:g} * {leader} + {o:g}) or remove the <mimic>")
-        coupled = k * float(locked[leader]) + o
-        if abs(float(locked[name]) - coupled) > 1e-9 * max(1.0, abs(coupled)):
+        coupled = k * (0.0 if fixed_leader else float(locked[leader])) + o
+        gap = float(locked[name]) - coupled
+        if kinds[name] == "continuous":             # an angle modulo 2π
+            gap = math.remainder(gap, 2 * math.pi)
+        if abs(gap) > 1e-9 * max(1.0, abs(coupled)):
             raise RobotError(f"robot.locked_joints.{name}", f"{float(locked[name]):g} breaks "
-                             f"its <mimic> of {leader!r}: {k:g} * {float(locked[leader]):g} "
+                             f"its <mimic> of {leader!r}: {k:g} * "
+                             f"{0.0 if fixed_leader else float(locked[leader]):g} "
                              f"+ {o:g} = {coupled:g}; lock it there")
 
 
@@ -417,11 +427,12 @@ class Robot:
         Cholesky factorisation: the start check)."""
         mass = pin.crba(self.model, self.data, q)
         mass = np.triu(mass) + np.triu(mass, 1).T
-        try:
-            np.linalg.cholesky(mass)
-        except np.linalg.LinAlgError:
+        if not np.isfinite(mass).all():
             return False
-        return bool(np.isfinite(mass).all())
+        # positive beyond rounding: two coaxial joints with a massless link between make M
+        # singular, and a Cholesky factorisation may still succeed on its rounding errors
+        eigen = np.linalg.eigvalsh(mass)
+        return bool(eigen[0] > 1e-10 * max(eigen[-1], np.finfo(float).tiny))
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

@@ -309,7 +309,8 @@ def _markdown(plan_: TunePlan, study: Any, df: Any, best: Any, summary: dict[str
              f"sampler {t.sampler}, pruner {plan_.pruner}, {len(plan_.plants)} plants "
              f"(seed {t.seed}) in {len(rounds(len(plan_.plants), t.rounds))} rounds.  "
              f"This call ran {outcome.ran} trials in {outcome.wall_s:.1f} s" +
-             ("; it was interrupted, and the trial it cut is run again by the next call."
+             ("; it was interrupted" + (", and the trial it cut is run again by the next "
+                                         "call." if outcome.cut else ".")
               if outcome.stopped == "interrupted" else "."), "",
              "Objectives, in order of priority: " +
              ", ".join(f"{o.direction} `{o.text}`" for o in plan_.objectives.items) +

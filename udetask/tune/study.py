@@ -196,6 +196,7 @@ class Outcome:
     pruned: int = 0
     failed: int = 0
     stopped: str = ""
+    cut: bool = False      # a trial was cut by the interrupt (told, run again next time)
     wall_s: float = 0.0
     rows: dict[str, list[dict[str, Any]]] = field(default_factory=dict)  # "own", trial numbers
 
@@ -246,6 +247,7 @@ class Tuner:
                     cut = isinstance(exc, KeyboardInterrupt)
                     if cut:
                         trial.set_user_attr(INTERRUPTED, True)
+                        self.outcome.cut = True
                     self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
                     self.outcome.stopped = "interrupted" if cut else str(exc)
                     raise
