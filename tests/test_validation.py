@@ -336,3 +336,16 @@ def test_validate_compare_passes_a_config_every_controller_can_run():
     res = CliRunner().invoke(main, ["validate", str(CONFIGS / "twolink.yaml"), "--compare"])
     assert res.exit_code == 0 and not res.stderr, res.stderr
     assert "compare: adaptive_nn, idcsmc)" in res.output
+
+
+def test_an_html_page_inside_the_results_folder_is_refused(tmp_path):
+    # (an outside review: the page was a file the folder's marker did not list, so a later
+    # --force called udetask's own page foreign) refused before anything runs, for run and view
+    out = tmp_path / "out"
+    _check(CliRunner().invoke(main, [*RUN, "--out", str(out), "--html", str(out / "p.html")]),
+           "--html: ")
+    assert not out.exists()
+    assert CliRunner().invoke(main, [*RUN, "--out", str(out)]).exit_code == 0
+    _check(CliRunner().invoke(main, ["view", str(out), "--html", str(out / "v.html")]),
+           "is inside the results folder")
+    assert not (out / "v.html").exists()

@@ -279,6 +279,7 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
     name = controller_name or cfg.controller.name
     out = check_out(out if out is not None else _default_out(config, name), force, whole=True)
     html = _check_viewer(viz, open_browser, html, host, serve_option="--viz")
+    _page_beside(html, out)
     spec = resolve(cfg, name, load_visuals=viz or html is not None)
     # from the run's start to its folder written, Ctrl-C is a flag: the run stops at its next
     # step, and one that lands between the run's end and the writing waits for a whole
@@ -631,6 +632,19 @@ def robots() -> None:
     _console().print(table)
 
 
+def _page_beside(html: Path | None, folder: Path) -> None:
+    """Refuse an ``--html`` page inside the results folder ``folder``: that folder holds what
+    the run wrote (its marker lists it), and a page there would be a file it did not write
+    (a later ``--force`` refuses it)."""
+    if html is None:
+        return
+    page, root = html.expanduser().resolve(), Path(folder).expanduser().resolve()
+    if root == page or root in page.parents:
+        raise ConfigError("--html", f"{str(html)!r} is inside the results folder "
+                          f"{str(folder)!r}, which holds what the run wrote; write the page "
+                          f"beside it, e.g. --html {root.parent / page.name}")
+
+
 def _check_viewer(serve: bool, open_browser: bool, html: Path | None, host: str | None,
                   serve_option: str) -> Path | None:
     """The viewer's options, checked before anything is simulated or written: ``--html``'s
@@ -677,6 +691,7 @@ def view(results: Path, html: Path | None, serve: bool | None, open_browser: boo
         raise ConfigError("--no-serve", "leaves nothing to do: add --html FILE or drop "
                           "--no-serve")
     html = _check_viewer(serve, open_browser, html, host, serve_option="--serve")
+    _page_beside(html, results)
     data = read_yaml(results / "config.yaml")
     config_file = json.loads((results / "metrics.json").read_text()).get("config_file")
     base = Path(config_file).resolve().parent if config_file else results.resolve()
