@@ -45,6 +45,9 @@ def short(*extra: str) -> list[str]:
     ("tune.params={plant.uncertainty.mas: {low: 1, high: 5}}", "tune.params.plant.uncertainty.mas"),
     ("tune.params={parameters.B: {low: 1, high: 5}}", "tune.params.parameters.B"),
     ("tune.params={parameters.A: {low: 1, high: 5}}", "tune.params.parameters.A"),
+    # a key that takes no number (every trial would fail: an outside review)
+    ("tune.params={controller.ude_input: {low: 1, high: 5}}",
+     "tune.params.controller.ude_input"),
     ("tune.objective=[{maximize: ok_rat}]", "tune.objective[0].maximize"),
     ("tune.objective=[{minimize: max_error.q150}]", "tune.objective[0].minimize"),
     ("tune.objective=[{minimize: max_error.p95}]", "tune.objective[0].minimize"),

@@ -182,20 +182,30 @@ def _check_params(data: dict[str, Any], tune: TuneConfig, pp: CampaignPlan, base
             check_effect(data, CampaignConfig(vary={key: {"grid": [r.low]}}), pp.controllers)
         except ConfigError as exc:
             raise ConfigError(field, exc.detail) from None
-        trial = copy.deepcopy(data)
-        set_value(trial, key, (r.low + r.high) / 2, field)
-        try:
-            config_from_dict(trial, base)
-        except ConfigError as exc:
-            # a value out of the controller's range is a failed trial, not a bad section;
-            # a key that does not exist (in the schema, or among the controller's
-            # parameters) is refused here
-            if isinstance(exc, (UnknownKeyError, UnknownParameterError)) and (
-                    exc.field == key or key.startswith(f"{exc.field}.")):
-                raise UnknownKeyError(field, f"cannot be set ({exc.field}: {exc.detail})") \
-                    from None
-            if exc.field == field:
-                raise
+        refused_at_key = []
+        for value in ((r.low + r.high) / 2, r.low, r.high):
+            trial = copy.deepcopy(data)
+            set_value(trial, key, value, field)
+            try:
+                config_from_dict(trial, base)
+            except ConfigError as exc:
+                # a value out of the controller's range is a failed trial, not a bad
+                # section; a key that does not exist (in the schema, or among the
+                # controller's parameters) is refused here
+                if isinstance(exc, (UnknownKeyError, UnknownParameterError)) and (
+                        exc.field == key or key.startswith(f"{exc.field}.")):
+                    raise UnknownKeyError(field, f"cannot be set ({exc.field}: "
+                                          f"{exc.detail})") from None
+                if exc.field == field:
+                    raise
+                if exc.field == key:
+                    refused_at_key.append(exc.detail)
+                    continue
+            break                        # some value of the range reaches a run
+        if len(refused_at_key) == 3:     # (not a number field: every trial would fail)
+            raise ConfigError(field, f"{key} takes none of the range's values (its low, "
+                              f"middle and high: {refused_at_key[0]}); tune a parameter that "
+                              "is a number")
 
 
 def _pruner(tune: TuneConfig, objectives: Objectives) -> str:
