@@ -17,9 +17,9 @@ def main() -> None:
     """Entry point of the ``udetask`` command."""
     import signal
 
-    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-        signal.signal(signal.SIGTERM, _terminated)
     try:
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _terminated)
         from udetask.interrupts import STANDALONE, interrupt_again, standalone_handler
 
         STANDALONE[0] = True
