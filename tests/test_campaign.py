@@ -237,3 +237,30 @@ def test_a_killed_worker_keeps_every_finished_run(tmp_path):
     assert 3 <= done < 30
     df = campaign.run(campaign.plan(TWOLINK, overrides), out=out, workers=2)
     assert df.attrs["complete"] and df.attrs["ran"] == 30 - done
+
+
+def test_a_pool_broken_while_chunks_are_submitted_keeps_the_finished_runs(monkeypatch):
+    # (CI once: a worker killed while the parent submitted more chunks; submit raised
+    # BrokenProcessPool outside the handling of a lost worker, a traceback) an executor whose
+    # third submit finds the pool broken: the two chunks before it are kept, the rest missing
+    import importlib
+    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    execute_module = importlib.import_module("udetask.campaign.execute")
+    monkeypatch.setattr(execute_module, "chunk_size", lambda plan_: 1)   # a run per chunk
+
+    class BreaksAtTheThirdSubmit(ThreadPoolExecutor):
+        submitted = 0
+
+        def submit(self, *args, **kwargs):
+            self.submitted += 1
+            if self.submitted == 3:
+                raise BrokenProcessPool("A child process terminated abruptly")
+            return super().submit(*args, **kwargs)
+
+    plan = campaign.plan(TWOLINK, small(runs=5, duration=0.2, controllers="[ude]"))
+    with BreaksAtTheThirdSubmit(max_workers=1) as pool:
+        outcome = execute_module.execute(plan, pool)
+    assert outcome.stopped.startswith("a worker or the scheduler failed (BrokenProcessPool")
+    assert 1 <= len(outcome.rows) < 5 and outcome.missing == 5 - len(outcome.rows)

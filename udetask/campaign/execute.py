@@ -212,6 +212,12 @@ class Outcome:
         return self.total - len({(r["run"], r["controller"]) for r in self.rows})
 
 
+def _lost(exc: BaseException) -> str:
+    """Why a campaign stopped when its executor lost a worker or its scheduler."""
+    first = str(exc).splitlines()[0] if str(exc) else ""
+    return f"a worker or the scheduler failed ({type(exc).__name__}: {first})"
+
+
 def chunk_size(plan_: CampaignPlan) -> int:
     """Runs per chunk: at least :data:`CHUNK_SECONDS` of estimated work."""
     return max(1, math.ceil(CHUNK_SECONDS / max(plan_.steps * STEP_SECONDS, 1e-9)))
@@ -272,10 +278,16 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
         with as_flag():
             while chunk is not None or pending:
                 while chunk is not None and len(pending) < limit and not interrupted():
-                    with workers_start_deaf():     # a local pool forks at its first submit
-                        pending[executor.submit(run_chunk, plan_.data, plan_.base_dir,
-                                                chunk)] = chunk
+                    try:
+                        with workers_start_deaf():   # a local pool forks at its first submit
+                            pending[executor.submit(run_chunk, plan_.data, plan_.base_dir,
+                                                    chunk)] = chunk
+                    except Exception as exc:   # a worker died meanwhile: the pool is broken
+                        outcome.stopped = _lost(exc)
+                        break
                     chunk = next(queue, None)
+                if outcome.stopped:          # (the finished chunks are still taken below)
+                    break
                 if interrupted():
                     outcome.stopped = "interrupted"
                     break
@@ -285,9 +297,7 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
                     try:
                         take(fut)
                     except Exception as exc:  # the executor lost a worker or its scheduler
-                        first = str(exc).splitlines()[0] if str(exc) else ""
-                        outcome.stopped = (f"a worker or the scheduler failed "
-                                           f"({type(exc).__name__}: {first})")
+                        outcome.stopped = _lost(exc)
                 if outcome.stopped:
                     break
             if interrupted():
