@@ -12,7 +12,6 @@ pickles, so ``compare`` resolves once in the parent and sends specs to its worke
 from __future__ import annotations
 
 import difflib
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,10 +112,13 @@ def load_robot(cfg: Config, *, load_visuals: bool = True) -> Robot:
 
 def _urdf_sha256(path: Path) -> str:
     """The sha256 of the URDF's bytes (recorded with a run, checked against a config's)."""
+    from udetask.data_reference import file_sha256  # (regular files only, never blocks)
+
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return file_sha256(path)
     except OSError as exc:
-        raise RobotError("robot.urdf", f"cannot read {str(path)!r}: {exc.strerror}") from None
+        raise RobotError("robot.urdf", f"cannot read {str(path)!r}: {exc.strerror or exc}"
+                         ) from None
 
 
 def _torque_limit(cfg: Config, robot: Robot) -> np.ndarray:
