@@ -60,8 +60,16 @@ def command() -> None:
     check's closed-loop Jacobian, a few hundred rows at most), where OpenBLAS's threads cost
     more than they give (the adaptive NN's 173 x 173 eigenproblem: 29 ms in one thread, 36-93
     ms in two on the 2-core VM), and a compare or a campaign already keeps every core busy
-    with processes (as Dask's workers do)."""
+    with processes (as Dask's workers do).
+
+    pydantic's plugins are off unless the environment says otherwise
+    (``PYDANTIC_DISABLE_PLUGINS``): looking for them reads the entry points of every installed
+    distribution (20-40 ms of each command's start-up, and of each compare or campaign
+    worker's), and udetask's command validates its configs with none (a plugin controller's
+    own code may still use pydantic as it likes: only pydantic's validation hooks are off)."""
     import os
+
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "1")
 
     counts = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS", "GOTO_NUM_THREADS")
     if not any(name in os.environ for name in counts):      # before numpy is loaded

@@ -115,9 +115,9 @@ class TaskConfig(_Strict):
 
     axes: list[Literal["x", "y", "z"]] = Field(min_length=1, max_length=3)
     origin: list[FiniteFloat] | None = None
-    posture: PostureConfig = PostureConfig()
+    posture: PostureConfig = Field(default_factory=PostureConfig)
     orientation: Literal["free", "hold"] = "free"
-    orientation_gains: OrientationGains = OrientationGains()
+    orientation_gains: OrientationGains = Field(default_factory=OrientationGains)
 
 
 class WaypointsConfig(_Strict):
@@ -277,7 +277,7 @@ class PlantConfig(_Strict):
     """The true arm: model error, external disturbance τ_d(t), saturation limits U_m."""
 
     uncertainty: Annotated[ScaledUncertainty | InertialUncertainty,
-                           Field(discriminator="type")] = ScaledUncertainty()
+                           Field(discriminator="type")] = Field(default_factory=ScaledUncertainty)
     disturbance: list[Expr] | None = None
     torque_limit: PositiveFloat | list[PositiveFloat] | None = None
     friction: FrictionConfig | None = None
@@ -286,14 +286,14 @@ class PlantConfig(_Strict):
         "pinocchio", description="who computes the true arm's dynamics: Pinocchio (the scaled "
         "or inertial plant) or MuJoCo (an independent implementation; pip install "
         "'udetask[mujoco]')")
-    mujoco: MujocoConfig = MujocoConfig()
+    mujoco: MujocoConfig = Field(default_factory=MujocoConfig)
 
 
 class ControllerConfig(BaseModel):
     """``name`` picks the controller; every other key is one of its parameters, validated by
     that controller's ``Params`` model (see :meth:`Config.params_for`)."""
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", defer_build=True)
     name: str = "ude"
 
 
@@ -409,7 +409,7 @@ class CampaignConfig(_Strict):
     controllers: list[str] | None = Field(None, min_length=1, description="every sample is run "
                                           "with each of these (default: controller.name)")
     vary: dict[str, Variation] = Field(default_factory=dict)
-    keep: KeepConfig = KeepConfig()
+    keep: KeepConfig = Field(default_factory=KeepConfig)
 
     @field_validator("vary")
     @classmethod
@@ -523,7 +523,7 @@ class TuneConfig(_Strict):
     trials: Annotated[int, Field(ge=1, le=100_000)] = Field(
         30, description="trials in the study in all (--trials)")
     params: dict[str, TuneRange] = Field(min_length=1)
-    plants: TunePlants = TunePlants()
+    plants: TunePlants = Field(default_factory=TunePlants)
     objective: list[TuneObjective] = Field(
         default_factory=lambda: [TuneObjective(maximize="ok_rate"),
                                  TuneObjective(minimize="max_error.q95")],
@@ -548,12 +548,12 @@ class Config(_Strict):
     task: TaskConfig
     reference: ReferenceConfig
     initial: InitialConfig
-    plant: PlantConfig = PlantConfig()
-    controller: ControllerConfig = ControllerConfig()
-    simulation: SimulationSettings = SimulationSettings()
-    control: ControlSettings = ControlSettings()
-    metrics: MetricsConfig = MetricsConfig()
-    compare: CompareConfig = CompareConfig()
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    simulation: SimulationSettings = Field(default_factory=SimulationSettings)
+    control: ControlSettings = Field(default_factory=ControlSettings)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    compare: CompareConfig = Field(default_factory=CompareConfig)
     campaign: CampaignConfig | None = None
     tune: TuneConfig | None = None
     parameters: dict[str, FiniteFloat] = Field(

@@ -117,7 +117,7 @@ class ControlSettings(NumbersAreNumbers):
     period: PositiveFloat | None = Field(None, description="control period, s (default: "
                                          "continuous, every RK4 stage)")
     delay: NonNegative = Field(0.0, description="measurement-to-torque latency, s")
-    noise: NoiseSettings = NoiseSettings()
+    noise: NoiseSettings = Field(default_factory=NoiseSettings)
     quantization: PositiveFloat | None = Field(None, description="encoder resolution, rad")
 
     @property

@@ -9,7 +9,7 @@ from __future__ import annotations
 import types
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-from pydantic import BaseModel, model_validator
+from pydantic import BaseModel, ConfigDict, model_validator
 from pydantic_core import PydanticCustomError
 
 #: an option of a union that does not take the value at all (another option may)
@@ -81,7 +81,14 @@ def _plain(value: Any) -> bool:
 
 
 class NumbersAreNumbers(BaseModel):
-    """A model whose number fields refuse booleans and text (the message names the entry)."""
+    """A model whose number fields refuse booleans and text (the message names the entry).
+
+    Its schema is built when it first validates (``defer_build``), not when its class is
+    defined: a model used only inside another (the config's sections inside
+    :class:`~udetask.config.Config`) is then built once, as part of it, not twice (about 40 ms
+    of every command's start-up)."""
+
+    model_config = ConfigDict(defer_build=True)
 
     @model_validator(mode="before")
     @classmethod
