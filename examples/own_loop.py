@@ -89,9 +89,12 @@ def own_loop(ctl: controller.SampledController, arm: ScaledArm, frame: int, axes
 
 
 def table3(log: dict[str, np.ndarray], after: float) -> tuple[np.ndarray, np.ndarray]:
-    """Table III's RMS (every logged sample) and MAX (t > ``after``) of e3 = y - y_d."""
+    """Table III's RMS (every logged sample) and MAX (t > ``after``) of e3 = y - y_d; MAX is
+    NaN for a run that ends before ``after``, as udetask's metrics say."""
     e = log["y"] - log["yd"]
-    return np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e[log["t"] > after]), axis=0)
+    late = e[log["t"] > after]
+    mx = np.max(np.abs(late), axis=0) if len(late) else np.full(e.shape[1], np.nan)
+    return np.sqrt(np.mean(e**2, axis=0)), mx
 
 
 def paper_case(duration: float) -> tuple[tuple[np.ndarray, np.ndarray], object]:
@@ -118,7 +121,9 @@ def main(duration: float = 20.0) -> float:
     print(f"{'own loop + ctl.step':22s}" + "".join(f"{x:12.4e}" for x in (*rms, *mx)))
     print(f"{'udetask run':22s}" + "".join(f"{x:12.4e}" for x in (*metrics.rms_error,
                                                                  *metrics.max_error)))
-    gap = max(np.max(np.abs(rms - metrics.rms_error)), np.max(np.abs(mx - metrics.max_error)))
+    same_nan = np.isnan(mx) & np.isnan(np.asarray(metrics.max_error, float))
+    gap = max(np.max(np.abs(rms - metrics.rms_error)),
+              np.max(np.where(same_nan, 0.0, np.abs(mx - metrics.max_error))))
     print(f"largest difference: {gap:.2e} m (status of udetask's run: {metrics.status})")
     return float(gap)
 

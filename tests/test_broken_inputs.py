@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
@@ -340,3 +341,32 @@ def test_a_urdf_limit_whose_lower_is_not_below_its_upper(tmp_path, kind, lower, 
     res, before = _run_with_urdf(tmp_path, text)
     _check(res, "joint 'joint2'", tmp_path, before)
     assert "robot.urdf" in res.stderr and "not below" in res.stderr
+
+
+@pytest.mark.parametrize("attr, value", [("effort", "-5.0"), ("velocity", "-1")])
+def test_a_negative_urdf_effort_or_velocity_is_refused_naming_the_joint(tmp_path, attr, value):
+    """Pinocchio's own message named neither the joint nor the attribute."""
+    limit = {"effort": "5.0", "velocity": "100.0", attr: value}
+    text = URDF.replace('<limit effort="5.0" velocity="100.0"/>',
+                        f'<limit effort="{limit["effort"]}" velocity="{limit["velocity"]}"/>', 1)
+    assert f'{attr}="{value}"' in text
+    res, before = _run_with_urdf(tmp_path, text)
+    _check(res, "joint 'joint2'", tmp_path, before)
+    assert f"<limit> {attr} {float(value):g} is negative" in res.stderr
+
+
+def test_a_urdf_velocity_limit_of_zero_is_read_as_none_and_said(tmp_path):
+    from udetask.loading import load_config
+    from udetask.spec import resolve
+
+    text = URDF.replace('<limit effort="5.0" velocity="100.0"/>',
+                        '<limit effort="5.0" velocity="0"/>', 1)
+    (tmp_path / "arm.urdf").write_text(text)
+    data = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())
+    data["robot"]["urdf"] = str(tmp_path / "arm.urdf")
+    data["simulation"]["duration"] = 0.05
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(data))
+    spec = resolve(load_config(tmp_path / "c.yaml"))
+    assert np.isinf(spec.robot.velocity_limit[1]) and spec.robot.velocity_limit[0] == 100.0
+    said = [w for w in spec.run().metrics().warnings if "velocity=\"0\"" in w]
+    assert len(said) == 1 and "joint 'joint2'" in said[0] and "no velocity limit" in said[0]

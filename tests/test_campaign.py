@@ -124,9 +124,10 @@ def test_a_worker_exception_and_an_invalid_sample_become_rows(tmp_path):
         df = campaign.run(plan, executor=pool, out=tmp_path / "c")
     assert len(df) == 4 and df.attrs["complete"]
     boom = df[df["controller"] == "boom"]
-    assert set(boom["status"]) <= {"error", "invalid"}
-    errors = boom[boom["status"] == "error"]
-    assert all("RuntimeError: the plugin failed" in r for r in errors["reason"])
+    # the plugin's exception ends its run (status plugin_error, the prefix's metrics kept)
+    assert set(boom["status"]) <= {"plugin_error", "invalid"}
+    errors = boom[boom["status"] == "plugin_error"]
+    assert all("raised RuntimeError: the plugin failed" in r for r in errors["reason"])
     invalid = df[df["status"] == "invalid"]
     assert all(r.startswith("plant.torque_limit") for r in invalid["reason"])
     assert len(errors) + len(invalid) >= 2

@@ -181,12 +181,16 @@ def test_tau_applied_equal_to_the_saturated_command_changes_nothing():
     a.reset(0.0, q, v)
     b.reset(0.0, q, v)
     prev = None
+    saturated = 0
     for k in range(30):
-        qk = q + 2e-2 * np.sin(0.3 * k)       # far enough off to saturate now and then
-        ta = a.step(k * 0.001, qk, v)
-        tb = b.step(k * 0.001, qk, v, tau_applied=prev)
+        # saturated (the output kept inside its box, where the UDE is defined)
+        qk, vk = q + 2e-3 * np.sin(0.3 * k), v + 0.1 * np.sin(0.7 * k)
+        ta = a.step(k * 0.001, qk, vk)
+        tb = b.step(k * 0.001, qk, vk, tau_applied=prev)
+        saturated += bool(np.any(np.abs(tb) > b.torque_limit))
         np.testing.assert_allclose(ta, tb, rtol=1e-13, atol=1e-12)
         prev = np.clip(tb, -b.torque_limit, b.torque_limit)
+    assert saturated > 0
 
 
 def test_tau_applied_enters_the_ude_filter_as_eq_25_says(ctl):
@@ -253,3 +257,90 @@ def test_the_latency_benchmark_prints_its_figures(capsys):
     assert set(figures) >= {"two-link", "Panda"}
     assert "p99" in capsys.readouterr().out
 
+
+
+def _unchanged(ctl, before):
+    after = ctl.state
+    np.testing.assert_array_equal(after.z, before.z)
+    assert after.t_last == before.t_last and after.have_last == before.have_last
+
+
+@pytest.mark.parametrize("q", [[0.0, 0.0], [np.pi / 2, 0.0]])
+def test_a_singular_measurement_raises_as_a_run_stops_singular(ctl, q):
+    """A run stops ``singular`` where σ_min(J) < simulation.singular_threshold: the own loop
+    raises there too (it returned a torque of thousands of N m from the damped inverse)."""
+    from udetask.errors import ControlLawError
+
+    before = ctl.state
+    with pytest.raises(ControlLawError, match="Jacobian singular") as err:
+        ctl.step(0.0, np.array(q), np.zeros(2))
+    assert err.value.status == "singular"
+    _unchanged(ctl, before)
+
+
+def test_an_output_outside_its_box_raises_for_a_law_defined_inside_it_only(ctl):
+    from udetask.errors import ControlLawError
+
+    q = np.array([0.3, 0.02])          # the tip at x = 0.63 m, the box ends at 0.24 m
+    before = ctl.state
+    with pytest.raises(ControlLawError, match=r"y_1 \(x\) = 0\.6286.* left") as err:
+        ctl.step(0.0, q, np.zeros(2))
+    assert err.value.status == "constraint_violated"
+    _unchanged(ctl, before)
+    idcsmc = controller.load(TWOLINK, PERIOD, "idcsmc")      # defined everywhere: a torque
+    idcsmc.reset(0.0, *idcsmc.initial_measurement())
+    assert np.isfinite(idcsmc.step(0.0, q, np.zeros(2))).all()
+
+
+def test_a_damped_inverse_is_said_once_in_the_warnings():
+    ctl = controller.load(TWOLINK, PERIOD, "idcsmc")
+    ctl.reset(0.0, *ctl.initial_measurement())
+    ctl.step(0.0, *ctl.initial_measurement())
+    assert not any("damped" in w for w in ctl.warnings)
+    q = np.array([0.3, 0.01])               # σ_min(J) ≈ 3e-3 < robot.damping_threshold
+    ctl.step(0.001, q, np.zeros(2))
+    ctl.step(0.002, q, np.zeros(2))
+    said = [w for w in ctl.warnings if "damped task-space inverse" in w]
+    assert len(said) == 1 and "t=0.001" in said[0], ctl.warnings
+
+
+class _NanTorque(UDEController):
+    def compute(self, t, terms, ref, state, want_signals=False):
+        out = super().compute(t, terms, ref, state, want_signals)
+        if t >= 0.002:
+            return out._replace(torque=np.array([np.nan, 0.0]))
+        return out
+
+
+class _NanState(UDEController):
+    def compute(self, t, terms, ref, state, want_signals=False):
+        out = super().compute(t, terms, ref, state, want_signals)
+        if t >= 0.002:
+            return out._replace(state_derivative=np.full(state.shape, np.inf))
+        return out
+
+
+@pytest.mark.parametrize("law, match", [(_NanTorque, "torque on joint 'joint1' is not finite"),
+                                        (_NanState, r"next state z\[0\] is not finite")])
+def test_a_non_finite_torque_or_state_of_the_law_raises_and_changes_nothing(law, match):
+    from udetask.errors import ControlLawError
+
+    spec = prepare(TWOLINK, PERIOD)
+    ctl = controller.from_spec(dataclasses.replace(
+        spec, controller=law(spec.controller.setup, spec.controller.params)))
+    q, v = ctl.initial_measurement()
+    ctl.reset(0.0, q, v)
+    ctl.step(0.0, q, v)
+    ctl.step(0.001, q, v)
+    before = ctl.state
+    with pytest.raises(ControlLawError, match=match) as err:
+        ctl.step(0.002, q, v)
+    assert err.value.status == "diverged"
+    _unchanged(ctl, before)
+
+
+def test_the_own_loop_example_runs_shorter_than_the_max_window(capsys):
+    """A run of 1 s ends before metrics.max_error_after (2 s): MAX is NaN on both sides (the
+    example crashed on an empty maximum)."""
+    assert own_loop.main(1.0) < 1e-9
+    assert "nan" in capsys.readouterr().out

@@ -288,6 +288,9 @@ def test_a_missing_column_names_the_field_the_file_and_the_close_name(small, suf
     ("d.csv", b"time,a\n0,1\n1,abc\n2,3\n", r"column 'a' row 2 is not a finite number"),
     ("d.csv", b"time,a\n0,1\n1,inf\n2,3\n", r"column 'a' row 2 is not a finite number"),
     ("d.txt", b"time,a\n0,1\n", "unknown format '.txt'"),
+    # a repeated column name (pandas would read the first and call the second a.1)
+    ("d.csv", b"time,a,a\n0,1,2\n1,1,2\n", r"the column 'a' appears more than once"),
+    ("d.csv", b"time, a,time\n0,1,2\n1,1,3\n", r"the column 'time' appears more than once"),
 ])
 def test_a_file_that_cannot_be_read_is_one_line_naming_it(tmp_path, name, content, match):
     path = tmp_path / name

@@ -133,9 +133,7 @@ def test_a_damped_inverse_is_a_recorded_warning():
     assert res.metrics().warnings == tuple(res.warnings)
 
 
-def test_an_undeclared_signal_is_a_contract_error():
-    from udetask.errors import ContractError
-
+def test_an_undeclared_signal_ends_the_run_naming_it():
     @register
     class Chatty(SpringController):
         name = "test_chatty"
@@ -153,8 +151,10 @@ def test_an_undeclared_signal_is_a_contract_error():
         "controller": {"name": "test_chatty"},
         "simulation": {"duration": 0.01, "dt": 0.001, "log_interval": 0.001},
     })
-    with pytest.raises(ContractError, match="surprise"):
-        resolve(cfg).run()
+    result = resolve(cfg).run()        # the plugin's bug: the run stops at once, saying it
+    assert result.status == "plugin_error" and result.t_end == 0.0
+    assert "returned the signal 'surprise', which its signal_blocks do not declare" in \
+        result.reason
 
 
 def _peak_traced_memory(duration: float) -> tuple[int, object]:

@@ -20,7 +20,14 @@ def _spec(*overrides):
                                                           *overrides]))
 
 
-def test_a_torque_of_the_wrong_size_is_refused_not_read_past():
+def _prefix_until(result, t_stop):
+    """The run stopped at ``t_stop`` (one step) and kept its rows up to there."""
+    assert abs(result.t_end - t_stop) <= 1.5e-3, result.t_end
+    assert len(result.time) > 0 and result.time[-1] <= result.t_end + 1e-12
+    assert result.time[-1] >= t_stop - 0.011          # the last logged sample before it
+
+
+def test_a_torque_of_the_wrong_size_ends_the_run_keeping_its_prefix():
     from udetask.controllers.ude import UDEController
 
     spec = _spec()
@@ -28,14 +35,17 @@ def test_a_torque_of_the_wrong_size_is_refused_not_read_past():
     class Short(UDEController):
         def compute(self, t, terms, ref, state, want_signals=False):
             out = super().compute(t, terms, ref, state, want_signals)
-            return out._replace(torque=out.torque[:1])
+            return out._replace(torque=out.torque[:1]) if t >= 0.1 else out
 
     spec.controller.__class__ = Short
-    with pytest.raises(ContractError, match="torque of shape"):
-        spec.run()
+    result = spec.run()
+    assert result.status == "plugin_error"
+    assert result.reason.startswith("controller 'ude' returned a torque of shape (1,)")
+    assert result.reason.endswith("at t=0.1")
+    _prefix_until(result, 0.1)
 
 
-def test_a_plant_answer_of_the_wrong_size_is_refused():
+def test_a_plant_answer_of_the_wrong_size_ends_the_run_naming_the_plant():
     from udetask.plant.scaled import ScaledPlant
 
     spec = _spec()
@@ -46,9 +56,168 @@ def test_a_plant_answer_of_the_wrong_size_is_refused():
             return a, applied[:1]
 
     spec.plant.__class__ = Short
-    with pytest.raises(ValueError, match="applied torque that is not a float64 vector of "
-                                         "length 2"):
+    result = spec.run()
+    assert result.status == "plugin_error"
+    assert result.reason.startswith("plant Short: respond returned")
+    assert "U(τ) of shape (1,)" in result.reason
+
+
+def test_a_plugins_exception_ends_the_run_with_its_words_and_keeps_the_prefix():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Raises(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if t >= 0.15:
+                raise RuntimeError("my law has a bug\nsecond line")
+            return super().compute(t, terms, ref, state, want_signals)
+
+    spec.controller.__class__ = Raises
+    result = spec.run()
+    assert result.status == "plugin_error"
+    assert result.reason.startswith("controller 'ude' raised RuntimeError: my law has a bug at "
+                                    "t=0.15")
+    assert "second line" not in result.reason and "test_sim_plugins.py:" in result.reason
+    _prefix_until(result, 0.15)
+    assert result.metrics().status == "plugin_error"
+
+
+@pytest.mark.parametrize("exit_code", [0, 1])
+def test_a_plugin_that_calls_sys_exit_ends_the_run_as_a_failure(exit_code):
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Exits(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if t >= 0.05:
+                raise SystemExit(exit_code)
+            return super().compute(t, terms, ref, state, want_signals)
+
+    spec.controller.__class__ = Exits
+    result = spec.run()
+    assert result.status == "plugin_error" and "raised SystemExit" in result.reason
+    _prefix_until(result, 0.05)
+
+
+def test_a_keyboard_interrupt_raised_in_a_plugin_stops_the_run_at_that_step():
+    from udetask import interrupts
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Interrupted(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if t >= 0.12:                    # a script's own SIGINT handler raising
+                raise KeyboardInterrupt
+            return super().compute(t, terms, ref, state, want_signals)
+
+    spec.controller.__class__ = Interrupted
+    try:
+        result = spec.run()
+    finally:
+        interrupts.clear()
+    assert result.status == "interrupted"
+    _prefix_until(result, 0.12)
+
+
+def test_an_interrupt_reaches_a_slow_plugin_at_its_next_call_not_at_the_blocks_end():
+    from udetask import interrupts
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Signalled(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if t >= 0.1:                      # Ctrl-C arrives while the plugin runs
+                interrupts.request_interrupt()
+            return super().compute(t, terms, ref, state, want_signals)
+
+    spec.controller.__class__ = Signalled
+    try:
+        result = spec.run()                   # 0.3 s: one block of the engine
+    finally:
+        interrupts.clear()
+    assert result.status == "interrupted"
+    _prefix_until(result, 0.1)
+
+
+def test_a_nan_state_derivative_of_a_plugin_is_a_divergence_as_in_the_oracle():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class NanState(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            out = super().compute(t, terms, ref, state, want_signals)
+            if t >= 0.1:
+                return out._replace(state_derivative=np.full_like(out.state_derivative, np.nan))
+            return out
+
+    spec.controller.__class__ = NanState
+    sim = spec.simulation()
+    fast, slow = sim.run(), oracle_loop.run(sim)
+    assert fast.status == slow.status == "diverged"
+    assert fast.reason == slow.reason
+    assert fast.t_end == slow.t_end and abs(fast.t_end - 0.1) <= 1.5e-3
+    assert len(fast.time) == len(slow.time)
+
+
+@pytest.mark.parametrize("what", ["applied", "acceleration"])
+def test_a_python_plants_nan_answer_is_a_divergence_as_in_the_oracle(what):
+    from udetask.plant.scaled import ScaledPlant
+
+    spec = _spec()
+
+    class NanPlant(ScaledPlant):
+        def respond(self, terms, tau, tau_d):
+            a, applied = super().respond(terms, tau, tau_d)
+            if terms.x[0] < 0.2:               # the arm reaches it at about 0.1 s
+                if what == "applied":
+                    applied = np.full_like(applied, np.nan)
+                else:
+                    a = np.full_like(a, np.nan)
+            return a, applied
+
+    spec.plant.__class__ = NanPlant
+    sim = spec.simulation()
+    fast, slow = sim.run(), oracle_loop.run(sim)
+    assert fast.status == slow.status == "diverged", (fast.status, fast.reason)
+    assert fast.reason == slow.reason and fast.t_end == slow.t_end < 0.3
+    assert len(fast.time) == len(slow.time)
+    assert np.isfinite(fast.series["tau_applied"]).all()
+
+
+def test_a_plugins_initial_state_that_raises_is_one_line_naming_it():
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class BadStart(UDEController):
+        def initial_state(self, terms, ref):
+            raise RuntimeError("cannot start")
+
+    spec.controller.__class__ = BadStart
+    with pytest.raises(ContractError, match=r"controller 'ude': initial_state raised "
+                                            r"RuntimeError: cannot start"):
         spec.run()
+
+
+@pytest.mark.parametrize("width", [-1, 1.5, True, lambda ctrl: 1 / 0])
+def test_a_block_of_a_bad_width_is_a_contract_error_naming_it(width):
+    from udetask.controllers.base import Block
+    from udetask.controllers.ude import UDEController
+
+    spec = _spec()
+
+    class Odd(UDEController):
+        state_blocks = (Block("s", width),)
+
+    spec.controller.__class__ = Odd
+    spec.controller.__dict__.pop("state_layout", None)
+    with pytest.raises(ContractError, match="block 's'"):
+        _ = spec.controller.state_layout
 
 
 def test_an_initial_state_of_the_wrong_size_is_a_contract_error():
@@ -111,8 +280,9 @@ def test_a_law_that_rebinds_the_terms_it_is_given_is_refused():
             return super().compute(t, terms, ref, state, want_signals)
 
     spec.controller.__class__ = Rebinds
-    with pytest.raises(ValueError, match=r"rebound TaskTerms\.x"):
-        spec.run()
+    result = spec.run()
+    assert result.status == "plugin_error"
+    assert "TaskTerms" in result.reason and "ude" in result.reason
 
 
 def test_a_signal_a_law_leaves_out_is_nan_as_in_the_oracle():

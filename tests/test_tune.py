@@ -212,3 +212,29 @@ def test_a_constraint_ranks_feasible_trials_first_and_penalises_without_optuna_c
     assert (objectives.scalar(feasible, {}, n, penalty=True)
             < objectives.scalar(too_large, {}, n, penalty=True))
     assert not objectives.judge(_rows(10, [5e-5] * n, n)).feasible    # below the min
+
+
+def test_best_yaml_pins_the_urdf_the_study_read(tmp_path):
+    """best.yaml records the URDF's sha256 as the plan read it (the config was only parsed
+    there): a rerun after the arm's file changed is refused, naming robot.urdf_sha256."""
+    import hashlib
+    import shutil
+
+    from udetask.errors import RobotError
+    from udetask.spec import resolve
+    from udetask.tune.report import best_config
+
+    shutil.copy(ROOT / "robots" / "twolink.urdf", tmp_path / "arm.urdf")
+    data = yaml.safe_load(TUNE.read_text())
+    data["robot"]["urdf"] = str(tmp_path / "arm.urdf")
+    (tmp_path / "tune.yaml").write_text(yaml.safe_dump(data))
+    plan = tune.plan(tmp_path / "tune.yaml", short())
+    best = best_config(plan, {"controller.K": 0.02})
+    read = hashlib.sha256((tmp_path / "arm.urdf").read_bytes()).hexdigest()
+    assert best["robot"]["urdf_sha256"] == read
+    (tmp_path / "best.yaml").write_text(yaml.safe_dump(best))
+    resolve(load_config(tmp_path / "best.yaml", ["simulation.duration=0.01"]))   # as it was
+    text = (tmp_path / "arm.urdf").read_text()
+    (tmp_path / "arm.urdf").write_text(text.replace("<robot", "<!-- edited -->\n<robot", 1))
+    with pytest.raises(RobotError, match=r"robot\.urdf_sha256"):
+        resolve(load_config(tmp_path / "best.yaml", ["simulation.duration=0.01"]))

@@ -50,6 +50,7 @@ from udetask.errors import ConfigError, ControlLawError, StepInputError
 from udetask.loading import load_config
 from udetask.references import ReferenceSample
 from udetask.sim.compiled import check_loop_parts, law_arguments
+from udetask.sim.stops import damped_warning, outside_box_message, singular_reason
 from udetask.spec import RunSpec, resolve
 
 __all__ = ["ControllerState", "SampledController", "from_spec", "load"]
@@ -119,6 +120,10 @@ class SampledController:
         self.law = "python" if self._bridge is not None else "compiled"
         self._engine = module.ControlInstant(robot.arm, law_params, layout, posture,
                                              self.period, self._bridge)
+        # the stops a simulated run makes at each step, made at each measured state
+        self._engine.singular_threshold = float(spec.settings.singular_threshold)
+        self._engine.feasible_output = bool(ctrl.needs_feasible_output)
+        self._damped_said = False
         self._codes = module.StepCode
         ignored = [name for name, on in (("control.delay", spec.control.delay > 0),
                                          ("control.noise", spec.control.noise.q > 0
@@ -212,6 +217,11 @@ class SampledController:
                                      f"numbers, got {np.asarray(out).dtype} "
                                      f"{np.shape(out)}")
             self._raise(code, t, q, dq, applied if given else None)
+        if not self._damped_said and self._engine.damped_t >= 0:
+            self._damped_said = True
+            self.warnings = (*self.warnings, damped_warning(
+                float(self._engine.damped_t), float(self._engine.damped_sigma),
+                self.robot.damping_threshold))
         return target.copy() if out is None else out
 
     # ------------------------------------------------------------------ what it holds
@@ -332,4 +342,21 @@ class SampledController:
             raise ControlLawError("constraint_violated", self._bridge.stop_message)
         if code == C.PLUGIN_LINALG:
             raise ControlLawError("singular", self._bridge.stop_message)
+        if code == C.SINGULAR_JACOBIAN:
+            raise ControlLawError("singular", singular_reason(
+                float(self._engine.bad_value), float(self._engine.singular_threshold), t))
+        if code == C.OUTSIDE_BOX:
+            values, k = self._row(t)
+            row = ReferenceSample(values[k])
+            raise ControlLawError("constraint_violated", outside_box_message(
+                i, self.robot.axis_names[i], float(self._engine.bad_value), -float(row.lower[i]),
+                float(row.upper[i]), t) + f" (controller {self.name!r} is defined inside the "
+                "box only)")
+        if code == C.TAU_NOT_FINITE:
+            raise ControlLawError("diverged", f"t={t:.6g}: the law's torque on joint "
+                                  f"{self.joint_names[i]!r} is not finite (the state is "
+                                  "unchanged; no torque was returned)")
+        if code == C.STATE_NOT_FINITE:
+            raise ControlLawError("diverged", f"t={t:.6g}: the law's next state z[{i}] is not "
+                                  "finite (the state is unchanged; no torque was returned)")
         raise RuntimeError(f"the engine answered {code} at t={t}")

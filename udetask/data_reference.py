@@ -389,11 +389,20 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
 
         try:
             frame = pd.read_csv(io.BytesIO(raw), comment="#", skipinitialspace=True)
+            # the header as written (pandas renames a repeated name x to x.1, which would
+            # read one of them silently, or accept a name the file does not have)
+            header = pd.read_csv(io.BytesIO(raw), comment="#", skipinitialspace=True,
+                                 header=None, nrows=1, dtype=str, keep_default_na=False)
         except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError,
                 UnicodeDecodeError) as exc:
             raise ConfigError(file_field, f"{path} cannot be read as CSV "
                               f"({_one_line(exc)})") from None
-        frame.columns = [str(c).strip() for c in frame.columns]
+        written = [str(c).strip() for c in header.iloc[0]] if len(header) else []
+        _refuse_repeated(path, written, file_field)
+        if len(written) == len(frame.columns):
+            frame.columns = written
+        else:
+            frame.columns = [str(c).strip() for c in frame.columns]
     elif suffix == ".parquet":
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -401,6 +410,7 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
         try:
             table = pq.ParquetFile(io.BytesIO(raw))
             have = list(table.schema_arrow.names)
+            _refuse_repeated(path, have, file_field)
             for name in names:
                 if name not in have:
                     raise _missing(path, name, have, f"{field}.time" if name == names[0]
@@ -425,6 +435,16 @@ def _read_table(raw: bytes, path: Path, names: Sequence[str], field: str
                            else columns_field)
     return {name: _numeric(path, name, frame[name], file_field, name == names[0])
             for name in names}
+
+
+def _refuse_repeated(path: Path, names: list[str], file_field: str) -> None:
+    """A file whose header names a column twice is ambiguous: refused, naming it."""
+    seen: set[str] = set()
+    for name in names:
+        if name in seen:
+            raise ConfigError(file_field, f"{path}: the column {name!r} appears more than "
+                              "once in its header; give each column its own name")
+        seen.add(name)
 
 
 def _formats() -> str:

@@ -431,7 +431,7 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
     limit = _torque_limit(cfg, robot)
     plant = _plant(cfg, robot, limit)
     q0, v0 = _initial_state(cfg, robot)
-    warnings = list(data_warnings)
+    warnings = [*robot.notes, *data_warnings]
     checked = validated_until(settings)
     if np.isfinite(checked):
         warnings.append(f"reference: Assumptions 2-3 were checked before the run up to "

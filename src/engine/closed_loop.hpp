@@ -25,8 +25,20 @@ namespace udetask {
 
 enum Code {
   CONTINUE = 0, FINISHED, NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE, SINGULAR, OUTSIDE_BOX,
-  JOINT_LIMIT, INACCURATE, BARRIER, LINALG, INTERRUPTED, PLUGIN_BARRIER, PLUGIN_LINALG
+  JOINT_LIMIT, INACCURATE, BARRIER, LINALG, INTERRUPTED, PLUGIN_BARRIER, PLUGIN_LINALG,
+  PLUGIN_FAILED
 };
+
+// A stage reached a non-finite state (q, q̇ or z: a plant's NaN q̈, a law's NaN ż): the run
+// diverged there (thrown before the terms are evaluated at it, where a NaN state would read
+// as a singular matrix).
+struct NonFiniteState {
+  int index;
+};
+
+// The Python plugins' answers for a stop (udetask.sim.plugins: STOP_*), PluginStopped::code
+enum PluginStop { PLUGIN_STOP_BARRIER = 1, PLUGIN_STOP_SINGULAR, PLUGIN_STOP_FAILED,
+                  PLUGIN_STOP_INTERRUPTED };
 
 struct Settings {
   double dt = 1e-3, max_velocity = 1e3, max_torque = 1e7, singular_threshold = 1e-4;
@@ -310,8 +322,18 @@ class ClosedLoop {
       return {BARRIER, {stage_time, double(b.axis), b.value}};
     } catch (const SingularMatrix&) {
       return {LINALG, {static_cast<double>(k) * h}};
+    } catch (const NonFiniteState& bad) {
+      return {NON_FINITE, {static_cast<double>(k) * h, double(bad.index), 0.0}};
     } catch (const PluginStopped& s) {   // the Python plugin's bridge holds the message
-      return {s.code == 1 ? PLUGIN_BARRIER : PLUGIN_LINALG, {static_cast<double>(k) * h}};
+      const double t = static_cast<double>(k) * h;
+      switch (s.code) {
+        case PLUGIN_STOP_BARRIER: return {PLUGIN_BARRIER, {t}};
+        case PLUGIN_STOP_SINGULAR: return {PLUGIN_LINALG, {t}};
+        case PLUGIN_STOP_INTERRUPTED: return {INTERRUPTED, {t}};   // Ctrl-C in a slow plugin
+        default: return {PLUGIN_FAILED, {t}};                       // its exception, kept
+      }
+    } catch (const PluginFailed&) {   // refused by the bridge in C++: the Python error is set
+      return {PLUGIN_FAILED, {static_cast<double>(k) * h}};
     }
     k_end = k_last;
     return {CONTINUE, {}};
@@ -379,6 +401,9 @@ class ClosedLoop {
              const double* ref, const double* dist, double t, VectorXd& acc, Output& o,
              VectorXd& rate) {
     stage_time = t;
+    finite_or_throw(q_);
+    finite_or_throw(v_);
+    finite_or_throw(z_);
     arm.evaluate(q_, v_, terms);
     if (opt.sampled && have_held) {
       plant.respond_with(terms, held.tau, dist, p_, acc, applied, rate);
@@ -435,8 +460,14 @@ class ClosedLoop {
     po = p0 + h6 * (kp[0] + 2.0 * (kp[1] + kp[2]) + kp[3]);
   }
 
+  static void finite_or_throw(const VectorXd& x) {
+    for (Eigen::Index i = 0; i < x.size(); ++i)
+      if (!std::isfinite(x[i])) throw NonFiniteState{static_cast<int>(i)};
+  }
+
   // udetask.sim.stops.step_checks: codes and the exact per-step peaks and margin (taken
-  // before a divergence stop too).
+  // before a divergence stop too).  Non-finite: the state (q, q̇, the controller's z), the
+  // commanded torque or the applied one (a Python plant's U(τ)).
   int step_checks(const Output& out, const double* ref, double t, int& idx) {
     for (int i = 0; i < q.size(); ++i)
       if (!std::isfinite(terms.q[i])) { idx = i; return NON_FINITE; }
@@ -444,6 +475,10 @@ class ClosedLoop {
       if (!std::isfinite(terms.v[i])) { idx = i; return NON_FINITE; }
     for (int i = 0; i < n; ++i)
       if (!std::isfinite(out.tau[i])) { idx = i; return NON_FINITE; }
+    for (int i = 0; i < n; ++i)
+      if (!std::isfinite(applied[i])) { idx = i; return NON_FINITE; }
+    for (int i = 0; i < z.size(); ++i)
+      if (!std::isfinite(z[i])) { idx = i; return NON_FINITE; }
     for (int i = 0; i < n; ++i) {
       const double c = std::abs(out.tau[i]), p = std::abs(applied[i]);
       if (c > stats.peak_commanded[i]) stats.peak_commanded[i] = c;

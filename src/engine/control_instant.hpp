@@ -32,7 +32,12 @@ namespace udetask {
 enum StepCode {
   STEP_OK = 0, STEP_NOT_RESET, STEP_TIME_NOT_FINITE, STEP_TIME_BACKWARDS, STEP_Q_NOT_FINITE,
   STEP_DQ_NOT_FINITE, STEP_APPLIED_NOT_FINITE, STEP_Q_SIZE, STEP_DQ_SIZE, STEP_APPLIED_SIZE,
-  STEP_OUT_SIZE, STEP_SINGULAR, STEP_BARRIER, STEP_PLUGIN_BARRIER, STEP_PLUGIN_LINALG
+  STEP_OUT_SIZE, STEP_SINGULAR, STEP_BARRIER, STEP_PLUGIN_BARRIER, STEP_PLUGIN_LINALG,
+  // the stops a simulated run makes at a step, made at the measured state (the state is then
+  // unchanged): σ_min(J) below singular_threshold, the output outside its box for a law that
+  // needs it inside (bad_index the axis, bad_value y), a non-finite torque or next state z
+  // from the law (bad_index the entry)
+  STEP_SINGULAR_JACOBIAN, STEP_OUTSIDE_BOX, STEP_TAU_NOT_FINITE, STEP_STATE_NOT_FINITE
 };
 
 class ControlInstant {
@@ -59,7 +64,7 @@ class ControlInstant {
     angles.setZero(n);
     velocity.setZero(n);
     applied.setZero(n);
-    z.setZero(nz); z_last.setZero(nz); z_work.setZero(nz);
+    z.setZero(nz); z_last.setZero(nz); z_work.setZero(nz); z_next.setZero(nz);
     q_last.setZero(n); v_last.setZero(n);
     ref_last.assign(9 * static_cast<size_t>(m), 0.0);
   }
@@ -68,6 +73,12 @@ class ControlInstant {
   double period;
   int bad_index = 0;           // the entry of the input a step code names
   double bad_value = 0.0;      // a crossed barrier's value (the binding sets both)
+  // the run's step checks (udetask.sim.loop): σ_min(J) below it is singular; with
+  // ``feasible_output`` (the law's needs_feasible_output) the output must be inside its box
+  double singular_threshold = 0.0;
+  bool feasible_output = false;
+  // the first instant whose terms used the damped inverse (t < 0: none yet) and its σ_min
+  double damped_t = -1.0, damped_sigma = 0.0;
   // the controller's state: z for the next instant, and the last instant's measurement,
   // reference row and z (for a tau_applied correction); t_last: the last instant (t0 after
   // reset)
@@ -134,12 +145,38 @@ class ControlInstant {
     }
     Terms& now = terms[current];
     evaluate(q, v, now);
+    if (now.sigma < singular_threshold) {
+      bad_value = now.sigma;
+      return STEP_SINGULAR_JACOBIAN;
+    }
+    if (feasible_output)
+      for (int i = 0; i < m; ++i)
+        if (now.x[i] < -ref[LOWER * m + i] || now.x[i] > ref[UPPER * m + i]) {
+          bad_index = i;
+          bad_value = now.x[i];
+          return STEP_OUTSIDE_BOX;
+        }
     law->time = t;
     law->want_signals = true;
     law->compute(now, ref, z_work, posture_torque(now), out);
+    for (int i = 0; i < n; ++i)
+      if (!std::isfinite(out.tau[i])) {
+        bad_index = i;
+        return STEP_TAU_NOT_FINITE;
+      }
+    z_next = z_work + period * out.zdot;
+    for (int i = 0; i < nz; ++i)
+      if (!std::isfinite(z_next[i])) {
+        bad_index = i;
+        return STEP_STATE_NOT_FINITE;
+      }
+    if (now.damped && damped_t < 0) {
+      damped_t = t;
+      damped_sigma = now.sigma;
+    }
     // commit: nothing above changed the state
     z_last = z_work;
-    z = z_work + period * out.zdot;
+    z = z_next;
     q_last = Eigen::Map<const VectorXd>(q, n);
     v_last = Eigen::Map<const VectorXd>(v, n);
     std::copy(ref, ref + 9 * m, ref_last.begin());
@@ -159,9 +196,10 @@ class ControlInstant {
   int current = 0;
   bool last_terms_valid = false;
   Output out, scratch;
-  VectorXd config, angles, velocity, applied, z_work;
+  VectorXd config, angles, velocity, applied, z_work, z_next;
 
   void start(double t0) {
+    damped_t = -1.0;
     t_last = t0;
     started = true;
     have_last = false;

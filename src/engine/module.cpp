@@ -173,7 +173,8 @@ NB_MODULE(_engine, mod) {
       .value("LINALG", LINALG)
       .value("INTERRUPTED", INTERRUPTED)
       .value("PLUGIN_BARRIER", PLUGIN_BARRIER)
-      .value("PLUGIN_LINALG", PLUGIN_LINALG);
+      .value("PLUGIN_LINALG", PLUGIN_LINALG)
+      .value("PLUGIN_FAILED", PLUGIN_FAILED);
 
   // M or the task-space inertia is not positive definite: a numpy LinAlgError, as numpy's
   // own inverse would raise (udetask's Python catches that type, never a message)
@@ -493,7 +494,7 @@ NB_MODULE(_engine, mod) {
              Stop s;
              if (c.busy) throw std::runtime_error("the closed loop is advancing in another thread");
              Busy guard(c.busy);
-             try {
+             {
                // the GIL is released for the block unless a Python plugin runs in it (which
                // would take it back at every stage)
                std::optional<nb::gil_scoped_release> release;
@@ -501,10 +502,16 @@ NB_MODULE(_engine, mod) {
                s = c.advance(k_begin, k_last, base, ref_half.data(), dist_half.data(),
                              ref_quarter.data(), dist_quarter.data(), noise.data(), log.data(),
                              rows_before, interrupt_at, rows, k_end);
-             } catch (const PluginFailed&) {   // a plugin's exception: raised here, GIL held
-               throw nb::python_error();
              }
-             return std::make_tuple(static_cast<Code>(s.code), s.info, rows, k_end);
+             // a plugin's answer refused in C++ (PluginFailed: the Python error is set): the
+             // run stops PLUGIN_FAILED with its rows, the exception handed back as the fifth
+             // item (None otherwise; a bridge's own failure is kept by the bridge)
+             nb::object error = nb::none();
+             if (PyErr_Occurred()) {
+               nb::python_error e;
+               error = nb::borrow(e.value());
+             }
+             return std::make_tuple(static_cast<Code>(s.code), s.info, rows, k_end, error);
            })
       .def("stats", [](ClosedLoop& c) { return c.stats; });
   // One control instant for a user's own loop (udetask.controller; control_instant.hpp).
@@ -525,7 +532,11 @@ NB_MODULE(_engine, mod) {
       .value("SINGULAR", STEP_SINGULAR)
       .value("BARRIER", STEP_BARRIER)
       .value("PLUGIN_BARRIER", STEP_PLUGIN_BARRIER)
-      .value("PLUGIN_LINALG", STEP_PLUGIN_LINALG);
+      .value("PLUGIN_LINALG", STEP_PLUGIN_LINALG)
+      .value("SINGULAR_JACOBIAN", STEP_SINGULAR_JACOBIAN)
+      .value("OUTSIDE_BOX", STEP_OUTSIDE_BOX)
+      .value("TAU_NOT_FINITE", STEP_TAU_NOT_FINITE)
+      .value("STATE_NOT_FINITE", STEP_STATE_NOT_FINITE);
   nb::class_<ControlInstant>(mod, "ControlInstant")
       .def(nb::new_([](const BoundArm& arm, nb::handle law_params, const LawLayout& layout,
                        std::optional<Posture> posture, double period, nb::object law_plugin) {
@@ -543,6 +554,10 @@ NB_MODULE(_engine, mod) {
       .def_ro("period", &ControlInstant::period)
       .def_ro("bad_index", &ControlInstant::bad_index)
       .def_ro("bad_value", &ControlInstant::bad_value)
+      .def_rw("singular_threshold", &ControlInstant::singular_threshold)
+      .def_rw("feasible_output", &ControlInstant::feasible_output)
+      .def_ro("damped_t", &ControlInstant::damped_t)
+      .def_ro("damped_sigma", &ControlInstant::damped_sigma)
       .def("reset",
            [](ControlInstant& c, double t0, Vec q, Vec v) -> int {
              if (q.shape(0) != static_cast<size_t>(c.n)) return STEP_Q_SIZE;

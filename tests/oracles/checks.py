@@ -12,10 +12,11 @@ FINE, NON_FINITE, TOO_FAST, TOO_MUCH_TORQUE, OUTSIDE_BOX = range(5)
 
 
 def step_checks(q, v, tau, applied, x, lower, upper, max_velocity, max_torque, limit,
-                peak_commanded, peak_applied, saturated_steps, margin, t):
+                peak_commanded, peak_applied, saturated_steps, margin, t, z=()):
     """(code, joint or axis); updates the peaks of |τ| and |U(τ)|, the count of saturated
-    steps and ``margin`` = [smallest box margin, its time, its axis] in place."""
-    for arr in (q, v, tau):
+    steps and ``margin`` = [smallest box margin, its time, its axis] in place.  Non-finite:
+    q, q̇, τ, U(τ) (a user plant's) or the controller's state ``z``."""
+    for arr in (q, v, tau, applied, np.asarray(z, float)):
         bad = np.flatnonzero(~np.isfinite(arr))
         if bad.size:
             return NON_FINITE, int(bad[0])

@@ -130,6 +130,10 @@ def run(sim: Any, progress: Callable[[float], None] | None = None) -> SimResult:
 
     def stage(c: int, x: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
         i = state["i0"] + c
+        for part in x[:3]:        # a non-finite stage state (q, q̇, z): the run diverged
+            if not np.all(np.isfinite(part)):
+                raise _Stop("diverged", _divergence(sim, NON_FINITE, 0, terms.v,
+                                                    np.zeros(robot.n), state["t"]))
         evaluate(x[0], x[1], terms)
         held = state["held"]
         if held is not None:
@@ -155,7 +159,7 @@ def run(sim: Any, progress: Callable[[float], None] | None = None) -> SimResult:
                     base = k
                 log = k % opt.log_stride == 0
                 i0 = state["i0"] = 2 * (k - base)
-                t = grid[i0]
+                t = state["t"] = grid[i0]
                 evaluate(q, v, terms)
                 ref = ReferenceSample(ref_rows[i0])
                 if sampler is None:
@@ -171,7 +175,7 @@ def run(sim: Any, progress: Callable[[float], None] | None = None) -> SimResult:
                 code, i = step_checks(terms.q, terms.v, out.torque, applied, terms.x,
                                       ref.lower, ref.upper, opt.max_velocity, opt.max_torque,
                                       limit, rec.peak_commanded, rec.peak_applied,
-                                      rec.saturated_steps, rec.margin, t)
+                                      rec.saturated_steps, rec.margin, t, z)
                 if code == NON_FINITE:
                     if rec.rows == 0 and np.all(np.isfinite(terms.x)):
                         rec.record(t, terms, ref, out, applied, a1, dist[i0])
@@ -286,6 +290,10 @@ def _two_half_steps(sim: Any, x: tuple[np.ndarray, ...], t: float, k1: tuple[np.
 
     def stage(c: int, x: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
         i = base[0] + c
+        for part in x[:3]:        # a non-finite stage state: the run diverged (at t)
+            if not np.all(np.isfinite(part)):
+                raise _Stop("diverged", _divergence(sim, NON_FINITE, 0, x[1],
+                                                    np.zeros(sim.robot.n), t))
         evaluate(x[0], x[1], terms)
         if held is not None:
             a, _, rate = respond_with(terms, held, dist[i], x[3])

@@ -237,12 +237,24 @@ class Controller(ABC, Generic[P]):
     # ------------------------------------------------------------------ layouts
     def _resolve(self, blocks: Sequence[Block]) -> Layout:
         out = []
+        what = f"controller {self.name!r} ({type(self).__name__})"
         for b in blocks:
             w = b.width
-            width = self.m if w == "m" else self.n if w == "n" else w(self) if callable(w) else w
-            if not isinstance(width, (int, np.integer)) or width < 0:
-                raise TypeError(f"{type(self).__name__}: block {b.name!r} has width {w!r}")
+            try:
+                width = (self.m if w == "m" else self.n if w == "n"
+                         else w(self) if callable(w) else w)
+            except Exception as exc:     # the plugin's width function: its bug, named
+                raise ContractError(f"{what}: the width of block {b.name!r} raised "
+                                    f"{type(exc).__name__}: {exc}") from exc
+            if isinstance(width, bool) or not isinstance(width, (int, np.integer)) \
+                    or width < 0:
+                raise ContractError(f"{what}: block {b.name!r} has width {width!r}; a width "
+                                    "is a whole number >= 0, 'm', 'n' or a function of the "
+                                    "controller giving one")
             out.append((b.name, int(width)))
+        names = [name for name, _ in out]
+        if len(set(names)) != len(names):
+            raise ContractError(f"{what}: block names repeat: {names}")
         return Layout(out)
 
     @cached_property

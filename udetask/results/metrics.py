@@ -17,7 +17,7 @@ Vector = tuple[float, ...]
 
 #: every status a run can end with (``metrics.json``'s ``status``); only ``ok`` is a success
 STATUSES = ("ok", "constraint_violated", "joint_limit_exceeded", "joint_limit", "diverged",
-            "singular", "inaccurate", "infeasible", "interrupted")
+            "singular", "inaccurate", "infeasible", "interrupted", "plugin_error")
 #: the statuses of runs that went on to their whole duration (their metrics cover it)
 RAN_TO_THE_END = ("ok", "constraint_violated", "joint_limit_exceeded")
 

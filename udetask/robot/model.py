@@ -244,6 +244,13 @@ class Robot:
         self.damping_threshold = float(damping_threshold)
         self.damping = float(damping)
         self.position_lower, self.position_upper, self.velocity_limit = _joint_limits(model)
+        #: what a run says of the arm in its warnings: a URDF velocity limit of 0 (read as
+        #: none, as many generated URDFs write it)
+        self.notes: tuple[str, ...] = tuple(
+            f"robot.urdf: joint {model.names[j]!r} has velocity=\"0\" in its <limit>: read "
+            "as no velocity limit (give its largest |q̇| to have it checked)"
+            for j in range(1, model.njoints)
+            if model.joints[j].nv == 1 and model.velocityLimit[model.joints[j].idx_v] == 0)
         self.joint_kinds, self.continuous = _joint_kinds(model)
 
     def joint_unit(self, j: int, velocity: bool = False) -> str:

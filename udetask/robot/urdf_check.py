@@ -147,8 +147,9 @@ def _numbers(text: str | None, count: int, what: str, where: str) -> list[float]
 def check_physics(root: ET.Element, name: str) -> None:
     """Refuse what Pinocchio would accept but is not a fixed-base serial arm of physical
     bodies: a floating or planar joint (a floating base), a non-positive mass, an inertia
-    that is not positive definite, NaN or inf in an origin, a ``<limit>`` without effort, a
-    revolute or prismatic ``<limit>`` whose lower is not below its upper."""
+    that is not positive definite, NaN or inf in an origin, a ``<limit>`` without effort or
+    with a negative effort or velocity, a revolute or prismatic ``<limit>`` whose lower is not
+    below its upper."""
     for joint in root.findall("joint"):     # (not the <joint> of a <transmission>)
         jname = joint.get("name", "?")
         where = f"{name}: joint {jname!r}"
@@ -175,6 +176,12 @@ def check_physics(root: ET.Element, name: str) -> None:
             for attr in ("effort", "velocity", "lower", "upper"):
                 if limit.get(attr) is not None:
                     bounds[attr] = _numbers(limit.get(attr), 1, f"limit {attr}", where)[0]
+            for attr in ("effort", "velocity"):
+                if bounds.get(attr, 0.0) < 0:
+                    raise RobotError("robot.urdf", f"{where}: its <limit> {attr} "
+                                     f"{bounds[attr]:g} is negative; give the joint's "
+                                     f"largest {'|τ|' if attr == 'effort' else '|q̇|'} (a "
+                                     "positive number)")
             if kind in ("revolute", "prismatic") and "lower" in bounds and "upper" in bounds \
                     and not bounds["lower"] < bounds["upper"]:
                 raise RobotError("robot.urdf", f"{where}: its <limit> lower "

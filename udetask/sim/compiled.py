@@ -29,14 +29,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 import udetask.sim.settings as settings_module
-from udetask.controllers.base import law_layout
+from udetask.controllers.base import BarrierBroken, law_layout
 from udetask.engine import core, typed
 from udetask.errors import ConfigError, ContractError
 from udetask.interrupts import as_flag, interrupted
 from udetask.plant.base import plant_params as plant_params_of
 from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
-from udetask.sim.plugins import LawBridge, PlantBridge
+from udetask.sim.plugins import LawBridge, PlantBridge, failure_words
 from udetask.sim.recorder import Recorder
 from udetask.sim.sampled import Measurement
 from udetask.sim.stops import (
@@ -132,7 +132,13 @@ def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
             return np.asarray(loop.initial_state(sim.q0, sim.v0), float)
         terms = sim.robot.evaluate(sim.q0, sim.v0)
         row0 = sim.reference.table(np.array([0.0])).values[0]
-        z0 = np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
+        try:
+            z0 = np.asarray(sim.controller.initial_state(terms, ReferenceSample(row0)), float)
+        except (BarrierBroken, np.linalg.LinAlgError, KeyboardInterrupt):
+            raise
+        except Exception as exc:   # the plugin's own bug: one line naming it, not udetask's
+            raise ContractError(failure_words(f"controller {sim.controller.name!r}: "
+                                              "initial_state", exc)) from exc
     except ValueError as exc:     # a barrier crossed at the start (a singular matrix is a
         raise np.linalg.LinAlgError(str(exc)) from None     # LinAlgError already)
     size = sim.controller.state_layout.size
@@ -142,15 +148,18 @@ def initial_state(sim: Any, loop: Any, law: LawBridge | None) -> np.ndarray:
     return z0
 
 
-def law_arguments(robot: Any, ctrl: Any) -> tuple[Any, Any, Any, LawBridge | None]:
+def law_arguments(robot: Any, ctrl: Any, in_run: bool = False
+                  ) -> tuple[Any, Any, Any, LawBridge | None]:
     """The engine's arguments for the control law of ``ctrl`` on ``robot``: (the compiled
     law's typed parameters, or None for a Python law; its ``LawLayout``; the ``Posture``, or
     None: none, or a Python law, which computes its own posture term; the bridge of a Python
-    law or None).  Shared by the closed loop and :mod:`udetask.controller`."""
+    law or None, ``in_run`` for a simulated run: :mod:`udetask.sim.plugins`).  Shared by the
+    closed loop and :mod:`udetask.controller`."""
     law_plugin = None
     if compiled_law(ctrl) is None:
         params = None
         law_plugin = LawBridge(ctrl, robot.n, robot.m, robot.model.nq)
+        law_plugin.in_run = in_run
     else:
         params = ctrl.compiled_parameters()
     posture = ctrl.setup.posture
@@ -183,7 +192,7 @@ def build_loop(sim: Any, settings: Any = None) -> Bridged:
     ``Settings`` than the run's (:func:`loop_settings`; the benchmarks' baselines)."""
     robot, plant, ctrl = sim.robot, sim.plant, sim.controller
     check_loop_parts(robot, plant, ctrl)
-    law_params, layout, posture, law_plugin = law_arguments(robot, ctrl)
+    law_params, layout, posture, law_plugin = law_arguments(robot, ctrl, in_run=True)
     plant_params, plant_model = plant_params_of(plant, robot.n, compiled_plant(plant))
     kinds = core().PlantKind
     plant_plugin = (PlantBridge(plant, robot.n, robot.m, robot.model.nq)
@@ -267,7 +276,7 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
                 # the noise of the control instants k..last, in the Python loop's order
                 instants = last // period - (k - 1) // period if k else last // period + 1
                 noise = no_noise if sampler is None else sampler.noise_rows(instants)
-                code, info, rows, k_end = loop.advance(
+                code, info, rows, k_end, error = loop.advance(
                     k, last, k, ref_half, dist_half, ref_quarter, dist_quarter, noise, log,
                     rec.rows, stop_at)
                 rec.record_rows(log[:rows])
@@ -276,7 +285,8 @@ def run_compiled(sim: Any, progress: Callable[[float], None] | None = None) -> S
                     if progress is not None:
                         progress(k * h)
                     continue
-                status, reason = _stop(code, info, sim, bridged)
+                status, reason = _stop(code, info, sim, bridged, error)
+                error = None          # (its words are in the reason: hold no traceback)
                 break
         except KeyboardInterrupt:
             status, reason = "interrupted", interrupted_reason(k * h)
@@ -315,9 +325,10 @@ def _copy_stats(stats: Any, rec: Recorder, robot: Any) -> None:
         rec.warn("damped", damped_warning(t, sigma, robot.damping_threshold))
 
 
-def _stop(code: Any, info: list[float], sim: Any, loop: Any) -> tuple[str, str]:
+def _stop(code: Any, info: list[float], sim: Any, loop: Any,
+          error: BaseException | None = None) -> tuple[str, str]:
     """(status, reason) of the engine's stop (its ``Stop`` enum), in the Python loop's
-    words."""
+    words; ``error``: a plugin's answer the engine refused (a PLUGIN_FAILED stop)."""
     Stop = core().Stop
     robot, opt = sim.robot, sim.settings
     t = info[0] if info else 0.0
@@ -353,4 +364,10 @@ def _stop(code: Any, info: list[float], sim: Any, loop: Any) -> tuple[str, str]:
         return "singular", singular_matrix_reason(t, loop.plugin_message)
     if code == Stop.INTERRUPTED:
         return "interrupted", interrupted_reason(t)
+    if code == Stop.PLUGIN_FAILED:         # a plugin's exception: the prefix is kept
+        if error is not None:
+            what = (f"controller {sim.controller.name!r}" if loop.law is not None
+                    else f"plant {type(sim.plant).__name__}")
+            return "plugin_error", failure_words(what, error, t)
+        return "plugin_error", loop.plugin_message or f"a Python plugin failed at t={t:.6g}"
     return "diverged", f"the compiled engine stopped with {code} at t={t:.4g}"

@@ -11,21 +11,42 @@ calls the plugin's own ``compute`` or ``respond``.  The loop, the other terms, s
 A bridge answers with arrays, or with an int for a stop it recorded: 1 for
 :class:`~udetask.controllers.base.BarrierBroken` (the law is undefined: status
 ``constraint_violated``), 2 for a singular matrix (``singular``), with the message kept in
-:attr:`LawBridge.stop_message`.  Any other exception propagates out of the run.
+:attr:`LawBridge.stop_message`.  In a simulated run (``in_run``) every other exception of the
+plugin is a stop too: 3, the run ends ``plugin_error`` keeping its prefix, the exception's
+words (type, first line, the plugin's file and line) kept in ``stop_message`` (not the
+exception: its traceback holds the frame of the run's loop, a cycle through the engine that no
+collector can break); a KeyboardInterrupt raised in the plugin (a script's own SIGINT handler), or
+Ctrl-C seen at a call (the run's stop flag), is 4: the run ends ``interrupted`` at that step,
+not after its block (a slow plugin would take seconds to get there).  In a user's own loop
+(:mod:`udetask.controller`) the plugin's exceptions are the caller's: they propagate.
 """
 
 from __future__ import annotations
+
+import traceback
 
 import numpy as np
 
 from udetask.controllers.base import BarrierBroken, Controller
 from udetask.errors import ContractError
+from udetask.interrupts import interrupted, request_interrupt
 from udetask.plant.base import Plant
 from udetask.references import ROWS, ReferenceSample
 from udetask.robot.task_space import HeldTerms
 
-#: the bridges' stop answers (src/engine/python_plugins.hpp, PluginStopped)
-STOP_BARRIER, STOP_SINGULAR = 1, 2
+#: the bridges' stop answers (src/engine/closed_loop.hpp, PluginStop)
+STOP_BARRIER, STOP_SINGULAR, STOP_FAILED, STOP_INTERRUPTED = 1, 2, 3, 4
+
+
+def failure_words(what: str, exc: BaseException, t: float | None = None) -> str:
+    """``what`` (``controller 'name'``, ``plant Name``) raised ``exc``: its type, its first
+    line and where (the innermost frame of the traceback), in one line."""
+    text = (str(exc).splitlines() or [""])[0]
+    frames = traceback.extract_tb(exc.__traceback__) if exc.__traceback__ else []
+    where = f" ({frames[-1].filename}:{frames[-1].lineno} in {frames[-1].name})" if frames \
+        else ""
+    when = f" at t={t:.6g}" if t is not None else ""
+    return f"{what} raised {type(exc).__name__}{': ' + text if text else ''}{when}{where}"
 
 
 def mirror_terms(n: int, m: int, nq: int) -> HeldTerms:
@@ -41,12 +62,18 @@ def _stopped(bridge: LawBridge | PlantBridge, exc: Exception) -> int:
     return STOP_BARRIER if isinstance(exc, BarrierBroken) else STOP_SINGULAR
 
 
-def _answer(bridge: LawBridge | PlantBridge, call, *args):
-    """``call(*args)``, or the stop the bridge answers instead (:func:`_stopped`)."""
-    try:
-        return call(*args)
-    except (BarrierBroken, np.linalg.LinAlgError) as exc:
-        return _stopped(bridge, exc)
+def _failed(bridge: LawBridge | PlantBridge, exc: BaseException, t: float | None) -> int:
+    """The stop a bridge in a run answers for any other exception of its plugin (module
+    docstring): 4 for a KeyboardInterrupt (the run's stop flag is set: the run ends
+    ``interrupted``), else 3 with the exception's words kept."""
+    if isinstance(exc, KeyboardInterrupt):
+        request_interrupt()
+        return STOP_INTERRUPTED
+    if isinstance(exc, ContractError):       # the bridge's own words, naming the plugin
+        bridge.stop_message = str(exc) + (f" at t={t:.6g}" if t is not None else "")
+    else:
+        bridge.stop_message = failure_words(bridge.what, exc, t)
+    return STOP_FAILED
 
 
 class LawBridge:
@@ -62,10 +89,23 @@ class LawBridge:
         self._slices = {name: controller.signal_layout.slice(name)
                         for name in controller.signal_names()}
         self.stop_message = ""
+        self.what = f"controller {controller.name!r}"
+        #: in a simulated run (set by the loop): every exception of the plugin is a stop
+        self.in_run = False
 
     def compute(self, t: float, want_signals: bool) -> tuple[np.ndarray, ...] | int:
         """τ, ż and the flat signal vector at the state the engine wrote (a signal the law
-        leaves out is NaN, as in the Python loop's log)."""
+        leaves out is NaN, as in the Python loop's log), or a stop (module docstring)."""
+        if not self.in_run:
+            return self._compute(t, want_signals)
+        if interrupted():
+            return STOP_INTERRUPTED
+        try:
+            return self._compute(t, want_signals)
+        except BaseException as exc:    # the plugin's own: the run stops, keeping its prefix
+            return _failed(self, exc, t)
+
+    def _compute(self, t: float, want_signals: bool) -> tuple[np.ndarray, ...] | int:
         ctrl = self.controller
         try:
             out = ctrl.compute(t, self.terms, self._sample, self.state, want_signals)
@@ -91,7 +131,13 @@ class LawBridge:
                         f"controller {ctrl.name!r} returned the signal {name!r}, which its "
                         f"signal_blocks do not declare (declared: "
                         f"{', '.join(self._slices) or 'none'})")
-                self.signals[where] = value
+                try:
+                    self.signals[where] = value
+                except (ValueError, TypeError):
+                    raise ContractError(
+                        f"controller {ctrl.name!r} returned the signal {name!r} of shape "
+                        f"{np.shape(value)}; its signal_blocks declare "
+                        f"{where.stop - where.start} numbers") from None
         return torque, zdot, self.signals
 
 
@@ -104,13 +150,25 @@ class PlantBridge:
         self.torque = np.zeros(n)
         self.disturbance = np.zeros(n)
         self.stop_message = ""
+        self.what = f"plant {type(plant).__name__}"
+        self.in_run = True              # a Python plant only ever runs in a simulated run
 
     def respond(self) -> tuple[np.ndarray, np.ndarray] | int:
-        """(q̈, U(τ)) at the state, torque and τ_d the engine wrote (the engine refuses
-        anything but two float64 vectors of n numbers)."""
-        answer = _answer(self, self.plant.respond, self.terms, self.torque, self.disturbance)
-        if isinstance(answer, int):
-            return answer
-        a, applied = answer
-        return (np.ascontiguousarray(a, dtype=float),
-                np.ascontiguousarray(applied, dtype=float))
+        """(q̈, U(τ)) at the state, torque and τ_d the engine wrote, or a stop (module
+        docstring)."""
+        if interrupted():
+            return STOP_INTERRUPTED
+        try:
+            answer = self.plant.respond(self.terms, self.torque, self.disturbance)
+            a, applied = answer
+            a = np.ascontiguousarray(a, dtype=float)
+            applied = np.ascontiguousarray(applied, dtype=float)
+            n = self.torque.shape[0]
+            if a.shape != (n,) or applied.shape != (n,):
+                raise ContractError(f"{self.what}: respond returned q̈ of shape {a.shape} and "
+                                    f"U(τ) of shape {applied.shape}; the arm needs ({n},) each")
+            return a, applied
+        except (BarrierBroken, np.linalg.LinAlgError) as exc:
+            return _stopped(self, exc)
+        except BaseException as exc:    # the plugin's own: the run stops, keeping its prefix
+            return _failed(self, exc, None)

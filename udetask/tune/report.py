@@ -107,6 +107,16 @@ def best_config(plan_: TunePlan, params: dict[str, Any]) -> dict[str, Any]:
     """The config data with ``params``, resolved as ``config.yaml`` is (no tune section)."""
     cfg = config_from_dict(plan_.with_params(params), Path(plan_.plants_plan.base_dir))
     data = cfg.dump_for(plan_.controller)
+    # the files the study's runs read, pinned by the sha256 the plan recorded of them (the
+    # config was only parsed here, so a rerun of best.yaml uses the arm and the data the gains
+    # were tuned on, or is refused naming the file that changed)
+    recorded = {str(Path(f.path).resolve()): f.sha256 for f in plan_.plants_plan.inputs}
+    robot = data["robot"]
+    if robot.get("urdf") and not robot.get("urdf_sha256"):
+        robot["urdf_sha256"] = recorded.get(str(Path(robot["urdf"]).resolve()))
+    for part in (data.get("reference") or {}).values():
+        if isinstance(part, dict) and part.get("file"):
+            part["sha256"] = recorded.get(str(Path(part["file"]).resolve()), part.get("sha256"))
     data.pop("tune", None)
     if data.get("campaign") is None:
         data.pop("campaign", None)
