@@ -109,8 +109,10 @@ def _register_boom():
     class BoomController(IDCSMCController):
         name = "boom"
 
-        def compute(self, *args, **kwargs):
-            raise RuntimeError("the plugin failed")
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if want_signals:        # in the run (the step-size check asks for no signals)
+                raise RuntimeError("the plugin failed")
+            return super().compute(t, terms, ref, state, want_signals)
 
     registry.register(BoomController)
 

@@ -74,7 +74,16 @@ def test_own_loop_reproduces_udetask_run_on_the_panda():
     np.testing.assert_allclose(log["y"], result.series["y"], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", sorted(available_controllers()))
+def _shipped_controllers() -> list[str]:
+    """udetask's own and the entry points' (not the toy laws other test modules register,
+    which are for other arms)."""
+    from udetask.controllers.registry import get_controller
+
+    return sorted(n for n in available_controllers()
+                  if not get_controller(n).__module__.startswith(("test_", "tests.")))
+
+
+@pytest.mark.parametrize("name", _shipped_controllers())
 def test_every_registered_controller_reproduces_its_sampled_run(name):
     log, result = _own_loop_against_run(TWOLINK, ["simulation.duration=0.04"], (0.9, 0.8, 0.9),
                                         lambda t: np.array([np.sin(t), np.sin(t)]), name)
@@ -344,3 +353,25 @@ def test_the_own_loop_example_runs_shorter_than_the_max_window(capsys):
     example crashed on an empty maximum)."""
     assert own_loop.main(1.0) < 1e-9
     assert "nan" in capsys.readouterr().out
+
+
+def test_a_torque_or_speed_beyond_the_runs_divergence_bounds_raises():
+    """A run stops ``diverged`` beyond simulation.max_torque (|τ|) and max_velocity (|q̇|):
+    the own loop too (it handed 7.8e12 N m to the drive 1 µm inside the UDE's box)."""
+    from udetask.errors import ControlLawError
+
+    ctl = controller.load(TWOLINK, [*PERIOD, "simulation.max_torque=1e-3"])
+    q, v = ctl.initial_measurement()
+    ctl.reset(0.0, q, v)
+    before = ctl.state
+    with pytest.raises(ControlLawError, match=r"exceeds simulation\.max_torque=0\.001") as err:
+        ctl.step(0.0, q, v)
+    assert err.value.status == "diverged"
+    _unchanged(ctl, before)
+    ctl = controller.load(TWOLINK, [*PERIOD, "simulation.max_velocity=0.5"])
+    ctl.reset(0.0, q, v)
+    with pytest.raises(ControlLawError, match=r"speed of joint 'joint2', 0\.7, exceeds "
+                                              r"simulation\.max_velocity=0\.5") as err:
+        ctl.step(0.0, q, np.array([0.1, -0.7]))
+    assert err.value.status == "diverged"
+    assert np.isfinite(ctl.step(0.001, q, v)).all()          # the next good step works

@@ -206,3 +206,37 @@ def test_a_spooled_run_gives_the_same_answer(monkeypatch):
     got, want = spooled.metrics().to_json(), base.metrics().to_json()
     got.pop("wall_time_s"), want.pop("wall_time_s")
     assert got == want
+
+
+def test_run_html_of_a_run_that_logged_no_sample_says_so_and_exits_1(tmp_path):
+    """The folder is written; no page (nothing to show), one warning line; exit 1 as for any
+    run that did not end ok (it was exit 2, "bad input", after the folder was written)."""
+    import yaml
+    from click.testing import CliRunner
+
+    from udetask.cli import main
+
+    @register
+    class FailsAtOnce(SpringController):
+        name = "test_fails_at_once"
+
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if want_signals:        # the run's first step (the step-size check asks for none)
+                raise RuntimeError("broken from the start")
+            return super().compute(t, terms, ref, state, want_signals)
+
+    cfg = {"robot": {"urdf": str(DATA / "onelink.urdf"), "end_effector": "tip"},
+           "task": {"axes": ["y"]},
+           "reference": {"desired": ["0"], "lower": ["10"], "upper": ["10"]},
+           "initial": {"q": [0.5]}, "plant": {"torque_limit": [1e6]},
+           "controller": {"name": "test_fails_at_once"},
+           "simulation": {"duration": 0.01, "dt": 0.001, "log_interval": 0.001}}
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    res = CliRunner().invoke(main, ["run", str(tmp_path / "c.yaml"), "--out",
+                                    str(tmp_path / "out"), "--html", str(tmp_path / "p.html"),
+                                    "-q"])
+    assert res.exit_code == 1, res.output
+    assert "no view of the run: it logged no sample" in res.stderr
+    assert not (tmp_path / "p.html").exists()
+    metrics = yaml.safe_load((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["status"] == "plugin_error" and "broken from the start" in metrics["reason"]

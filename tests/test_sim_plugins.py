@@ -5,6 +5,8 @@ change."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 from conftest import CONFIGS
@@ -76,9 +78,9 @@ def test_a_plugins_exception_ends_the_run_with_its_words_and_keeps_the_prefix():
     spec.controller.__class__ = Raises
     result = spec.run()
     assert result.status == "plugin_error"
-    assert result.reason.startswith("controller 'ude' raised RuntimeError: my law has a bug at "
-                                    "t=0.15")
-    assert "second line" not in result.reason and "test_sim_plugins.py:" in result.reason
+    assert result.reason.startswith("controller 'ude' raised RuntimeError: my law has a bug "
+                                    "second line at t=0.15")          # (one line)
+    assert "test_sim_plugins.py:" in result.reason
     _prefix_until(result, 0.15)
     assert result.metrics().status == "plugin_error"
 
@@ -101,25 +103,105 @@ def test_a_plugin_that_calls_sys_exit_ends_the_run_as_a_failure(exit_code):
     _prefix_until(result, 0.05)
 
 
-def test_a_keyboard_interrupt_raised_in_a_plugin_stops_the_run_at_that_step():
-    from udetask import interrupts
+def _raises_keyboard_interrupt():
     from udetask.controllers.ude import UDEController
 
-    spec = _spec()
-
-    class Interrupted(UDEController):
+    class RaisesKeyboardInterrupt(UDEController):
         def compute(self, t, terms, ref, state, want_signals=False):
-            if t >= 0.12:                    # a script's own SIGINT handler raising
+            if t >= 0.12:
                 raise KeyboardInterrupt
             return super().compute(t, terms, ref, state, want_signals)
 
-    spec.controller.__class__ = Interrupted
+    return RaisesKeyboardInterrupt
+
+
+def test_a_keyboard_interrupt_a_scripts_handler_raised_stops_the_run_at_that_step():
+    """A script with its own SIGINT handler that raises: its Ctrl-C lands in the plugin."""
+    import signal
+
+    from udetask import interrupts
+
+    def scripts_own(signum, frame):
+        raise KeyboardInterrupt
+
+    spec = _spec()
+    spec.controller.__class__ = _raises_keyboard_interrupt()
+    previous = signal.signal(signal.SIGINT, scripts_own)
     try:
         result = spec.run()
     finally:
+        signal.signal(signal.SIGINT, previous)
         interrupts.clear()
     assert result.status == "interrupted"
     _prefix_until(result, 0.12)
+
+
+def test_a_keyboard_interrupt_no_ctrl_c_raised_is_the_plugins_failure():
+    """Under udetask's own handlers (a run, a campaign or tune worker) Ctrl-C only sets the
+    stop flag: a KeyboardInterrupt is the plugin's own raise, a failure of its run (as an
+    interrupt it stopped every later run of a campaign's worker, and resumes never ended)."""
+    from udetask import interrupts
+
+    spec = _spec()
+    spec.controller.__class__ = _raises_keyboard_interrupt()
+    result = spec.run()
+    assert result.status == "plugin_error" and "raised KeyboardInterrupt" in result.reason
+    assert not interrupts.interrupted()
+    _prefix_until(result, 0.12)
+
+
+def test_a_plugins_message_is_one_safe_line_of_bounded_length():
+    from udetask.controllers.ude import UDEController
+    from udetask.sim.plugins import MESSAGE_CHARACTERS
+
+    class Loud(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            raise RuntimeError("\n\nfirst\nsecond \x1b[2J\x00" + "x" * 100_000)
+
+    class BadText(Exception):
+        def __str__(self):
+            raise ValueError("no words")
+
+    class Mute(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            raise BadText
+
+    class Nothing(UDEController):
+        def compute(self, t, terms, ref, state, want_signals=False):
+            return None
+
+    for law, words in ((Loud, "raised RuntimeError: first second \\x1b[2J\\x00xxx"),
+                       (Mute, "raised BadText: (its message could not be read"),
+                       (Nothing, "compute returned NoneType, not a ControlOutput")):
+        spec = _spec()
+        spec.controller.__class__ = law
+        result = spec.run()
+        assert result.status == "plugin_error" and words in result.reason, result.reason
+        assert result.reason.isprintable() and len(result.reason) < MESSAGE_CHARACTERS + 200
+
+
+def test_a_plugins_failure_in_the_step_size_check_is_said_not_skipped():
+    """The check's derivative calls the plugin; its exception there is refused in its words
+    (taken as "no derivative here", the check was skipped and an unstable dt ran)."""
+    from udetask.controllers.registry import register
+    from udetask.controllers.ude import UDEController
+
+    @register
+    class FirstCallFails(UDEController):
+        name = "test_first_call_fails"
+        calls: ClassVar[list[int]] = [0]
+
+        def compute(self, t, terms, ref, state, want_signals=False):
+            type(self).calls[0] += 1
+            if type(self).calls[0] == 1:
+                raise RuntimeError("not ready yet")
+            return super().compute(t, terms, ref, state, want_signals)
+
+    cfg = load_config(CONFIGS / "twolink.yaml", ["simulation.duration=0.3",
+                                                 "controller.name=test_first_call_fails"])
+    with pytest.raises(ContractError, match=r"raised RuntimeError: not ready yet.*in the "
+                                            r"step-size check at the start"):
+        resolve(cfg)
 
 
 def test_an_interrupt_reaches_a_slow_plugin_at_its_next_call_not_at_the_blocks_end():

@@ -303,7 +303,11 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
         click.echo(json.dumps(metrics.to_json(), indent=2))
     elif not quiet:
         print_summary(metrics, out)
-    if html is not None or viz:
+    if (html is not None or viz) and result.time.size == 0:
+        click.echo(f"warning: no view of the run: it logged no sample (it ended "
+                   f"{result.status} at t={result.t_end:g}); its results are in {str(out)!r}",
+                   err=True)
+    elif html is not None or viz:
         from udetask.viz import LOOPBACK, show_result
 
         show_result(spec.robot, result, html=html, serve=viz, open_browser=open_browser,

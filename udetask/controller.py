@@ -123,6 +123,8 @@ class SampledController:
         # the stops a simulated run makes at each step, made at each measured state
         self._engine.singular_threshold = float(spec.settings.singular_threshold)
         self._engine.feasible_output = bool(ctrl.needs_feasible_output)
+        self._engine.max_velocity = float(spec.settings.max_velocity)
+        self._engine.max_torque = float(spec.settings.max_torque)
         self._damped_said = False
         self._codes = module.StepCode
         ignored = [name for name, on in (("control.delay", spec.control.delay > 0),
@@ -356,6 +358,17 @@ class SampledController:
             raise ControlLawError("diverged", f"t={t:.6g}: the law's torque on joint "
                                   f"{self.joint_names[i]!r} is not finite (the state is "
                                   "unchanged; no torque was returned)")
+        if code == C.TOO_FAST:
+            raise ControlLawError("diverged", f"t={t:.6g}: the measured speed of joint "
+                                  f"{self.joint_names[i]!r}, {abs(dq[i]):.3g}, exceeds "
+                                  f"simulation.max_velocity={self._engine.max_velocity:g} "
+                                  "(the state is unchanged; no torque was returned)")
+        if code == C.TAU_TOO_LARGE:
+            raise ControlLawError("diverged", f"t={t:.6g}: the law's torque on joint "
+                                  f"{self.joint_names[i]!r}, {abs(self._engine.bad_value):.3g} "
+                                  f"N m, exceeds simulation.max_torque="
+                                  f"{self._engine.max_torque:g} (the state is unchanged; no "
+                                  "torque was returned)")
         if code == C.STATE_NOT_FINITE:
             raise ControlLawError("diverged", f"t={t:.6g}: the law's next state z[{i}] is not "
                                   "finite (the state is unchanged; no torque was returned)")

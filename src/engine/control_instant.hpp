@@ -16,6 +16,7 @@
 #pragma once
 
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <utility>
 #include <vector>
@@ -37,7 +38,10 @@ enum StepCode {
   // unchanged): σ_min(J) below singular_threshold, the output outside its box for a law that
   // needs it inside (bad_index the axis, bad_value y), a non-finite torque or next state z
   // from the law (bad_index the entry)
-  STEP_SINGULAR_JACOBIAN, STEP_OUTSIDE_BOX, STEP_TAU_NOT_FINITE, STEP_STATE_NOT_FINITE
+  STEP_SINGULAR_JACOBIAN, STEP_OUTSIDE_BOX, STEP_TAU_NOT_FINITE, STEP_STATE_NOT_FINITE,
+  // a measured |q̇_i| beyond max_velocity, a commanded |τ_i| beyond max_torque (the run's
+  // divergence bounds; bad_index the joint, bad_value the number)
+  STEP_TOO_FAST, STEP_TAU_TOO_LARGE
 };
 
 class ControlInstant {
@@ -77,6 +81,8 @@ class ControlInstant {
   // ``feasible_output`` (the law's needs_feasible_output) the output must be inside its box
   double singular_threshold = 0.0;
   bool feasible_output = false;
+  double max_velocity = std::numeric_limits<double>::infinity();
+  double max_torque = std::numeric_limits<double>::infinity();
   // the first instant whose terms used the damped inverse (t < 0: none yet) and its σ_min
   double damped_t = -1.0, damped_sigma = 0.0;
   // the controller's state: z for the next instant, and the last instant's measurement,
@@ -143,6 +149,12 @@ class ControlInstant {
       law->compute(last, ref_last.data(), z_last, posture_torque(last), scratch);
       z_work = z_last + period * scratch.zdot;
     }
+    for (int i = 0; i < n; ++i)
+      if (std::abs(v[i]) > max_velocity) {
+        bad_index = i;
+        bad_value = v[i];
+        return STEP_TOO_FAST;
+      }
     Terms& now = terms[current];
     evaluate(q, v, now);
     if (now.sigma < singular_threshold) {
@@ -163,6 +175,12 @@ class ControlInstant {
       if (!std::isfinite(out.tau[i])) {
         bad_index = i;
         return STEP_TAU_NOT_FINITE;
+      }
+    for (int i = 0; i < n; ++i)
+      if (std::abs(out.tau[i]) > max_torque) {
+        bad_index = i;
+        bad_value = out.tau[i];
+        return STEP_TAU_TOO_LARGE;
       }
     z_next = z_work + period * out.zdot;
     for (int i = 0; i < nz; ++i)

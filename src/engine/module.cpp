@@ -536,7 +536,9 @@ NB_MODULE(_engine, mod) {
       .value("SINGULAR_JACOBIAN", STEP_SINGULAR_JACOBIAN)
       .value("OUTSIDE_BOX", STEP_OUTSIDE_BOX)
       .value("TAU_NOT_FINITE", STEP_TAU_NOT_FINITE)
-      .value("STATE_NOT_FINITE", STEP_STATE_NOT_FINITE);
+      .value("STATE_NOT_FINITE", STEP_STATE_NOT_FINITE)
+      .value("TOO_FAST", STEP_TOO_FAST)
+      .value("TAU_TOO_LARGE", STEP_TAU_TOO_LARGE);
   nb::class_<ControlInstant>(mod, "ControlInstant")
       .def(nb::new_([](const BoundArm& arm, nb::handle law_params, const LawLayout& layout,
                        std::optional<Posture> posture, double period, nb::object law_plugin) {
@@ -556,6 +558,8 @@ NB_MODULE(_engine, mod) {
       .def_ro("bad_value", &ControlInstant::bad_value)
       .def_rw("singular_threshold", &ControlInstant::singular_threshold)
       .def_rw("feasible_output", &ControlInstant::feasible_output)
+      .def_rw("max_velocity", &ControlInstant::max_velocity)
+      .def_rw("max_torque", &ControlInstant::max_torque)
       .def_ro("damped_t", &ControlInstant::damped_t)
       .def_ro("damped_sigma", &ControlInstant::damped_sigma)
       .def("reset",

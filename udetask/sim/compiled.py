@@ -36,7 +36,13 @@ from udetask.interrupts import as_flag, interrupted
 from udetask.plant.base import plant_params as plant_params_of
 from udetask.references import ReferenceSample
 from udetask.results.result import SimResult
-from udetask.sim.plugins import LawBridge, PlantBridge, failure_words
+from udetask.sim.plugins import (
+    STOP_FAILED,
+    STOP_INTERRUPTED,
+    LawBridge,
+    PlantBridge,
+    failure_words,
+)
 from udetask.sim.recorder import Recorder
 from udetask.sim.sampled import Measurement
 from udetask.sim.stops import (
@@ -211,20 +217,43 @@ def derivative_function(sim: Any) -> tuple[np.ndarray, np.ndarray, Callable[...,
     """(z0, τ_a0, f) with f(q, q̇, z, τ_a, reference row, τ_d) = (q̈, ż, τ̇_a) of the compiled
     continuous closed loop (for the step-size check of :mod:`udetask.sim.stability`; τ_a
     empty without actuator dynamics)."""
-    loop, law, _ = build_loop(sim)
+    bridged = build_loop(sim)
+    loop, law = bridged.loop, bridged.law
+    bridges = [b for b in (bridged.law, bridged.plant) if b is not None]
     row0 = np.ascontiguousarray(sim.reference.table(np.array([0.0])).values[0])
     z0 = initial_state(sim, loop, law)
+
+    def plugin_failed() -> None:
+        """A plugin's failure in a call of the check is the plugin's, not "no derivative
+        here": a Ctrl-C is one (KeyboardInterrupt), an exception is a ContractError in its
+        words (the check was never skipped silently because a plugin raised)."""
+        for bridge in bridges:
+            if bridge.last_stop == STOP_INTERRUPTED:
+                raise KeyboardInterrupt
+            if bridge.last_stop == STOP_FAILED:
+                raise ContractError(f"{bridge.stop_message} (in the step-size check at the "
+                                    "start)")
+
+    def answered(call: Callable[[], Any]) -> Any:
+        for bridge in bridges:
+            bridge.last_stop = 0
+        try:
+            return call()
+        except (ValueError, np.linalg.LinAlgError):
+            plugin_failed()
+            raise
+
     try:
-        p0 = np.asarray(loop.initial_actuator(sim.q0, sim.v0, z0, row0), float)
+        p0 = np.asarray(answered(lambda: loop.initial_actuator(sim.q0, sim.v0, z0, row0)), float)
     except ValueError as exc:
         raise np.linalg.LinAlgError(str(exc)) from None
 
     def f(q: np.ndarray, v: np.ndarray, z: np.ndarray, p: np.ndarray, row: np.ndarray,
           tau_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         try:
-            a, zdot, rate = loop.derivative(q, v, np.ascontiguousarray(z),
-                                            np.ascontiguousarray(p), np.ascontiguousarray(row),
-                                            np.ascontiguousarray(tau_d))
+            a, zdot, rate = answered(lambda: loop.derivative(
+                q, v, np.ascontiguousarray(z), np.ascontiguousarray(p),
+                np.ascontiguousarray(row), np.ascontiguousarray(tau_d)))
         except (ValueError, np.linalg.LinAlgError):   # a barrier crossed, or singular:
             # no derivative there
             return (np.full(sim.robot.n, np.nan), np.full(z.size, np.nan),

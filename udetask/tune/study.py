@@ -315,6 +315,10 @@ class Tuner:
         if not_ok:
             trial.set_user_attr("first_not_ok", f"plant {not_ok[0]['run']}: "
                                 f"{not_ok[0]['status']} ({not_ok[0].get('reason') or ''})")
+        if not rows:                     # (no plant's row came back: nothing to judge)
+            trial.set_user_attr(REASON, "no plant's run came back (its workers stopped)")
+            self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            return "failed", reference
         if not whole:
             self.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
             return "pruned", reference
