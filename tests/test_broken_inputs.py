@@ -370,3 +370,38 @@ def test_a_urdf_velocity_limit_of_zero_is_read_as_none_and_said(tmp_path):
     assert np.isinf(spec.robot.velocity_limit[1]) and spec.robot.velocity_limit[0] == 100.0
     said = [w for w in spec.run().metrics().warnings if "velocity=\"0\"" in w]
     assert len(said) == 1 and "joint 'joint2'" in said[0] and "no velocity limit" in said[0]
+
+
+@pytest.mark.parametrize("where, field", [
+    ("out", "--out"), ("data", "reference.desired.file"), ("package", "robot.package_dirs[0]")])
+def test_a_loop_of_symbolic_links_is_one_line_naming_its_field(tmp_path, where, field):
+    """Python 3.11's Path.resolve() raises RuntimeError on a loop: it was a traceback."""
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    loop = str(tmp_path / "a")
+    args = ["run", str(CONFIGS / "twolink.yaml"), "--quiet", "--set", "simulation.duration=0.05",
+            "--out", loop if where == "out" else str(tmp_path / "out")]
+    if where == "data":
+        args += ["--set", f"reference.desired={{file: {loop}, columns: [x, z]}}"]
+    if where == "package":
+        args += ["--set", f"robot.package_dirs=[{loop}]"]
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    assert res.stderr.strip().splitlines() == [
+        f"error: {field}: {loop!r} is a loop of symbolic links; give a path to a file or "
+        "folder"]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_long_config_name_makes_a_legal_default_results_folder(tmp_path, monkeypatch):
+    """validate took a 220-character config name and run refused its own default folder name
+    (over the 255 bytes a name may have, with the time stamp and the temporary suffix)."""
+    data = yaml.safe_load((CONFIGS / "twolink.yaml").read_text())
+    data["robot"]["urdf"] = str(ROOT / "robots" / "twolink.urdf")
+    name = "c" * 220 + ".yaml"
+    (tmp_path / name).write_text(yaml.safe_dump(data))
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(main, ["run", name, "--quiet", "--set", "simulation.duration=0.02"])
+    assert res.exit_code == 0, res.output
+    (folder,) = (tmp_path / "results").iterdir()
+    assert folder.name.startswith("c" * 120 + "-ude-") and len(folder.name) < 200

@@ -130,7 +130,7 @@ def test_a_billion_point_grid_is_one_line_before_anything_is_written(tmp_path):
     item = (f"campaign={{controllers: [ude], vary: {{controller.c1: {{grid: {values}}}, "
             f"controller.c2: {{grid: {values}}}, controller.r1: {{grid: {values}}}}}}}")
     for command in ("campaign", "validate"):
-        extra = ["--out", tmp_path / "c"] if command == "campaign" else []
+        extra = ["--out", tmp_path / "c"] if command == "campaign" else ["--campaign"]
         res = cli(command, TWOLINK, *extra, "--set", item, timeout=60)
         one_line(res, "campaign:")
         assert "1,000,000,000 runs" in res.stderr
@@ -171,10 +171,19 @@ def test_a_plan_that_cannot_run_as_written_is_refused_by_campaign_and_validate(
     base = ["parameters={A: 1.0}", "plant.disturbance=['A*sin(t)', 'A*sin(t)']",
             "campaign={runs: 2}"]
     for command in ("campaign", "validate"):
-        extra = ["--out", tmp_path / "c"] if command == "campaign" else []
+        extra = ["--out", tmp_path / "c"] if command == "campaign" else ["--campaign"]
         res = cli(command, TWOLINK, *extra, *sets([*base, item]), timeout=60)
         one_line(res, field)
     assert not (tmp_path / "c").exists()
+    # without --campaign, validate judges the config for `run`, which does not read the
+    # campaign section: a warning line naming it, exit 0 (as for a compare-only problem)
+    res = cli("validate", TWOLINK, *sets([*base, item]), timeout=60)
+    if field in ("campaign.seed", "control.delay"):   # the config's schema: `run` refuses it
+        one_line(res, field)
+    else:
+        assert res.returncode == 0, res.stderr
+        assert f"warning: campaign: {field}" in res.stderr and "campaign with a warning" in \
+            res.stdout
 
 
 def test_the_keep_metric_suggests_the_close_name():

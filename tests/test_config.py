@@ -66,3 +66,16 @@ def test_relative_paths_are_relative_to_the_file():
     cfg = load_config(CONFIGS / "twolink.yaml")
     assert cfg.resolve(cfg.robot.urdf).resolve() == (CONFIGS.parent / "robots" /
                                                     "twolink.urdf").resolve()
+
+
+@pytest.mark.parametrize("name, words", [
+    ("Ａ", "reads as 'A' in an expression"),     # fullwidth: never usable, NFKC reads A
+    ("sin", "taken by the expression grammar"),
+    ("_a", "must be a plain identifier"),
+])
+def test_a_parameter_name_an_expression_cannot_use_is_refused(name, words):
+    from udetask.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=words) as err:
+        load_config(CONFIGS / "twolink.yaml", [f"parameters={{{name}: 1}}"])
+    assert err.value.field == "parameters"

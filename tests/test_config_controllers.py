@@ -102,3 +102,27 @@ def test_validating_a_config_loads_neither_controllers_nor_the_integrator():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("override, field", [
+    ("controller.r1=1e-300", "controller.r1"),              # 1/(2 r1²) was infinite
+    ("controller={name: idcsmc, epsilon: 1e-320}", "controller.epsilon"),
+    ("controller={name: adaptive_nn, nn_width: 1e-200}", "controller.nn_width"),
+    ("controller={name: adaptive_nn, Mx_bar: 1e-60}", "controller.Mx_bar"),
+    ("compare.params={idcsmc: {epsilon: 1e-320}}", "compare.params.idcsmc.epsilon"),
+    ("controller.c1=1e60", "controller.c1"),
+])
+def test_a_parameter_whose_reciprocal_or_powers_overflow_is_refused_naming_it(override, field):
+    """Tiny positive gains passed gt=0 and crashed the run (ZeroDivisionError, an infinite
+    engine constant): exit 3 with a traceback, and validate and run disagreed."""
+    from udetask.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="outside the magnitudes") as err:
+        loading.load_config(CONFIGS / "twolink.yaml", [override])
+    assert err.value.field == field
+
+
+def test_parameters_at_the_edges_of_the_range_are_taken():
+    cfg = loading.load_config(CONFIGS / "twolink.yaml", ["controller.r1=1e-50",
+                                                         "controller.c1=1e50"])
+    assert cfg.params_for("ude").r1 == 1e-50 and cfg.params_for("ude").c1 == 1e50

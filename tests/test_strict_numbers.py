@@ -18,11 +18,14 @@ from udetask.strict_numbers import NumbersAreNumbers
 REFUSED = [
     ("simulation.duration=true", "simulation.duration", "is true, a boolean"),
     ("simulation.dt='0.001'", "simulation.dt", "is text ('0.001')"),
-    ("plant.torque_limit=[yes, 5.0]", "plant.torque_limit[0]", "is true, a boolean"),
-    ("initial.seed=[0.1, no]", "initial.seed[1]", "is false, a boolean"),
-    ("controller.c1=on", "controller.c1", "is true, a boolean"),
+    ("plant.torque_limit=[true, 5.0]", "plant.torque_limit[0]", "is true, a boolean"),
+    ("initial.seed=[0.1, false]", "initial.seed[1]", "is false, a boolean"),
+    # YAML 1.2 (udetask.yamlsafe): yes, no, on, off are text, refused as text
+    ("plant.torque_limit=[yes, 5.0]", "plant.torque_limit[0]", "is text ('yes')"),
+    ("controller.c1=on", "controller.c1", "is text ('on')"),
     ("controller.K='1.5'", "controller.K", "is text"),
-    ("robot.locked_joints={joint2: off}", "robot.locked_joints.joint2", "is false"),
+    ("robot.locked_joints={joint2: False}", "robot.locked_joints.joint2", "is false"),
+    ("robot.locked_joints={joint2: off}", "robot.locked_joints.joint2", "is text ('off')"),
     ("reference.desired=[true, '0.1*sin(t)']", "reference.desired[0]", "is true"),
     ("plant.uncertainty={type: scaled, inertia: true}", "plant.uncertainty.inertia", "is true"),
 ]
@@ -47,11 +50,10 @@ def test_what_takes_text_or_booleans_still_does():
 
 def test_the_command_line_says_it_in_one_line(tmp_path):
     res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--set",
-                                    "simulation.duration=yes", "--out", str(tmp_path / "out")])
+                                    "simulation.duration=true", "--out", str(tmp_path / "out")])
     assert res.exit_code == 2, res.output
     assert res.stderr.strip().splitlines() == [
-        "error: simulation.duration: is true, a boolean (YAML reads true, yes, on, false, no, "
-        "off so); give a number"]
+        "error: simulation.duration: is true, a boolean; give a number"]
     assert not (tmp_path / "out").exists()
 
 

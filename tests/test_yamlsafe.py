@@ -4,11 +4,12 @@ where libyaml folds a long quoted string elsewhere the text still reads back the
 
 from __future__ import annotations
 
+import pytest
 import yaml
 from conftest import CONFIGS
 
 from udetask.loading import load_config
-from udetask.yamlsafe import dump_text, load_text
+from udetask.yamlsafe import YAMLInputError, dump_text, load_text
 
 
 def _reference(data):
@@ -41,10 +42,37 @@ def test_a_long_quoted_string_reads_back_the_same_however_it_is_folded():
 def test_a_number_with_an_exponent_and_no_point_is_a_number():
     # YAML 1.2 reads 5e-4 as a number, PyYAML (YAML 1.1) as text; a config's number fields
     # refuse text (udetask.strict_numbers), so the loader must read it as the number it is
-    assert load_text("a: 5e-4\nb: -2E+5\nc: [1e3, 1_0e1]") == {"a": 5e-4, "b": -2e5,
-                                                               "c": [1e3, 100.0]}
+    assert load_text("a: 5e-4\nb: -2E+5\nc: [1e3, 10e1]") == {"a": 5e-4, "b": -2e5,
+                                                              "c": [1e3, 100.0]}
     # and with a point but an unsigned exponent (an outside review: 4.0e1 became text)
     assert load_text("a: [4.0e1, 1.5E3, .4e2, -2.e-3]") == {"a": [40.0, 1500.0, 40.0, -0.002]}
     # quoted, or not a number: text, as before
     assert load_text("a: '5e-4'\nb: 5e\nc: e5\nd: 0x1e3") == {"a": "5e-4", "b": "5e",
                                                              "c": "e5", "d": 0x1e3}
+
+
+def test_scalars_are_read_by_yaml_1_2s_core_schema():
+    """YAML 1.1's readings PyYAML would make (the tester's: a duration 1:00 ran 60 s, 010 was
+    8) are text, which number fields refuse by name; 1.2's octal and hex are numbers."""
+    assert load_text("a: [010, 0o10, 0x1F, 1:00, 1_0, 190:20:30, +5, -.inf]") == {
+        "a": [10, 8, 31, "1:00", "1_0", "190:20:30", 5, float("-inf")]}
+    assert load_text("a: [yes, no, on, off, y, true, FALSE, 2001-12-14]") == {
+        "a": ["yes", "no", "on", "off", "y", True, False, "2001-12-14"]}
+    nan = load_text("a: .nan")["a"]
+    assert nan != nan
+
+
+@pytest.mark.parametrize("text", ["a: !!set {x, z}", "a: !!binary aGVsbG8=",
+                                  "a: !!timestamp 2001-12-14", "a: !!omap [{x: 1}]",
+                                  "a: !!pairs [{x: 1}]"])
+def test_tags_that_build_other_than_plain_data_are_refused(text):
+    """!!set came out in another order in each process (PYTHONHASHSEED): task.axes: !!set
+    {x, z} gave another run each time, both ok."""
+    with pytest.raises(YAMLInputError, match=r"the tag !!\w+ at line 1 builds other than "
+                                             "plain data"):
+        load_text(text)
+
+
+def test_an_integer_of_thousands_of_digits_is_one_line():
+    with pytest.raises(YAMLInputError, match="has more than 400 digits"):
+        load_text("seed: 1" + "0" * 5000)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from udetask.errors import ConfigError, UdetaskError
+from udetask.errors import ConfigError, UdetaskError, printable
 from udetask.interrupts import (
     as_flag,
     clear,
@@ -47,7 +47,7 @@ def _fail(exc: Exception, debug: bool) -> None:
     if debug:
         raise exc
     code = getattr(exc, "exit_code", 3)
-    click.echo(f"error: {exc}", err=True)
+    click.echo(f"error: {printable(exc)}", err=True)   # one line, whatever a field holds
     sys.exit(code)
 
 
@@ -78,9 +78,15 @@ def _guard(fn: Callable[..., Any]) -> Callable[..., Any]:
 _WRITTEN: list[Path] = []
 
 
+#: bytes of the config's name a default results folder keeps (any legal config name then
+#: makes a legal folder name, with the temporary sibling's suffix beside it)
+DEFAULT_OUT_STEM_BYTES = 120
+
+
 def _default_out(config: Path, label: str) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("results") / f"{config.stem}-{label}-{stamp}"
+    stem = os.fsencode(config.stem)[:DEFAULT_OUT_STEM_BYTES].decode(errors="ignore")
+    return Path("results") / f"{stem}-{label[:40]}-{stamp}"
 
 
 def _versions() -> dict[str, str]:
@@ -177,7 +183,7 @@ def print_summary(metrics: RunMetrics, out: Path | None) -> None:
 def _echo_warnings(lines: list[str] | tuple[str, ...]) -> None:
     """A run's warnings, one line each on stderr (always, even with --quiet)."""
     for line in lines:
-        click.echo(f"warning: {line}", err=True)
+        click.echo(f"warning: {printable(line)}", err=True)
 
 
 common_options = [
@@ -247,6 +253,9 @@ class _Group(click.Group):
 def main() -> None:
     """Task-space tracking control of uncertain manipulators (UDE + NSDF), on Pinocchio."""
     warnings.showwarning = _show_warning
+    for stream in (sys.stdout, sys.stderr):   # τ, …: escaped where the terminal cannot say it
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            stream.reconfigure(errors="backslashreplace")
 
 
 @main.command()
@@ -325,9 +334,13 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
 @click.option("--compare", "for_compare", is_flag=True,
               help="Refuse (exit 2) a problem of any controller of compare.controllers too "
               "(default: a warning line naming compare).")
+@click.option("--campaign", "for_campaign", is_flag=True,
+              help="Refuse (exit 2) a problem of the campaign section too, as `udetask "
+              "campaign` does (default: a warning line naming campaign).")
 @_apply(common_options)
 @_guard
-def validate(config: Path, for_compare: bool, overrides: tuple[str, ...], debug: bool) -> None:
+def validate(config: Path, for_compare: bool, for_campaign: bool, overrides: tuple[str, ...],
+             debug: bool) -> None:
     """Check CONFIG (schema, files, expressions, Assumptions 1-3) without simulating: exit 0
     when `udetask run CONFIG` would start."""
     from udetask.compare import named_for_compare
@@ -345,13 +358,20 @@ def validate(config: Path, for_compare: bool, overrides: tuple[str, ...], debug:
                 if isinstance(e, UdetaskError)}
     if for_compare and problems:
         raise next(iter(problems.values()))
-    campaign_runs = ""
+    campaign_runs, campaign_problem = "", []
     if cfg.campaign is not None:          # the campaign's plan, checked as `campaign` checks it
         from udetask.campaign import plan as campaign_plan
 
-        campaign_runs = f"; campaign: {campaign_plan(config, overrides).total} runs"
+        try:
+            campaign_runs = f"; campaign: {campaign_plan(config, overrides).total} runs"
+        except ConfigError as exc:        # `run` does not read the campaign section
+            if for_campaign:
+                raise
+            campaign_problem = [f"campaign: {exc} (`udetask campaign` refuses it; `run` "
+                                "does not read the campaign section)"]
+            campaign_runs = ", campaign with a warning"
     robot = spec.robot
-    _echo_warnings([*spec.warnings, *map(str, problems.values())])
+    _echo_warnings([*spec.warnings, *map(str, problems.values()), *campaign_problem])
     checked = f"; compare: {', '.join(others)}" if others else ""
     checked += f", {len(problems)} with a warning" if problems else ""
     checked += campaign_runs

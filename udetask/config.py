@@ -27,10 +27,16 @@ from pydantic import (
     model_validator,
 )
 
-from udetask.errors import ConfigError, ControllerError, UnknownKeyError, UnknownParameterError
+from udetask.errors import (
+    ConfigError,
+    ControllerError,
+    UnknownKeyError,
+    UnknownParameterError,
+    resolved_or_refused,
+)
 from udetask.settings import ControlSettings, SimulationSettings
 from udetask.strict_numbers import NumbersAreNumbers
-from udetask.yamlsafe import YAMLInputError, load_bytes, load_text
+from udetask.yamlsafe import MAX_BYTES, YAMLInputError, load_bytes, load_text
 
 Expr = str | float
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -564,11 +570,17 @@ class Config(_Strict):
     @field_validator("parameters")
     @classmethod
     def _parameter_names(cls, v: dict[str, float]) -> dict[str, float]:
+        import unicodedata
+
         from udetask.expressions import FUNCTIONS, NAMES, NOT_SMOOTH
 
         for name in v:
             if not name.isidentifier() or name.startswith("_"):
                 raise ValueError(f"parameter name {name!r} must be a plain identifier")
+            if unicodedata.normalize("NFKC", name) != name:   # as expressions read names
+                raise ValueError(f"parameter name {name!r} reads as "
+                                 f"{unicodedata.normalize('NFKC', name)!r} in an expression "
+                                 "(Unicode NFKC); write it so")
             if name in NAMES or name in FUNCTIONS or name in NOT_SMOOTH:
                 raise ValueError(f"parameter name {name!r} is taken by the expression grammar")
         return v
@@ -659,13 +671,15 @@ class Config(_Strict):
         data = self.model_dump(mode="json")
         robot = data["robot"]
         if robot.get("urdf"):
-            robot["urdf"] = str(self.resolve(robot["urdf"]).resolve())
-        robot["package_dirs"] = [str(self.resolve(d).resolve()) for d in robot["package_dirs"]]
+            robot["urdf"] = str(resolved_or_refused(self.resolve(robot["urdf"]), "robot.urdf"))
+        robot["package_dirs"] = [
+            str(resolved_or_refused(self.resolve(d), f"robot.package_dirs[{i}]"))
+            for i, d in enumerate(robot["package_dirs"])]
         robot["urdf_sha256"] = (self.robot.urdf_sha256.lower() if self.robot.urdf_sha256
                                 else self.robot._read_sha256)    # the model the run used
         for name, part in self.reference.data_parts().items():   # which data the run used
             if part.file is not None:
-                path = self.resolve(part.file).resolve()
+                path = resolved_or_refused(self.resolve(part.file), f"reference.{name}.file")
                 data["reference"][name]["file"] = str(path)
                 given = part.sha256.lower() if part.sha256 else None
                 data["reference"][name]["sha256"] = (given or part._read_sha256
@@ -817,6 +831,12 @@ def set_dotted(data: dict[str, Any], assignment: str) -> None:
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML mapping; syntax errors name the line and column."""
     path = Path(path)
+    try:
+        if path.stat().st_size > MAX_BYTES:       # before reading it (a sparse 1 GB file)
+            raise ConfigError(str(path), f"is larger than {MAX_BYTES // 1024} KiB; a config "
+                              "is a small text file")
+    except (OSError, RuntimeError):
+        pass                                      # said below, as "not found"
     if not path.is_file():
         raise ConfigError(str(path), "config file not found; check the path")
     try:

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from udetask.errors import ConfigError
+from udetask.errors import ConfigError, printable, resolved_or_refused
 
 __all__ = ["DEGREES", "FORMATS", "SampledFunctions", "data_functions", "file_sha256",
            "read_columns"]
@@ -299,13 +299,6 @@ class SampledFunctions:
 LISTED_COLUMNS, SHOWN_CHARACTERS = 20, 40
 
 
-def printable(text: object, limit: int | None = None) -> str:
-    """``text`` safe for a terminal: every non-printable character (a control byte, a line
-    break) replaced by its Python escape (``\\x00``), cut to ``limit`` characters with "..."."""
-    shown = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
-    return shown if limit is None or len(shown) <= limit else shown[:limit] + "..."
-
-
 def _one_line(exc: BaseException) -> str:
     return printable(" ".join(str(exc).split()) or type(exc).__name__)
 
@@ -530,7 +523,7 @@ def data_functions(part: Any, field: str, resolve: Callable[[str], Path],
         if len(columns) != m:
             raise ConfigError(f"{field}.columns", f"names {len(columns)} columns but task.axes "
                               f"has {m} ({', '.join(axis_names)}); name one column per task axis")
-        path = resolve(part.file).resolve()
+        path = resolved_or_refused(resolve(part.file), f"{field}.file")
         times, values, digest = read_columns(path, part.time, columns, field)
         if part.sha256 is not None and part.sha256.lower() != digest:
             raise ConfigError(f"{field}.sha256", f"{path} has sha256 {digest}, not the "

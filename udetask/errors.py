@@ -9,6 +9,8 @@ Anything else is a bug in udetask and keeps its traceback.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class UdetaskError(Exception):
     """Root of every error udetask raises on purpose."""
@@ -88,3 +90,20 @@ class ControlLawError(UdetaskError):
         self.status = status
         self.detail = detail
         super().__init__(detail)
+
+
+def resolved_or_refused(path: Path, field: str) -> Path:
+    """``path.resolve()``, a loop of symbolic links (Python 3.11 raises RuntimeError there:
+    a traceback) refused as a :class:`ConfigError` naming ``field``."""
+    try:
+        return path.resolve()
+    except RuntimeError:
+        raise ConfigError(field, f"{str(path)[:200]!r} is a loop of symbolic links; give a "
+                          "path to a file or folder") from None
+
+
+def printable(text: object, limit: int | None = None) -> str:
+    """``text`` safe for a terminal: every non-printable character (a control byte, a line
+    break) replaced by its Python escape (``\\x00``), cut to ``limit`` characters with "..."."""
+    shown = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
+    return shown if limit is None or len(shown) <= limit else shown[:limit] + "..."

@@ -55,8 +55,7 @@ def _why_not(annotation: Any, value: Any) -> str | object | None:
         return None if value in get_args(annotation) else _OTHER
     if annotation in (float, int):
         if isinstance(value, bool):
-            return (f": is {str(value).lower()}, a boolean (YAML reads true, yes, on, false, "
-                    "no, off so); give a number")
+            return f": is {str(value).lower()}, a boolean; give a number"
         if isinstance(value, str):
             return f": is text ({value!r}); give a number, without quotes"
         return None if isinstance(value, (int, float)) else _OTHER

@@ -6,10 +6,20 @@ of nested anchors (an "alias bomb") expands into more data than memory holds.  T
 refuses duplicate keys (naming the line), more than :data:`MAX_ALIASES` aliases, data that
 expands past :data:`MAX_NODES` values, nesting deeper than :data:`MAX_DEPTH`, files over
 :data:`MAX_BYTES`, bytes that are not UTF-8, and NUL.
+
+Scalars are read by YAML 1.2's core schema, not PyYAML's YAML 1.1: numbers are decimal
+(``010`` is 10), ``0o17`` and ``0x1F`` are octal and hex, floats need no point before an
+exponent (``5e-4``), ``.inf`` and ``.nan``; YAML 1.1's sexagesimal ``1:00`` (60), its octal
+``010`` (8), underscores (``1_0``), ``yes``/``no``/``on``/``off`` and dates are text, so a
+schema field that wants a number or a boolean refuses them by name (udetask.strict_numbers)
+instead of taking another value than the one written.  The tags that build other than plain
+data (``!!set``, whose order changes from one process to the next, ``!!binary``,
+``!!timestamp``, ``!!omap``, ``!!pairs``) are refused.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Any
 
@@ -21,11 +31,15 @@ MAX_DEPTH = 40
 MAX_NODES = 200_000   # values after aliases are expanded
 
 
-#: YAML 1.2's numbers with an exponent that YAML 1.1 reads as text (``5e-4``, ``1E3``,
-#: ``4.0e1``, ``.4e2``: PyYAML follows 1.1, which wants a point and a signed exponent); udetask
-#: reads them as the numbers they are (a schema field that wants a number refuses text:
-#: udetask.strict_numbers)
-EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+#: YAML 1.2 core schema (yaml.org/spec/1.2.2, 10.3.2): integers, floats, booleans
+INT_12 = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+FLOAT_12 = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+                      r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+#: digits an integer may have (Python refuses to read more than 4300; a config needs few)
+MAX_DIGITS = 400
+#: the tags PyYAML's safe loader builds into other than plain data
+NOT_PLAIN_TAGS = ("set", "binary", "timestamp", "omap", "pairs")
 
 
 class YAMLInputError(ValueError):
@@ -72,8 +86,65 @@ class _BoundedLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-_BoundedLoader.add_implicit_resolver("tag:yaml.org,2002:float", EXPONENT_FLOAT,
-                                     list("-+0123456789."))
+def _core_resolvers() -> dict[Any, list[tuple[str, Any]]]:
+    """PyYAML's implicit resolvers with YAML 1.1's bool, int, float and timestamp replaced by
+    YAML 1.2's bool, int and float (module docstring)."""
+    replaced = {f"tag:yaml.org,2002:{t}" for t in ("bool", "int", "float", "timestamp")}
+    table: dict[Any, list[tuple[str, Any]]] = {
+        first: [(tag, rx) for tag, rx in entries if tag not in replaced]
+        for first, entries in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    for tag, rx, firsts in (("bool", BOOL_12, "tTfF"), ("int", INT_12, "-+0123456789"),
+                            ("float", FLOAT_12, "-+0123456789.")):
+        for first in firsts:
+            table.setdefault(first, []).append((f"tag:yaml.org,2002:{tag}", rx))
+    return table
+
+
+def _line(node: Any) -> int:
+    return node.start_mark.line + 1
+
+
+def _int_12(loader: yaml.SafeLoader, node: Any) -> int:
+    text = loader.construct_scalar(node)
+    if not INT_12.match(text):          # an explicit !!int of other text
+        raise YAMLInputError(f"{text[:40]!r} at line {_line(node)} is not a YAML 1.2 integer")
+    if len(text) > MAX_DIGITS:
+        raise YAMLInputError(f"the integer at line {_line(node)} has more than {MAX_DIGITS} "
+                             "digits; a config needs far fewer")
+    if text.startswith(("0o", "0x")):
+        return int(text[2:], 8 if text[1] == "o" else 16)
+    return int(text, 10)
+
+
+def _float_12(loader: yaml.SafeLoader, node: Any) -> float:
+    text = loader.construct_scalar(node)
+    if not FLOAT_12.match(text):
+        raise YAMLInputError(f"{text[:40]!r} at line {_line(node)} is not a YAML 1.2 number")
+    special = {".inf": math.inf, "+.inf": math.inf, "-.inf": -math.inf, ".nan": math.nan}
+    key = text.lower()
+    return special[key] if key in special else float(text)
+
+
+def _bool_12(loader: yaml.SafeLoader, node: Any) -> bool:
+    text = loader.construct_scalar(node)
+    if not BOOL_12.match(text):
+        raise YAMLInputError(f"{text[:40]!r} at line {_line(node)} is not a YAML 1.2 boolean "
+                             "(true or false)")
+    return text.lower() == "true"
+
+
+def _not_plain(loader: yaml.SafeLoader, node: Any) -> Any:
+    raise YAMLInputError(f"the tag {node.tag.replace('tag:yaml.org,2002:', '!!')} at line "
+                         f"{_line(node)} builds other than plain data; write a list, a "
+                         "mapping, a number or text")
+
+
+_BoundedLoader.yaml_implicit_resolvers = _core_resolvers()
+_BoundedLoader.add_constructor("tag:yaml.org,2002:int", _int_12)
+_BoundedLoader.add_constructor("tag:yaml.org,2002:float", _float_12)
+_BoundedLoader.add_constructor("tag:yaml.org,2002:bool", _bool_12)
+for _tag in NOT_PLAIN_TAGS:
+    _BoundedLoader.add_constructor(f"tag:yaml.org,2002:{_tag}", _not_plain)
 
 
 def load_text(text: str) -> Any:

@@ -24,7 +24,7 @@ from functools import cached_property
 from typing import Annotated, Any, ClassVar, Generic, NamedTuple, TypeVar, cast
 
 import numpy as np
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, field_validator
 
 from udetask.engine import core, typed
 from udetask.errors import ContractError
@@ -38,10 +38,28 @@ Gain = Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=
                                                  Field(min_length=1)]
 
 
+#: the magnitudes a controller's nonzero number may have: a gain's reciprocal, square and
+#: fourth power stay finite (r1 = 1e-300 made the UDE's 1/(2 r1²) infinite, a traceback)
+PARAMETER_RANGE = (1e-50, 1e50)
+
+
 class ControllerParams(NumbersAreNumbers):
-    """Base of every controller's parameters: unknown keys are errors, values are frozen."""
+    """Base of every controller's parameters: unknown keys are errors, values are frozen,
+    and every nonzero number lies within :data:`PARAMETER_RANGE` in magnitude."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*")
+    @classmethod
+    def _in_range(cls, value: Any) -> Any:
+        low, high = PARAMETER_RANGE
+        for x in value if isinstance(value, (list, tuple)) else (value,):
+            if isinstance(x, (int, float)) and not isinstance(x, bool) and x != 0 \
+                    and not low <= abs(x) <= high:
+                raise ValueError(f"{x:g} is outside the magnitudes a controller parameter may "
+                                 f"have, {low:g} to {high:g} (its reciprocal or powers would "
+                                 "not be finite)")
+        return value
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from udetask.errors import ConfigError, ResultsError
+from udetask.errors import ConfigError, ResultsError, resolved_or_refused
 from udetask.files import umask, write_atomic
 from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import CORE_COLUMNS, SimResult
@@ -128,7 +128,7 @@ def _check_out(folder: Path, force: bool, whole: bool = False, contents: bool = 
                               "existing folder") from None
         cwd = None
     _check_names(folder)
-    full = folder.resolve()
+    full = resolved_or_refused(folder, "--out")
     here = (cwd, *cwd.parents) if cwd is not None else ()
     if full == Path(full.anchor) or full == Path.home().resolve() or full in here:
         raise ConfigError("--out", f"{str(folder)!r} is the working folder, one of its parents, "

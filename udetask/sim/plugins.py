@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from udetask.controllers.base import BarrierBroken, Controller, ControlOutput
-from udetask.errors import ContractError
+from udetask.errors import ContractError, printable
 from udetask.interrupts import interrupted, request_interrupt, standalone_handler
 from udetask.plant.base import Plant
 from udetask.references import ROWS, ReferenceSample
@@ -50,8 +50,6 @@ def message_of(exc: BaseException, limit: int = MESSAGE_CHARACTERS) -> str:
     """A plugin exception's message on one line, safe for a terminal and a report (line
     breaks and runs of spaces as one space, control characters escaped, at most ``limit``
     characters): its ``str()``, which is the plugin's code and may itself fail."""
-    from udetask.data_reference import printable
-
     try:
         text = str(exc)
     except Exception:
@@ -65,8 +63,6 @@ def failure_words(what: str, exc: BaseException, t: float | None = None) -> str:
     """``what`` (``controller 'name'``, ``plant Name``) raised ``exc``: its type, its message
     (:func:`message_of`) and where: the innermost frame of the traceback outside udetask's
     own code (the plugin's line), in one line."""
-    from udetask.data_reference import printable
-
     text = message_of(exc)
     frames = traceback.extract_tb(exc.__traceback__) if exc.__traceback__ else []
     theirs = [f for f in frames if not str(f.filename).startswith(_UDETASK)] or frames
