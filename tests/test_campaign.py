@@ -242,6 +242,46 @@ def test_a_killed_worker_keeps_every_finished_run(tmp_path):
     assert df.attrs["complete"] and df.attrs["ran"] == 30 - done
 
 
+def test_a_worker_that_dies_mid_chunk_keeps_the_chunks_finished_runs(tmp_path, monkeypatch):
+    """A chunk's rows came back only with the whole chunk: a worker that died after some of
+    its runs (os._exit in a plugin, the OOM killer) lost them.  Its spooled rows are kept."""
+    from udetask.controllers import registry
+    from udetask.controllers.idcsmc import IDCSMCController
+
+    class Dies(IDCSMCController):
+        name = "test_dies"
+
+        def compute(self, t, terms, ref, state, want_signals=False):
+            if want_signals:                  # in its run (not in the step-size check)
+                os._exit(7)
+            return super().compute(t, terms, ref, state, want_signals)
+
+    import importlib
+    import tempfile
+
+    execute_module = importlib.import_module("udetask.campaign.execute")
+    made, real = [], tempfile.mkdtemp
+
+    def mkdtemp(*args, **kwargs):
+        path = real(*args, **kwargs)
+        if kwargs.get("prefix") == "udetask-campaign-":
+            made.append(path)
+        return path
+
+    monkeypatch.setattr(execute_module.tempfile, "mkdtemp", mkdtemp)
+    registry.register(Dies)
+    overrides = small(runs=3, duration=0.1, controllers="[ude, test_dies]")
+    plan = campaign.plan(TWOLINK, overrides)
+    assert execute_module.chunk_size(plan) >= 4           # the whole campaign is one chunk
+    df = campaign.run(plan, out=tmp_path / "c", workers=1)
+    assert not df.attrs["complete"]
+    kept = [json.loads(line) for line in (tmp_path / "c" / "runs.jsonl").read_text()
+            .splitlines()]
+    # sample 0: ude finished before test_dies killed the worker; nothing after it ran
+    assert [(r["run"], r["controller"], r["status"]) for r in kept] == [(0, "ude", "ok")]
+    assert len(made) == 1 and not os.path.exists(made[0])   # its spool folder is removed
+
+
 def test_a_pool_broken_while_chunks_are_submitted_keeps_the_finished_runs(monkeypatch):
     # (CI once: a worker killed while the parent submitted more chunks; submit raised
     # BrokenProcessPool outside the handling of a lost worker, a traceback) an executor whose

@@ -22,9 +22,12 @@ import contextlib
 import copy
 import functools
 import itertools
+import json
 import math
 import os
+import shutil
 import signal
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
@@ -45,7 +48,7 @@ from udetask.interrupts import (
     workers_start_deaf,
 )
 from udetask.loading import config_from_dict
-from udetask.results.metrics import RunMetrics
+from udetask.results.metrics import RunMetrics, plain_json
 
 if TYPE_CHECKING:
     from udetask.campaign.store import Store
@@ -162,16 +165,46 @@ def run_one(data: dict[str, Any], base_dir: str, sample: Sample, controller: str
     return row
 
 
-def run_chunk(data: dict[str, Any], base_dir: str, items: list[tuple[Sample, str]]
-              ) -> list[dict[str, Any]]:
+def run_chunk(data: dict[str, Any], base_dir: str, items: list[tuple[Sample, str]],
+              spool: str | None = None) -> list[dict[str, Any]]:
     """Worker: the rows of a chunk of runs.  Once Ctrl-C reached the worker the run in progress
     ends at its next step (its row says ``interrupted``) and the chunk's later runs are not
-    started: the rows returned are those of the runs begun."""
+    started: the rows returned are those of the runs begun.  ``spool``: a file each finished
+    row is also appended to at once (one JSON line), from which the parent takes the chunk's
+    finished rows should this worker die before the chunk returns (:func:`spooled_rows`)."""
     rows = []
     for sample, controller in items:
         if interrupted():
             break
-        rows.append(run_one(data, base_dir, sample, controller))
+        row = run_one(data, base_dir, sample, controller)
+        rows.append(row)
+        if spool is not None:
+            with contextlib.suppress(OSError, TypeError, ValueError):   # (only a fallback)
+                line = json.dumps(plain_json(row)) + "\n"
+                with open(spool, "a", encoding="utf-8") as fh:
+                    fh.write(line)
+    return rows
+
+
+def spooled_rows(spool: str, items: list[tuple[Sample, str]]) -> list[dict[str, Any]]:
+    """The finished rows of the chunk ``items`` its worker spooled before it died: each whole
+    line that parses and names a run of the chunk once (a line cut by the kill is left out)."""
+    wanted = {(s.index, c) for s, c in items}
+    rows: list[dict[str, Any]] = []
+    try:
+        with open(spool, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return rows
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        key = (row.get("run"), row.get("controller")) if isinstance(row, dict) else None
+        if key in wanted:
+            wanted.discard(key)
+            rows.append(row)
     return rows
 
 
@@ -262,10 +295,25 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
     pending: dict[Future, list[tuple[Sample, str]]] = {}
     limit = 2 * (workers or 4) + 2            # chunks in flight: enough to keep every worker busy
     chunk = next(queue, None)
+    # a local pool's workers spool each finished row (a killed worker's chunk keeps them)
+    spool_dir = tempfile.mkdtemp(prefix="udetask-campaign-") if own else None
+    spools: dict[Future, str] = {}
+    taken_items: dict[Future, list[tuple[Sample, str]]] = {}
+    chunks = itertools.count()
 
     def take(fut: Future) -> None:
+        try:
+            got = fut.result()
+        except Exception:                    # the worker died: its spooled rows, then say so
+            items = pending.get(fut) or taken_items.get(fut, [])
+            if fut in spools:
+                keep([r for r in spooled_rows(spools[fut], items)])
+            raise
+        keep(got)
+
+    def keep(got: list[dict[str, Any]]) -> None:
         nonlocal failed
-        new = [r for r in fut.result() if r.get("status") != "interrupted"]
+        new = [r for r in got if r.get("status") != "interrupted"]
         if store is not None:
             store.append(new)
         rows.extend(new)
@@ -279,9 +327,14 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
             while chunk is not None or pending:
                 while chunk is not None and len(pending) < limit and not interrupted():
                     try:
+                        spool = (None if spool_dir is None
+                                 else os.path.join(spool_dir, f"{next(chunks)}.jsonl"))
                         with workers_start_deaf():   # a local pool forks at its first submit
-                            pending[executor.submit(run_chunk, plan_.data, plan_.base_dir,
-                                                    chunk)] = chunk
+                            fut = executor.submit(run_chunk, plan_.data, plan_.base_dir,
+                                                  chunk, spool)
+                        pending[fut] = chunk
+                        if spool is not None:
+                            spools[fut] = spool
                     except Exception as exc:   # a worker died meanwhile: the pool is broken
                         outcome.stopped = _lost(exc)
                         break
@@ -293,7 +346,7 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
                     break
                 finished, _ = wait(list(pending), timeout=0.25, return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    pending.pop(fut)
+                    taken_items[fut] = pending.pop(fut)
                     try:
                         take(fut)
                     except Exception as exc:  # the executor lost a worker or its scheduler
@@ -316,6 +369,8 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
     finally:
         if own:
             executor.shutdown(wait=False, cancel_futures=True)
+        if spool_dir is not None:      # udetask's own temporary folder, made above
+            shutil.rmtree(spool_dir, ignore_errors=True)
     outcome.failed = failed
     outcome.wall_s = time.perf_counter() - t0
     return outcome
