@@ -153,3 +153,18 @@ def test_a_reference_among_the_controllers_option_keeps_the_improvement_rows():
     cfg = load_config(CONFIGS / "twolink.yaml", ["compare.reference_controller=idcsmc"])
     assert compared_controllers(cfg, ["idcsmc", "ude"]) == ["idcsmc", "ude"]
     assert compared_controllers(cfg, None) == ["ude", "adaptive_nn", "idcsmc"]
+
+
+def test_no_improvement_is_computed_against_a_run_that_stopped_early():
+    """A diverged baseline's RMS is over its prefix: an improvement of the reference over it
+    (or of a stopped reference) compares unlike things and is NaN, shown as a dash."""
+    import dataclasses
+
+    cmp_ = _tabulated(["ude", "adaptive_nn", "idcsmc"], "xz", 2)
+    assert all(np.isfinite(v).all() for v in cmp_.improvements().values())
+    cmp_.metrics["idcsmc"] = dataclasses.replace(cmp_.metrics["idcsmc"], status="diverged",
+                                                 t_end=0.5, rms_error=[0.5, 0.5])
+    got = cmp_.improvements()
+    assert np.isnan(got["idcsmc"]).all() and np.isfinite(got["adaptive_nn"]).all()
+    cmp_.metrics["ude"] = dataclasses.replace(cmp_.metrics["ude"], status="plugin_error")
+    assert all(np.isnan(v).all() for v in cmp_.improvements().values())

@@ -94,16 +94,21 @@ class Comparison:
 
     def improvements(self) -> dict[str, list[float]]:
         """(other - proposed) / other in percent, per Table III column (the paper's last rows);
-        NaN where undefined."""
+        NaN where undefined, and where either run stopped before the end (its RMS over a
+        prefix is not the other's over the whole run)."""
         ref = self.reference_controller
         if ref not in self.metrics:
             return {}
         mine = np.array(self.row(ref), float)
+        whole = self.metrics[ref].status in RAN_TO_THE_END
         out = {}
         for name in self.metrics:
             if name == ref:
                 continue
             other = np.array(self.row(name), float)
+            if not (whole and self.metrics[name].status in RAN_TO_THE_END):
+                out[name] = [float("nan")] * other.size
+                continue
             with np.errstate(all="ignore"):
                 out[name] = [float(p) for p in 100.0 * (other - mine) / other]
         return out
