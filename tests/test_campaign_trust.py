@@ -182,7 +182,7 @@ def test_a_plan_that_cannot_run_as_written_is_refused_by_campaign_and_validate(
         one_line(res, field)
     else:
         assert res.returncode == 0, res.stderr
-        assert f"warning: campaign: {field}" in res.stderr and "campaign with a warning" in \
+        assert f"warning: {field}: " in res.stderr and "campaign with a warning" in \
             res.stdout
 
 

@@ -79,3 +79,20 @@ def test_a_parameter_name_an_expression_cannot_use_is_refused(name, words):
     with pytest.raises(ConfigError, match=words) as err:
         load_config(CONFIGS / "twolink.yaml", [f"parameters={{{name}: 1}}"])
     assert err.value.field == "parameters"
+
+
+def test_a_config_over_the_size_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    """A sparse 1 GB file took 1.1 GB of memory before the refusal: its size is judged first."""
+    from pathlib import Path
+
+    big = tmp_path / "big.yaml"
+    with open(big, "wb") as fh:
+        fh.truncate(1 << 30)
+
+    def never(self):
+        raise AssertionError("read before its size was checked")
+
+    monkeypatch.setattr(Path, "read_bytes", never)
+    with pytest.raises(ConfigError, match="is larger than 1024 KiB") as err:
+        read_yaml(big)
+    assert err.value.field == str(big)

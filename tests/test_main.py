@@ -98,3 +98,19 @@ def test_an_output_that_cannot_be_written_is_one_line_and_keeps_the_results(tmp_
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "No space left on device" in lines[0], done.stderr
     assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+
+
+def test_an_ascii_terminal_gets_escapes_not_a_traceback(tmp_path):
+    """PYTHONIOENCODING=ascii: run's table (τ, …) was a UnicodeEncodeError after the folder
+    was complete; a key with a line break split the one-line error."""
+    env = {**os.environ, "PYTHONIOENCODING": "ascii", "UDETASK_CACHE_DIR": str(tmp_path)}
+    res = subprocess.run([sys.executable, "-m", "udetask", "run", str(CONFIGS / "twolink.yaml"),
+                          "--out", str(tmp_path / "out"), "--set", "simulation.duration=0.05"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+    assert "\\u03c4" in res.stdout                     # τ, escaped
+    res = subprocess.run([sys.executable, "-m", "udetask", "validate",
+                          str(CONFIGS / "twolink.yaml"), "--set", "simulation.dura\ntion=1"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
+    assert "simulation.dura\\ntion" in res.stderr

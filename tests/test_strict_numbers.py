@@ -13,6 +13,7 @@ from pydantic import Field, ValidationError
 
 from udetask.cli import main
 from udetask.errors import ConfigError
+from udetask.loading import load_config
 from udetask.strict_numbers import NumbersAreNumbers
 
 REFUSED = [
@@ -70,3 +71,22 @@ def test_the_rule_follows_the_annotation():
         with pytest.raises(ValidationError) as caught:
             Model(**bad)
         assert caught.value.errors()[0]["ctx"]["where"] == where
+
+
+@pytest.mark.parametrize("item, field", [
+    ("simulation.check_step=off", "simulation.check_step"),    # YAML 1.2: text
+    ("simulation.check_step=yes", "simulation.check_step"),
+    ("simulation.check_step=1", "simulation.check_step"),      # pydantic took 1 as True
+    ("simulation.check_step='false'", "simulation.check_step"),
+    ("campaign={runs: 2, keep: {failed: yes}}", "campaign.keep.failed"),
+])
+def test_a_flag_is_true_or_false_only(item, field):
+    with pytest.raises(ConfigError, match="give true or false") as err:
+        load_config(CONFIGS / "twolink.yaml", [item])
+    assert err.value.field == field
+
+
+def test_flags_and_a_count_in_a_flag_or_count_field_are_taken():
+    cfg = load_config(CONFIGS / "twolink.yaml", ["simulation.check_step=false",
+                                                 "campaign={runs: 2, keep: {failed: 3}}"])
+    assert cfg.simulation.check_step is False and cfg.campaign.keep.failed == 3

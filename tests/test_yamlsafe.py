@@ -76,3 +76,11 @@ def test_tags_that_build_other_than_plain_data_are_refused(text):
 def test_an_integer_of_thousands_of_digits_is_one_line():
     with pytest.raises(YAMLInputError, match="has more than 400 digits"):
         load_text("seed: 1" + "0" * 5000)
+
+
+@pytest.mark.parametrize("text", ["1e3", "0o17", "+.5", "1.5e3", "010", "1:00", "yes", "true",
+                                  ".inf", "0x1F", "2001-12-14", "~", "null", ""])
+def test_text_that_reads_as_another_type_is_written_quoted(text):
+    """config.yaml and best.yaml are read back: a string 1.1's rules wrote bare ('1e3') came
+    back as a number under the 1.2 reading."""
+    assert load_text(dump_text({"a": text, "b": [text]})) == {"a": text, "b": [text]}

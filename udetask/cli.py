@@ -359,6 +359,8 @@ def validate(config: Path, for_compare: bool, for_campaign: bool, overrides: tup
     if for_compare and problems:
         raise next(iter(problems.values()))
     campaign_runs, campaign_problem = "", []
+    if for_campaign and cfg.campaign is None:
+        raise ConfigError("--campaign", "the config has no campaign section to check")
     if cfg.campaign is not None:          # the campaign's plan, checked as `campaign` checks it
         from udetask.campaign import plan as campaign_plan
 
@@ -367,8 +369,9 @@ def validate(config: Path, for_compare: bool, for_campaign: bool, overrides: tup
         except ConfigError as exc:        # `run` does not read the campaign section
             if for_campaign:
                 raise
-            campaign_problem = [f"campaign: {exc} (`udetask campaign` refuses it; `run` "
-                                "does not read the campaign section)"]
+            said = str(exc) if str(exc).startswith("campaign") else f"campaign: {exc}"
+            campaign_problem = [f"{said} (`udetask campaign` refuses it; `run` does not read "
+                                "the campaign section)"]
             campaign_runs = ", campaign with a warning"
     robot = spec.robot
     _echo_warnings([*spec.warnings, *map(str, problems.values()), *campaign_problem])

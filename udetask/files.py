@@ -152,5 +152,3 @@ def replace_own(path: Path, data: bytes) -> None:
     there that is not a file it writes (:func:`check_entry`)."""
     check_entry(path, "file")
     write_atomic(path, data, file_mode())
-
-

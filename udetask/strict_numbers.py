@@ -1,11 +1,13 @@
-"""A number in a config is a number: YAML's ``true``/``yes``/``on`` and quoted text are refused
-where a schema field wants a number, instead of pydantic's lax reading (``true`` as 1.0,
-``"1.0"`` parsed).  :class:`NumbersAreNumbers` is the base of every schema's models (config
-sections, simulation settings, controller parameters); a field that also takes text (a
-reference expression) or a boolean keeps taking it."""
+"""A number in a config is a number and a flag is a flag: a boolean and quoted text are
+refused where a schema field wants a number, and text or a number where it wants ``true`` or
+``false``, instead of pydantic's lax reading (``true`` as 1.0, ``"1.0"`` parsed, ``"yes"`` or 1
+as True).  :class:`NumbersAreNumbers` is the base of every schema's models (config sections,
+simulation settings, controller parameters); a field that also takes text (a reference
+expression) or a boolean keeps taking it."""
 
 from __future__ import annotations
 
+import functools
 import types
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -61,8 +63,13 @@ def _why_not(annotation: Any, value: Any) -> str | object | None:
         return None if isinstance(value, (int, float)) else _OTHER
     if annotation is str:
         return None if isinstance(value, str) else _OTHER
-    if annotation is bool:
-        return None if isinstance(value, bool) else _OTHER
+    if annotation is bool:               # true or false only (pydantic would take 1, "yes")
+        if isinstance(value, bool):
+            return None
+        if isinstance(value, str):
+            return f": is text ({value!r}); give true or false, without quotes"
+        return f": is {value!r}; give true or false" if isinstance(value, (int, float)) \
+            else _OTHER
     if annotation is type(None):
         return None if value is None else _OTHER
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
@@ -79,6 +86,17 @@ def _plain(value: Any) -> bool:
     return kind is list and all(type(v) is float or type(v) is int for v in value)
 
 
+@functools.cache
+def _flag_fields(cls: type[BaseModel]) -> frozenset[str]:
+    """The fields of ``cls`` that take a boolean (a number there is refused too)."""
+    def takes_bool(annotation: Any) -> bool:
+        if annotation is bool:
+            return True
+        return any(takes_bool(a) for a in get_args(annotation))
+
+    return frozenset(name for name, f in cls.model_fields.items() if takes_bool(f.annotation))
+
+
 class NumbersAreNumbers(BaseModel):
     """A model whose number fields refuse booleans and text (the message names the entry).
 
@@ -93,8 +111,9 @@ class NumbersAreNumbers(BaseModel):
     @classmethod
     def _numbers_are_numbers(cls, data: Any) -> Any:
         if isinstance(data, dict):
+            flags = _flag_fields(cls)
             for name, value in data.items():
-                if _plain(value):    # numbers, or a list of them: nothing to refuse (fast)
+                if _plain(value) and name not in flags:   # numbers where numbers go (fast)
                     continue
                 field = cls.model_fields.get(name) if isinstance(name, str) else None
                 reason = None if field is None else _why_not(field.annotation, value)

@@ -197,7 +197,20 @@ def load_bytes(data: bytes) -> Any:
 #: the same text for every shipped config (tests/test_yamlsafe.py), though libyaml folds a
 #: long double-quoted string (one with a tab or non-ASCII text) at other places: what is read
 #: back is the same data either way
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+_BASE_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+class _Dumper(_BASE_DUMPER):  # type: ignore[misc, valid-type]
+    """Quotes a string that either YAML 1.1 or this module's YAML 1.2 reading would take for
+    another type (``'1e3'``, ``'0o17'`` and ``'+.5'`` were written bare by 1.1's rules and
+    read back as numbers)."""
+
+
+_Dumper.yaml_implicit_resolvers = {
+    first: [*yaml.SafeDumper.yaml_implicit_resolvers.get(first, []),
+            *_core_resolvers().get(first, [])]
+    for first in {*yaml.SafeDumper.yaml_implicit_resolvers, *_core_resolvers()}}
+_DUMPER = _Dumper
 
 
 def dump_text(data: Any) -> str:

@@ -610,7 +610,12 @@ NB_MODULE(_engine, mod) {
                  c.bad_value = b.value;
                  code = STEP_BARRIER;
                } catch (const PluginStopped& s) {
-                 code = s.code == 1 ? STEP_PLUGIN_BARRIER : STEP_PLUGIN_LINALG;
+                 if (s.code != PLUGIN_STOP_BARRIER && s.code != PLUGIN_STOP_SINGULAR)
+                   // a bridge in a simulated run's mode (its failures as stops): a user's loop
+                   // gets the plugin's exception itself from a bridge not in that mode
+                   throw std::logic_error("a Python law's bridge made for a simulated run "
+                                          "answered a failure to a user's loop");
+                 code = s.code == PLUGIN_STOP_BARRIER ? STEP_PLUGIN_BARRIER : STEP_PLUGIN_LINALG;
                }
              } catch (const PluginFailed&) {   // a plugin's exception: raised here, GIL held
                throw nb::python_error();

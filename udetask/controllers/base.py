@@ -53,12 +53,18 @@ class ControllerParams(NumbersAreNumbers):
     @classmethod
     def _in_range(cls, value: Any) -> Any:
         low, high = PARAMETER_RANGE
-        for x in value if isinstance(value, (list, tuple)) else (value,):
-            if isinstance(x, (int, float)) and not isinstance(x, bool) and x != 0 \
+
+        def check(x: Any, where: str) -> None:
+            if isinstance(x, (list, tuple)):
+                for i, item in enumerate(x):
+                    check(item, f"{where}[{i}]")
+            elif isinstance(x, (int, float)) and not isinstance(x, bool) and x != 0 \
                     and not low <= abs(x) <= high:
-                raise ValueError(f"{x:g} is outside the magnitudes a controller parameter may "
-                                 f"have, {low:g} to {high:g} (its reciprocal or powers would "
-                                 "not be finite)")
+                raise ValueError(f"{where + ' = ' if where else ''}{x:g} is outside the "
+                                 f"magnitudes a controller parameter may have, {low:g} to "
+                                 f"{high:g} (its reciprocal or powers would not be finite)")
+
+        check(value, "")
         return value
 
 

@@ -200,8 +200,7 @@ class PlantBridge:
         self.torque = np.zeros(n)
         self.disturbance = np.zeros(n)
         self.stop_message = ""
-        self.what = f"plant {type(plant).__name__}"
-        self.in_run = True              # a Python plant only ever runs in a simulated run
+        self.what = f"plant {type(plant).__name__}"       # (only ever in a simulated run)
         self.last_stop = 0
 
     def respond(self) -> tuple[np.ndarray, np.ndarray] | int:
