@@ -23,6 +23,7 @@ not after its block (a slow plugin would take seconds to get there).  In a user'
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import traceback
@@ -43,7 +44,7 @@ STOP_BARRIER, STOP_SINGULAR, STOP_FAILED, STOP_INTERRUPTED = 1, 2, 3, 4
 
 #: characters of a plugin's message a reason keeps
 MESSAGE_CHARACTERS = 300
-_UDETASK = str(Path(__file__).resolve().parent.parent)
+_UDETASK = str(Path(__file__).resolve().parent.parent) + os.sep   # udetask's own files
 
 
 def message_of(exc: BaseException, limit: int = MESSAGE_CHARACTERS) -> str:
