@@ -114,3 +114,14 @@ def test_an_ascii_terminal_gets_escapes_not_a_traceback(tmp_path):
                          capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "simulation.dura\\ntion" in res.stderr
+
+
+def test_an_empty_controller_option_is_refused_not_ignored(tmp_path):
+    from click.testing import CliRunner
+
+    from udetask.cli import main
+
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--controller", " ",
+                                    "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2 and "error: --controller: is empty" in res.stderr, res.output
+    assert not (tmp_path / "out").exists()

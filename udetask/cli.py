@@ -284,6 +284,9 @@ def run(config: Path, out: Path | None, controller_name: str | None, force: bool
     from udetask.results.folders import check_out, write_run
     from udetask.spec import resolve
 
+    if controller_name is not None and not controller_name.strip():
+        raise ConfigError("--controller", "is empty; name a controller (see README, "
+                          "Controllers) or leave the option out")
     cfg = load_config(config, overrides)
     name = controller_name or cfg.controller.name
     out = check_out(out if out is not None else _default_out(config, name), force, whole=True)
