@@ -208,8 +208,9 @@ class _Dumper(_BASE_DUMPER):  # type: ignore[misc, valid-type]
 
 _Dumper.yaml_implicit_resolvers = {
     first: [*yaml.SafeDumper.yaml_implicit_resolvers.get(first, []),
-            *_core_resolvers().get(first, [])]
-    for first in {*yaml.SafeDumper.yaml_implicit_resolvers, *_core_resolvers()}}
+            *_BoundedLoader.yaml_implicit_resolvers.get(first, [])]
+    for first in {*yaml.SafeDumper.yaml_implicit_resolvers,
+                  *_BoundedLoader.yaml_implicit_resolvers}}
 _DUMPER = _Dumper
 
 

@@ -307,7 +307,7 @@ def execute(plan_: CampaignPlan, executor: Executor | None = None, *,
         except Exception:                    # the worker died: its spooled rows, then say so
             items = pending.get(fut) or taken_items.get(fut, [])
             if fut in spools:
-                keep([r for r in spooled_rows(spools[fut], items)])
+                keep(spooled_rows(spools[fut], items))
             raise
         keep(got)
 
