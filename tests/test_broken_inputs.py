@@ -405,3 +405,39 @@ def test_a_long_config_name_makes_a_legal_default_results_folder(tmp_path, monke
     assert res.exit_code == 0, res.output
     (folder,) = (tmp_path / "results").iterdir()
     assert folder.name.startswith("c" * 120 + "-ude-") and len(folder.name) < 200
+
+
+def test_a_body_whose_inertia_swamps_the_others_is_named_not_called_massless(tmp_path):
+    # 5e27 kg m² on the forearm: M is positive, but its rounding (eps * 5e27) is larger than
+    # the upper arm's inertia; before, the message blamed mass on an axis with no inertia
+    text = URDF.replace('iyy="0.02042" iyz="0" izz="0.02042"', 'iyy="5e27" iyz="0" izz="5e27"')
+    res, before = _run_with_urdf(tmp_path, text)
+    _check(res, "error: initial: the joint-space inertia M is too ill-conditioned at the "
+           "start: the body moved by joint 'joint2' has a mass or inertia of 5e+27", tmp_path,
+           before)
+
+
+def test_a_posture_target_outside_a_joint_limit_is_refused_as_initial_q_is(tmp_path):
+    text = URDF.replace('<joint name="joint2" type="continuous">',
+                        '<joint name="joint2" type="revolute">').replace(
+        '<limit effort="5.0" velocity="100.0"/>',
+        '<limit effort="5.0" velocity="100.0" lower="-2.5" upper="2.5"/>')
+    assert 'lower="-2.5"' in text
+    # a posture task needs a joint beyond the task axes: one axis (x) of the two-link arm
+    res, before = _run_with_urdf(
+        tmp_path, text, task={"axes": ["x"], "posture": {"q": [0.0, 3.0]}},
+        reference={"desired": ["0.2*sin(pi*t)"], "lower": ["0.3"], "upper": ["0.3"]},
+        initial={"position": [0.235], "seed": [0.0, 2.0]})
+    _check(res, "error: task.posture.q[1]: puts joint 'joint2' at 3 rad, outside its URDF "
+           "limits [-2.5, 2.5]", tmp_path, before)
+
+
+def test_a_step_too_long_for_the_plants_own_friction_names_the_friction(tmp_path):
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out",
+                                    str(tmp_path / "out"), "--quiet", "--set",
+                                    "plant.friction.viscous=100"])
+    _check(res, "soften plant.friction (its viscous term", tmp_path, [])
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out",
+                                    str(tmp_path / "out"), "--quiet", "--set",
+                                    "simulation.dt=0.01", "--set", "plant.friction.viscous=0.1"])
+    _check(res, "soften the gains of ude", tmp_path, [])     # the gains', not the friction's

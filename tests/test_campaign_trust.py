@@ -366,3 +366,14 @@ def test_interrupted_rows_are_not_done_on_resume(tmp_path):
     on_disk = [json.loads(line) for line in rows_file.read_text().splitlines()]
     assert [r["status"] for r in on_disk] == list(first["status"])
     assert json.loads((out / REJECTED_FILE).read_text())["line"] == json.dumps(stopped)
+
+
+@pytest.mark.parametrize("items", [
+    ["campaign={runs: 2, vary: {plant.mujoco.armature: {uniform: [0, 0.05]}}}"],
+    ["plant.engine=pinocchio", "campaign={runs: 2, vary: {plant.mujoco.damping: {grid: [0, 1]}}}"],
+])
+def test_varying_what_only_the_mujoco_plant_reads_on_pinocchios_is_refused(items):
+    # each run would be refused (or, before, would all be the same run): said before any runs
+    with pytest.raises(ConfigError, match=r"changes no run: plant\.mujoco applies") as info:
+        campaign.plan(TWOLINK, items)
+    assert info.value.field.startswith("campaign.vary.plant.mujoco.")

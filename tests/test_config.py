@@ -96,3 +96,21 @@ def test_a_config_over_the_size_limit_is_refused_before_it_is_read(tmp_path, mon
     with pytest.raises(ConfigError, match="is larger than 1024 KiB") as err:
         read_yaml(big)
     assert err.value.field == str(big)
+
+
+@pytest.mark.parametrize("overrides, field", [
+    (["plant.mujoco.armature=0.5"], "plant.mujoco.armature"),      # Pinocchio's plant
+    (["plant.mujoco={damping: 1, urdf_dynamics: true}"], "plant.mujoco.damping"),
+    (["plant.engine=mujoco", "plant.mujoco.urdf_dynamics=true",
+      "plant.friction.from_urdf=true"], "plant.friction.from_urdf"),   # <dynamics> twice
+])
+def test_plant_terms_that_would_change_nothing_or_count_twice_are_refused(overrides, field):
+    with pytest.raises(ConfigError) as info:
+        load("twolink.yaml", *overrides)
+    assert info.value.field == field, str(info.value)
+
+
+def test_the_mujoco_plants_own_terms_are_taken_with_its_engine():
+    cfg = load("twolink.yaml", "plant.engine=mujoco", "plant.mujoco.armature=0.5",
+               "plant.friction.from_urdf=true")
+    assert cfg.plant.mujoco.armature == 0.5 and cfg.plant.friction.from_urdf

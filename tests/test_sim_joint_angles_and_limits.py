@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from udetask.errors import InfeasibleStartError
 from udetask.loading import config_from_dict
 from udetask.spec import resolve
 
@@ -188,3 +189,14 @@ def test_prismatic_joints_are_reported_in_metres(tmp_path):
     text = next(w for w in res.warnings if "velocity limit" in w)
     assert "'lift'" in text and "m/s" in text and "rad" not in text
     assert res.metrics().joint_limit_violations["velocity"]["unit"] == "m/s"
+
+
+def test_a_prismatic_start_beyond_its_limit_is_refused_in_metres(tmp_path):
+    path = tmp_path / "gantry.urdf"
+    path.write_text(GANTRY)
+    base = {"robot": {"urdf": str(path), "end_effector": "tool"}, "task": {"axes": ["x", "z"]},
+            "reference": {"desired": ["0", "0"], "lower": ["1", "1"], "upper": ["1", "1"]},
+            "plant": {"torque_limit": 200.0}, "simulation": {"duration": 0.1}}
+    with pytest.raises(InfeasibleStartError, match=r"'lift' at 0\.6 m, outside") as info:
+        resolve(config_from_dict({**base, "initial": {"q": [0.6, 0.0]}}))
+    assert info.value.field == "initial.q" and " rad" not in str(info.value)

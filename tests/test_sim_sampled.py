@@ -185,3 +185,10 @@ def test_a_run_with_actuators_lags_and_respects_the_rate_limit():
     with pytest.raises(ConfigError) as info:
         resolve(load_config(CONFIGS / "twolink.yaml", ["plant.actuator={time_constant: 1e-4}"]))
     assert info.value.field == "plant.actuator.time_constant"
+
+
+def test_metrics_say_the_period_the_controller_runs_at_when_only_a_delay_is_set():
+    # delay (or noise, or quantization) alone: the controller runs every plant step
+    assert ControlSettings(delay=0.002).describe(0.001)["period"] == 0.001
+    assert ControlSettings(period=0.004).describe(0.001)["period"] == 0.004
+    assert ControlSettings().describe(0.001) == {"mode": "continuous"}

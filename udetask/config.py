@@ -294,6 +294,26 @@ class PlantConfig(_Strict):
         "'udetask[mujoco]')")
     mujoco: MujocoConfig = Field(default_factory=MujocoConfig)
 
+    @model_validator(mode="after")
+    def _each_term_once(self) -> PlantConfig:
+        """``plant.mujoco`` reaches only the MuJoCo plant (on Pinocchio's it changed nothing,
+        without a word), and the URDF's ``<dynamics>`` are applied once: by MuJoCo
+        (``urdf_dynamics``) or by udetask's friction (``from_urdf``), not by both."""
+        defaults = MujocoConfig()
+        given = sorted(name for name in self.mujoco.model_fields_set     # (a resolved dump
+                       if getattr(self.mujoco, name) != getattr(defaults, name))  # has all)
+        if self.engine != "mujoco" and given:
+            raise ConfigError(f"plant.mujoco.{given[0]}", "applies to the MuJoCo plant only; "
+                              "set plant.engine: mujoco, or leave plant.mujoco out (on "
+                              "Pinocchio's plant: plant.friction, with from_urdf for the "
+                              "URDF's <dynamics>)")
+        if self.engine == "mujoco" and self.mujoco.urdf_dynamics and \
+                self.friction is not None and self.friction.from_urdf:
+            raise ConfigError("plant.friction.from_urdf", "and plant.mujoco.urdf_dynamics "
+                              "both apply the URDF's <dynamics damping friction>: it would "
+                              "count twice; keep one of them")
+        return self
+
 
 class ControllerConfig(BaseModel):
     """``name`` picks the controller; every other key is one of its parameters, validated by

@@ -132,10 +132,13 @@ class ControlSettings(NumbersAreNumbers):
         period = 1 if self.period is None else int(round(self.period / dt))
         return max(period, 1), int(round(self.delay / dt))
 
-    def describe(self) -> dict[str, object]:
-        """What metrics.json says of the control (``continuous`` or the sampled options)."""
+    def describe(self, dt: float | None = None) -> dict[str, object]:
+        """What metrics.json says of the control (``continuous`` or the sampled options);
+        with ``dt``, the period the controller runs at when only delay, noise or quantization
+        is set (every plant step, ``dt``)."""
         if not self.sampled:
             return {"mode": "continuous"}
-        return {"mode": "sampled", "period": self.period, "delay": self.delay,
+        period = self.period if self.period is not None or dt is None else dt
+        return {"mode": "sampled", "period": period, "delay": self.delay,
                 "noise_q": self.noise.q, "noise_dq": self.noise.dq,
                 "quantization": self.quantization}

@@ -31,7 +31,7 @@ from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
 from udetask.robot.model import Robot
 from udetask.settings import ControlSettings, SimulationSettings
 from udetask.sim.loop import Simulation
-from udetask.sim.stability import fastest_mode
+from udetask.sim.stability import fastest_mode, max_stable_steps
 from udetask.vectors import as_vector
 
 
@@ -191,8 +191,8 @@ def _true_arm(cfg: Config, robot: Robot, limit: np.ndarray,
     scale = unc.mass_scale
     bodies = robot.model.njoints - 1
     if isinstance(scale, list) and len(scale) != bodies:
-        raise ConfigError("plant.uncertainty.mass_scale", f"needs 1 or {bodies} values (one "
-                          "per moving body)")
+        raise ConfigError("plant.uncertainty.mass_scale", ("needs 1 value" if bodies == 1 else
+                          f"needs 1 or {bodies} values") + " (one per moving body)")
     if unc.com_shift is not None and len(unc.com_shift) != 3:
         raise ConfigError("plant.uncertainty.com_shift", "needs 3 values (x, y, z in m)")
     return InertialPlant(robot.model, limit, scale, unc.com_shift, unc.mass_spread, cfg.seed,
@@ -213,7 +213,8 @@ def _mujoco_plant(cfg: Config, robot: Robot, limit: np.ndarray,
     mc = cfg.plant.mujoco
     scale = unc.mass_scale
     if isinstance(scale, list) and len(scale) != n:
-        raise ConfigError("plant.uncertainty.mass_scale", f"needs 1 or {n} values")
+        raise ConfigError("plant.uncertainty.mass_scale",
+                          "needs 1 value" if n == 1 else f"needs 1 or {n} values")
     return MujocoPlant(robot.source, robot, limit, scale,
                        as_vector(mc.armature, n, "plant.mujoco.armature", "one per joint"),
                        as_vector(mc.damping, n, "plant.mujoco.damping", "one per joint"),
@@ -257,6 +258,14 @@ def _controller(cfg: Config, name: str, robot: Robot, limit: np.ndarray, q0: np.
         pc = cfg.task.posture
         ref_q = robot.joint_angles(q0) if pc.q is None else as_vector(pc.q, n, "task.posture.q",
                                                                      "one per joint")
+        outside = np.flatnonzero((ref_q < robot.position_lower)
+                                 | (ref_q > robot.position_upper))
+        if outside.size:      # (it pulls the arm out of its limits: refused as initial.q is)
+            j = int(outside[0])
+            raise ConfigError(f"task.posture.q[{j}]", f"puts joint {robot.model.names[j + 1]!r} "
+                              f"at {ref_q[j]:.4g} {robot.joint_unit(j)}, outside its URDF "
+                              f"limits [{robot.position_lower[j]:.4g}, "
+                              f"{robot.position_upper[j]:.4g}]; give a target inside them")
         hold = None
         if cfg.task.orientation == "hold":
             og = cfg.task.orientation_gains
@@ -449,6 +458,20 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
                                    f"(sigma_min(J) = {sigma:.2e}); choose another initial.q "
                                    "or initial.seed (Assumption 1)")
     if not robot.inertia_is_positive(q0):
+        sizes = np.array([max(body.mass, float(np.max(np.abs(body.inertia))))
+                          for body in list(robot.model.inertias)[1:]])
+        smallest = float(np.min(sizes[sizes > 0])) if np.any(sizes > 0) else 0.0
+        big = int(np.argmax(sizes))
+        diagonal = np.abs(np.diag(robot.joint_inertia(q0)))
+        if smallest > 0 and sizes[big] > 1e8 * smallest and \
+                np.min(diagonal) >= robot.INERTIA_CONDITION * np.max(diagonal):
+            # every joint carries inertia about its axis: M's rounding, not a missing inertia
+            raise InfeasibleStartError("initial", f"the joint-space inertia M is too ill-"
+                                       f"conditioned at the start: the body moved by joint "
+                                       f"{robot.model.names[big + 1]!r} has a mass or inertia of "
+                                       f"{sizes[big]:.3g}, {sizes[big] / smallest:.2g} times the "
+                                       "lightest body's; check the URDF's <inertial> values and "
+                                       "their units")
         raise InfeasibleStartError("initial", "the joint-space inertia M is singular at the "
                                    "start (a joint whose links' mass lies on its axis, with no "
                                    "inertia about it); give the links their URDF <inertia>, "
@@ -467,8 +490,9 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
         j = int(outside[0])
         raise InfeasibleStartError(
             "initial.q" if cfg.initial.q is not None else "initial.seed",
-            f"the start puts joint {robot.model.names[j + 1]!r} at {angles[j]:.4g} rad, outside "
-            f"its URDF limits [{robot.position_lower[j]:.4g}, {robot.position_upper[j]:.4g}]")
+            f"the start puts joint {robot.model.names[j + 1]!r} at {angles[j]:.4g} "
+            f"{robot.joint_unit(j)}, outside its URDF limits [{robot.position_lower[j]:.4g}, "
+            f"{robot.position_upper[j]:.4g}]")
     fast = np.flatnonzero((np.abs(v0) > robot.velocity_limit)
                           | (np.abs(v0) > settings.max_velocity))
     if fast.size:
@@ -525,6 +549,36 @@ def _resolve_controller(cfg: Config, name: str, c: _Checked) -> RunSpec:
     return spec
 
 
+def _plant_damping_step(cfg: Config, c: _Checked) -> tuple[str, float] | None:
+    """What of the true arm's own damping could make the step too long, and the largest
+    stable RK4 step under it alone: the modes of M⁻¹ D at the start, D per joint the viscous
+    friction plus the Coulomb term's steepest slope f_c / v_s (plant.friction) and MuJoCo's
+    joint damping (plant.mujoco.damping); None without any."""
+    n = c.robot.n
+    friction = getattr(c.plant, "friction", None)
+    damping = np.zeros(n)
+    names = []
+    if friction is not None:
+        damping += np.asarray(friction.viscous, float) + \
+            np.asarray(friction.coulomb, float) / np.asarray(friction.smoothing, float)
+        names.append("plant.friction (its viscous term and its Coulomb smoothing)")
+    if cfg.plant.engine == "mujoco" and np.any(np.asarray(cfg.plant.mujoco.damping) > 0):
+        damping += as_vector(cfg.plant.mujoco.damping, n, "plant.mujoco.damping",
+                             "one per joint")
+        names.append("plant.mujoco.damping")
+    if not np.any(damping > 0):
+        return None
+    try:
+        values = np.linalg.eigvals(np.linalg.solve(c.robot.joint_inertia(c.q0),
+                                                   np.diag(damping)))
+    except np.linalg.LinAlgError:
+        return None
+    values = -values[np.isfinite(values) & (values.real > 0)]
+    if values.size == 0:
+        return None
+    return " or ".join(names), float(np.min(max_stable_steps(values)))
+
+
 def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller, spec: RunSpec
                 ) -> None:
     """Refuse a ``simulation.dt`` beyond RK4's stability limit for the fastest closed-loop
@@ -547,7 +601,10 @@ def _check_step(cfg: Config, name: str, c: _Checked, ctrl: Controller, spec: Run
     if mode is None or dt <= mode.max_stable_dt:
         return
     lam = mode.eigenvalue
-    if "actuator" in mode.dominant_state:
+    plant_damping = _plant_damping_step(cfg, c)
+    if plant_damping is not None and plant_damping[1] < 1.5 * mode.max_stable_dt:
+        hint = plant_damping[0]         # the arm's own damping alone is about as fast
+    elif "actuator" in mode.dominant_state:
         hint = "plant.actuator.time_constant"
     elif "velocity" in mode.dominant_state and c.robot.n > c.robot.m:
         hint = "task.posture (its damping and stiffness)"

@@ -18,5 +18,6 @@ def as_vector(value: Any, n: int, field: str, what: str) -> np.ndarray:
     if arr.size == 1:
         return np.full(n, float(arr.reshape(-1)[0]))
     if arr.shape != (n,):
-        raise ConfigError(field, f"needs 1 or {n} values ({what}), got {arr.size}")
+        wanted = "1 value" if n == 1 else f"1 or {n} values"
+        raise ConfigError(field, f"needs {wanted} ({what}), got {arr.size}")
     return arr

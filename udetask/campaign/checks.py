@@ -130,6 +130,11 @@ def check_effect(data: dict[str, Any], campaign: CampaignConfig,
                 raise ConfigError(field, f"changes no run: the campaign runs "
                                   f"{', '.join(controllers)}, not {parts[2]!r}; add it to "
                                   "campaign.controllers or vary another key")
+        elif parts[:2] == ["plant", "mujoco"] and "plant.engine" not in campaign.vary and \
+                _at(data, "plant.engine") != "mujoco":
+            raise ConfigError(field, "changes no run: plant.mujoco applies to the MuJoCo "
+                              "plant only; set plant.engine: mujoco, or vary plant.friction "
+                              "on Pinocchio's plant")
         elif parts[0] == "compare":
             raise ConfigError(field, "changes no run: a campaign run reads only "
                               "compare.params.<controller> of the compare section")

@@ -429,17 +429,23 @@ class Robot:
         """Smallest singular value of J(q) (by LAPACK: the start check needs no kernel)."""
         return float(np.linalg.svd(self.task_jacobian(q), compute_uv=False)[-1])
 
-    def inertia_is_positive(self, q: np.ndarray) -> bool:
-        """Whether the joint-space inertia M(q) is positive definite (Pinocchio's CRBA and a
-        Cholesky factorisation: the start check)."""
+    #: M(q) counts as singular when its smallest eigenvalue is below this share of its largest
+    INERTIA_CONDITION = 1e-10
+
+    def joint_inertia(self, q: np.ndarray) -> np.ndarray:
+        """The joint-space inertia M(q), symmetric (Pinocchio's CRBA fills its upper part)."""
         mass = pin.crba(self.model, self.data, q)
-        mass = np.triu(mass) + np.triu(mass, 1).T
+        return np.triu(mass) + np.triu(mass, 1).T
+
+    def inertia_is_positive(self, q: np.ndarray) -> bool:
+        """Whether the joint-space inertia M(q) is positive definite beyond rounding (the
+        start check): two coaxial joints with a massless link between make M singular, and a
+        Cholesky factorisation may still succeed on its rounding errors."""
+        mass = self.joint_inertia(q)
         if not np.isfinite(mass).all():
             return False
-        # positive beyond rounding: two coaxial joints with a massless link between make M
-        # singular, and a Cholesky factorisation may still succeed on its rounding errors
         eigen = np.linalg.eigvalsh(mass)
-        return bool(eigen[0] > 1e-10 * max(eigen[-1], np.finfo(float).tiny))
+        return bool(eigen[0] > self.INERTIA_CONDITION * max(eigen[-1], np.finfo(float).tiny))
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

@@ -45,7 +45,7 @@ class Recorder:
                  chunk_rows: int | None = None, spool_bytes: int | None = None,
                  control: ControlSettings | None = None) -> None:
         n, m = robot.n, robot.m
-        self.control = (control or ControlSettings()).describe()
+        self.control = (control or ControlSettings()).describe(settings.dt)
         widths = {"q": n, "dq": n, "y": m, "yd": m, "bound_lower": m, "bound_upper": m,
                   "tau_cmd": n, "tau_applied": n, "Dx": m, "sigma_min": 1}
         signals = controller.signal_names()
