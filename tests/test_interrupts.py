@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 from conftest import CONFIGS, children, imported, ready_workers, wait_until
 
 pytestmark = pytest.mark.slow
@@ -274,3 +275,84 @@ def test_a_ctrl_c_during_a_tune_keeps_its_trials_and_writes_its_report(tmp_path,
     states = pd.read_parquet(out / "trials.parquet")["state"].tolist()
     assert states.count("INTERRUPTED") == 1 and len([s for s in states if s != "INTERRUPTED"
                                                      ]) == 3, states
+
+
+def _tune(out, *extra):
+    from click.testing import CliRunner
+    from test_tune import TUNE, short
+
+    from udetask import cli
+
+    return CliRunner().invoke(cli.main, ["tune", str(TUNE), "--workers", "1", "--out",
+                                         str(out), "--quiet", *extra,
+                                         *(a for o in short() for a in ("--set", o))])
+
+
+def _states(out):
+    import pandas as pd
+
+    return pd.read_parquet(out / "trials.parquet")
+
+
+def test_a_ctrl_c_inside_optunas_storage_waits_for_the_call_and_leaves_no_trial_running(
+        tmp_path, monkeypatch):
+    # (an outside tester: a Ctrl-C landing inside Optuna's SQLite session left the database
+    # locked or a trial told twice: a traceback, exit 3, and a trial RUNNING forever)
+    import optuna
+
+    tell, ask = optuna.Study.tell, optuna.Study.ask
+    calls = {"tell": 0, "ask": 0}
+
+    def tell_under_ctrl_c(self, *args, **kwargs):
+        calls["tell"] += 1
+        if calls["tell"] == 2:
+            os.kill(os.getpid(), signal.SIGINT)      # lands mid-call
+        return tell(self, *args, **kwargs)
+
+    monkeypatch.setattr(optuna.Study, "tell", tell_under_ctrl_c)
+    out = tmp_path / "tune"
+    res = _tune(out, "--trials", "4")
+    assert res.exit_code == 130 and "Traceback" not in res.output, (res.exit_code, res.output)
+    trials = _states(out)
+    assert trials["state"].tolist()[:2] == ["COMPLETE", "COMPLETE"], trials["state"].tolist()
+    assert "RUNNING" not in trials["state"].tolist()
+    monkeypatch.setattr(optuna.Study, "tell", tell)
+
+    def ask_under_ctrl_c(self, *args, **kwargs):
+        calls["ask"] += 1
+        if calls["ask"] == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+        return ask(self, *args, **kwargs)
+
+    monkeypatch.setattr(optuna.Study, "ask", ask_under_ctrl_c)
+    res = _tune(out, "--trials", "4")     # the trial asked under Ctrl-C: told, marked cut
+    assert res.exit_code == 130, (res.exit_code, res.output)
+    states = _states(out)["state"].tolist()
+    assert states[-1] == "INTERRUPTED" and "RUNNING" not in states, states
+    monkeypatch.setattr(optuna.Study, "ask", ask)
+    assert _tune(out, "--trials", "4").exit_code == 0
+    states = _states(out)["state"].tolist()
+    assert "RUNNING" not in states and len([s for s in states if s != "INTERRUPTED"]) == 4
+
+
+def test_the_own_gains_cut_in_the_first_trial_are_run_again(tmp_path, monkeypatch):
+    # (an outside tester: the config's own gains, the reference the best is never worse
+    # than, never became a trial once their first trial was cut)
+    from udetask.tune.study import Tuner
+
+    trial = Tuner._trial
+
+    def cut_the_first(self, t, reference):
+        if t.number == 0:
+            raise KeyboardInterrupt
+        return trial(self, t, reference)
+
+    monkeypatch.setattr(Tuner, "_trial", cut_the_first)
+    out = tmp_path / "tune"
+    assert _tune(out, "--trials", "2").exit_code == 130
+    monkeypatch.setattr(Tuner, "_trial", trial)
+    assert _tune(out, "--trials", "2").exit_code == 0
+    trials = _states(out)
+    own = yaml.safe_load((CONFIGS / "twolink-tune.yaml").read_text())["controller"]["K"]
+    assert trials["state"].tolist()[:2] == ["INTERRUPTED", "COMPLETE"], trials
+    assert trials["controller.K"].tolist()[:2] == [own, own]

@@ -58,6 +58,10 @@ def short(*extra: str) -> list[str]:
     ("tune.pruner=bound", "tune.pruner"),
     ("tune.sampler=annealing", "tune.sampler"),
     ("tune=null", "tune"),
+    ("tune.params={controller.K: {low: 0.5, high: 2.5, integer: true}}",
+     "tune.params.controller.K"),
+    # MAX over t > 1000 s of 10 s runs: NaN on every trial (an outside tester)
+    ("metrics.max_error_after=1000", "metrics.max_error_after"),
 ])
 def test_a_bad_tune_section_is_one_line_exit_2_before_anything_runs(tmp_path, override, field):
     extra = ["--set", "tune.objective=[{minimize: max_error.q95}]"] \
@@ -238,3 +242,20 @@ def test_best_yaml_pins_the_urdf_the_study_read(tmp_path):
     (tmp_path / "arm.urdf").write_text(text.replace("<robot", "<!-- edited -->\n<robot", 1))
     with pytest.raises(RobotError, match=r"robot\.urdf_sha256"):
         resolve(load_config(tmp_path / "best.yaml", ["simulation.duration=0.01"]))
+
+
+def test_a_whole_number_parameter_is_tuned_over_integers_or_refused():
+    # (an outside tester: nn_nodes_per_input sampled as 4.47..., every trial failed, exit 0)
+    nn = ["controller={name: adaptive_nn}", "compare.params={}"]
+    with pytest.raises(ConfigError, match="takes whole numbers only") as info:
+        tune.plan(TUNE, [*nn, "tune.params={controller.nn_nodes_per_input: {low: 2, high: 6}}"])
+    assert info.value.field == "tune.params.controller.nn_nodes_per_input"
+    assert "add integer: true" in info.value.detail
+    from udetask.tune.study import distributions
+
+    plan = tune.plan(TUNE, [*nn, "tune.params={controller.nn_nodes_per_input: "
+                            "{low: 2, high: 6, integer: true}}"])
+    dist = distributions(plan)["controller.nn_nodes_per_input"]
+    assert type(dist).__name__ == "IntDistribution" and (dist.low, dist.high) == (2, 6)
+    assert plan.own_in_range() is None or isinstance(
+        plan.own_in_range()["controller.nn_nodes_per_input"], int)

@@ -462,11 +462,13 @@ def _check_dotted_keys(keys: Any, section: str) -> None:
 
 class TuneRange(_Strict):
     """One tuned value: a number in ``[low, high]``, sampled uniformly, or uniformly in its
-    logarithm with ``log: true`` (for gains that span decades)."""
+    logarithm with ``log: true`` (for gains that span decades); ``integer: true`` for a
+    whole-number parameter (a count of nodes, an order), whole bounds included."""
 
     low: FiniteFloat
     high: FiniteFloat
     log: bool = False
+    integer: bool = False
 
     @model_validator(mode="after")
     def _a_range(self) -> TuneRange:
@@ -478,6 +480,9 @@ class TuneRange(_Strict):
         if self.log and self.low <= 0:
             raise ValueError(f"log: true needs low > 0 (got {self.low:g}); give a positive "
                              "low or drop log")
+        if self.integer and not (self.low.is_integer() and self.high.is_integer()):
+            raise ValueError(f"integer: true needs whole bounds (got [{self.low:g}, "
+                             f"{self.high:g}])")
         return self
 
 

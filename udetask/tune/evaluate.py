@@ -59,13 +59,19 @@ def local_pool(workers: int | None) -> Iterator[Executor]:
         pool.shutdown(wait=False, cancel_futures=True)
 
 
+#: how often a tune's wait for its plants asks whether Ctrl-C came (its handler only flags)
+CUT_POLL_S = 0.05
+
+
 def run_plants(plan_: TunePlan, data: dict[str, Any], executor: Executor, parallel: int = 1,
-               after_round: Callable[[list[dict[str, Any]]], bool] | None = None
-               ) -> tuple[list[dict[str, Any]], bool]:
+               after_round: Callable[[list[dict[str, Any]]], bool] | None = None,
+               cut: Callable[[], bool] | None = None) -> tuple[list[dict[str, Any]], bool]:
     """The rows of ``data`` (the config with a trial's gains) on the plants, in plant order,
     and whether every round ran: ``after_round(rows so far)`` returning True stops there.
     A round is cut into at least ``parallel`` tasks (the executor's workers) when it has
-    that many plants, else into the campaign's chunks."""
+    that many plants, else into the campaign's chunks.  ``cut``: asked while the plants run
+    (the caller holds Ctrl-C back as a flag); True raises KeyboardInterrupt here, the
+    unstarted plants cancelled."""
     size = chunk_size(plan_.plants_plan)
     rows: list[dict[str, Any]] = []
     controller = plan_.controller
@@ -77,7 +83,11 @@ def run_plants(plan_: TunePlan, data: dict[str, Any], executor: Executor, parall
                 executor.submit(run_chunk, data, plan_.plants_plan.base_dir, items[k:k + step])
                 for k in range(0, len(items), step)]
         try:
-            wait(futures)
+            while wait(futures, timeout=None if cut is None else CUT_POLL_S).not_done:
+                if cut is not None and cut():
+                    raise KeyboardInterrupt
+            if cut is not None and cut():
+                raise KeyboardInterrupt
             for fut in futures:
                 rows.extend(fut.result())
         except UdetaskError:

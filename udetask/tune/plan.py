@@ -16,6 +16,7 @@ import dataclasses
 import hashlib
 import importlib.util
 import json
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,9 +85,9 @@ class TunePlan:
             if isinstance(v, (list, tuple)) and v and all(x == v[0] for x in v):
                 v = v[0]
             if not isinstance(v, (int, float)) or isinstance(v, bool) \
-                    or not r.low <= v <= r.high:
+                    or not r.low <= v <= r.high or (r.integer and not float(v).is_integer()):
                 return None
-            out[key] = float(v)
+            out[key] = int(v) if r.integer else float(v)
         return out
 
     def fingerprint(self) -> str:
@@ -96,6 +97,9 @@ class TunePlan:
         sampler or the pruning (a study may go on with more trials or another sampler)."""
         t = self.tune.model_dump(mode="json", include={"seed", "params", "plants",
                                                        "objective", "constraints"})
+        for r in t["params"].values():       # (as before integer ranges: the same studies)
+            if not r["integer"]:
+                del r["integer"]
         text = json.dumps({"data": self.data, "controller": self.controller, "tune": t,
                            "inputs": recorded_inputs(self.inputs)}, sort_keys=True,
                           default=str)
@@ -161,6 +165,7 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> TunePlan:
     _check_params(plain, tune, pp, base)
     objectives = Objectives(tuple(objectives_of(tune.objective)),
                             tuple(constraints_of(tune.constraints)))
+    _check_after(cfg, tune, objectives)
     pruner = _pruner(tune, objectives)
     if tune.sampler == "cmaes" and importlib.util.find_spec("cmaes") is None:
         raise ConfigError("tune.sampler", "cmaes needs the cmaes package: pip install cmaes "
@@ -169,6 +174,28 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> TunePlan:
     own = {key: _at(full, key) for key in tune.params}
     drawn = tuple(samples(pp.campaign, pp.joints, pp.axes))
     return TunePlan(str(path), overrides, tune, pp, drawn, objectives, pruner, own)
+
+
+#: the metrics taken over t > metrics.max_error_after only (RunMetrics)
+AFTER_METRICS = ("max_error", "disturbance_estimate_rms_error", "disturbance_rms")
+
+
+def _check_after(cfg: Any, tune: TuneConfig, objectives: Objectives) -> None:
+    """Refuse an objective or constraint over t > metrics.max_error_after when no sample of
+    any run lies there (NaN on every trial: the best would be picked by a tie)."""
+    if {"simulation.duration", "metrics.max_error_after"} & set(tune.plants.vary):
+        return
+    after, duration = cfg.metrics.max_error_after, cfg.simulation.duration
+    if after < duration:
+        return
+    for part, items in (("objective", objectives.items), ("constraints", objectives.constraints)):
+        for item in items:
+            if item.statistic.metric in AFTER_METRICS:
+                raise ConfigError("metrics.max_error_after", f"{after:g} s is not before the "
+                                  f"end of the runs (simulation.duration {duration:g} s), so "
+                                  f"{item.statistic.metric} of tune.{part} is over no sample "
+                                  "and every trial would tie; give an earlier time or a longer "
+                                  "duration")
 
 
 def _check_params(data: dict[str, Any], tune: TuneConfig, pp: CampaignPlan, base: Path
@@ -183,7 +210,9 @@ def _check_params(data: dict[str, Any], tune: TuneConfig, pp: CampaignPlan, base
         except ConfigError as exc:
             raise ConfigError(field, exc.detail) from None
         refused_at_key = []
-        for value in ((r.low + r.high) / 2, r.low, r.high):
+        middle = (r.low + r.high) / 2
+        for value in ((math.floor(middle) if r.integer else middle), r.low, r.high):
+            value = int(value) if r.integer else value
             trial = copy.deepcopy(data)
             set_value(trial, key, value, field)
             try:
@@ -206,6 +235,16 @@ def _check_params(data: dict[str, Any], tune: TuneConfig, pp: CampaignPlan, base
             raise ConfigError(field, f"{key} takes none of the range's values (its low, "
                               f"middle and high: {refused_at_key[0]}); tune a parameter that "
                               "is a number")
+        if not r.integer and r.low.is_integer() and r.high.is_integer():
+            # whole bounds pass; is the parameter a whole number (every sampled trial fails)?
+            trial = copy.deepcopy(data)
+            set_value(trial, key, r.low + 0.5, field)
+            try:
+                config_from_dict(trial, base)
+            except ConfigError as exc:
+                if exc.field == key and "integer" in exc.detail:
+                    raise ConfigError(field, f"{key} takes whole numbers only ({exc.detail}); "
+                                      f"add integer: true to {field}") from None
 
 
 def _pruner(tune: TuneConfig, objectives: Objectives) -> str:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from udetask.errors import ConfigError, UdetaskError
+from udetask.interrupts import deferred
 from udetask.loading import config_from_dict
 from udetask.tune.evaluate import run_plants
 from udetask.tune.objective import OK_RATE, Judgement, ok_rate_bound
@@ -150,9 +151,11 @@ def open_study(plan_: TunePlan, storage: Any) -> Any:
     study = optuna.create_study(storage=storage, study_name=name, load_if_exists=True,
                                 sampler=sampler_of(plan_, count), pruner=pruner, **kwargs)
     own = plan_.own_in_range()
-    if REFERENCE not in study.user_attrs and own is not None and not study.trials:
-        # the first trial is the config's own gains: its judgement is the reference
-        study.enqueue_trial(own, skip_if_exists=True)
+    if REFERENCE not in study.user_attrs and own is not None and not any(
+            _holds(t, own) and not t.user_attrs.get(INTERRUPTED) for t in study.trials):
+        # the first trial is the config's own gains: its judgement is the reference (again
+        # when the trial that held them was cut: the best is never worse than these gains)
+        study.enqueue_trial(own)
     if "fingerprint" not in study.user_attrs:
         study.set_user_attr("fingerprint", plan_.fingerprint())
         study.set_user_attr("config", plan_.config_file)
@@ -160,9 +163,16 @@ def open_study(plan_: TunePlan, storage: Any) -> Any:
     return study
 
 
+def _holds(trial: Any, params: dict[str, float]) -> bool:
+    """Whether ``trial`` has (or, waiting in the queue, will have) exactly ``params``."""
+    given = trial.params or trial.system_attrs.get("fixed_params", {})
+    return given.keys() == params.keys() and all(given[k] == params[k] for k in params)
+
+
 def distributions(plan_: TunePlan) -> dict[str, Any]:
     optuna = _optuna()
-    return {k: optuna.distributions.FloatDistribution(r.low, r.high, log=r.log)
+    return {k: optuna.distributions.IntDistribution(int(r.low), int(r.high), log=r.log)
+            if r.integer else optuna.distributions.FloatDistribution(r.low, r.high, log=r.log)
             for k, r in plan_.tune.params.items()}
 
 
@@ -219,36 +229,61 @@ class Tuner:
         """The config's own gains judged on the plants (computed once per study)."""
         ref = self.study.user_attrs.get(REFERENCE)
         if ref is None:
-            rows, _ = run_plants(self.plan, self.plan.data, self.executor, self.parallel)
+            rows, _ = run_plants(self.plan, self.plan.data, self.executor, self.parallel,
+                                 cut=self._cut)
             self.outcome.rows["own"] = rows
             ref = self.plan.objectives.judge(rows).to_json()
             self.study.set_user_attr(REFERENCE, ref)
         return Judgement.from_json(ref).values
 
     # ------------------------------------------------------------------ the loop
+    def _cut(self) -> bool:
+        """Whether Ctrl-C or SIGTERM came (held back as a flag while the study is used)."""
+        return self._came[0]
+
+    def _tell(self, trial: Any, *args: Any, **kwargs: Any) -> None:
+        self.study.tell(trial, *args, **kwargs)
+        self._told.add(trial.number)
+
     def run(self, trials: int) -> Outcome:
-        """Ask and run trials until the study holds ``trials`` finished ones."""
+        """Ask and run trials until the study holds ``trials`` finished ones.
+
+        Ctrl-C and SIGTERM are held back as a flag the whole time (a KeyboardInterrupt
+        raised inside Optuna's storage, mid-transaction, left the database locked, a trial
+        RUNNING forever or told twice: a traceback): they cut the trial at the next safe
+        point (between storage calls, or while its plants run), which is told failed and
+        marked interrupted, then raise KeyboardInterrupt here."""
+        with deferred() as came:
+            self._came, self._told = came, set()
+            return self._run(trials)
+
+    def _run(self, trials: int) -> Outcome:
         t0 = time.perf_counter()
         own = self.plan.own_in_range()
         reference: dict[str, float] | None = None
-        if REFERENCE in self.study.user_attrs or own is None:
-            reference = self.reference()
-        dists = distributions(self.plan)
         optuna = _optuna()
         try:
+            if REFERENCE in self.study.user_attrs or own is None:
+                reference = self.reference()
+            dists = distributions(self.plan)
             while sum(counted(t) for t in self.study.get_trials(deepcopy=False)) < trials:
+                if self._cut():
+                    raise KeyboardInterrupt
                 trial = self.study.ask(dists)
-                if reference is None and (trial.params != own or
-                                          REFERENCE in self.study.user_attrs):
-                    reference = self.reference()    # the own trial is another process's
                 try:
+                    if self._cut():
+                        raise KeyboardInterrupt
+                    if reference is None and (trial.params != own or
+                                              REFERENCE in self.study.user_attrs):
+                        reference = self.reference()    # the own trial is another process's
                     state, reference = self._trial(trial, reference)
                 except BaseException as exc:
                     cut = isinstance(exc, KeyboardInterrupt)
-                    if cut:
-                        trial.set_user_attr(INTERRUPTED, True)
-                        self.outcome.cut = True
-                    self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                    if trial.number not in self._told:
+                        if cut:
+                            trial.set_user_attr(INTERRUPTED, True)
+                        self._tell(trial, state=optuna.trial.TrialState.FAIL)
+                    self.outcome.cut = self.outcome.cut or cut
                     self.outcome.stopped = "interrupted" if cut else str(exc)
                     raise
                 self.outcome.ran += 1
@@ -256,6 +291,9 @@ class Tuner:
                 if self.progress is not None:
                     done = sum(counted(t) for t in self.study.get_trials(deepcopy=False))
                     self.progress(self.study.trials[trial.number], done, trials)
+        except KeyboardInterrupt:
+            self.outcome.stopped = "interrupted"
+            raise
         finally:
             self.outcome.wall_s = time.perf_counter() - t0
         return self.outcome
@@ -291,7 +329,7 @@ class Tuner:
         problem = self._nominal_problem(data)
         if problem:
             trial.set_user_attr(REASON, problem)
-            self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            self._tell(trial, state=optuna.trial.TrialState.FAIL)
             return "failed", reference
         best_ok = self._best_ok_rate() if plan_.pruner == "bound" else -math.inf
 
@@ -306,7 +344,8 @@ class Tuner:
             return plan_.pruner == "median" and trial.should_prune()
 
         t0 = time.perf_counter()
-        rows, whole = run_plants(plan_, data, self.executor, self.parallel, after_round)
+        rows, whole = run_plants(plan_, data, self.executor, self.parallel, after_round,
+                                 cut=self._cut)
         j = objectives.judge(rows)
         trial.set_user_attr(JUDGEMENT, j.to_json())
         trial.set_user_attr("plants_run", len(rows))
@@ -317,10 +356,10 @@ class Tuner:
                                 f"{not_ok[0]['status']} ({not_ok[0].get('reason') or ''})")
         if not rows:                     # (no plant's row came back: nothing to judge)
             trial.set_user_attr(REASON, "no plant's run came back (its workers stopped)")
-            self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            self._tell(trial, state=optuna.trial.TrialState.FAIL)
             return "failed", reference
         if not whole:
-            self.study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+            self._tell(trial, state=optuna.trial.TrialState.PRUNED)
             return "pruned", reference
         if reference is None:
             reference = j.values
@@ -329,7 +368,7 @@ class Tuner:
         if all(r.get("status") == "invalid" for r in rows):
             trial.set_user_attr(REASON, f"every plant is invalid, e.g. plant {rows[0]['run']}: "
                                 f"{rows[0].get('reason')}")
-            self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            self._tell(trial, state=optuna.trial.TrialState.FAIL)
             return "failed", reference
         self._keep_rows(trial.number, rows, j)
         if objectives.constraints:
@@ -341,7 +380,7 @@ class Tuner:
                 trial.set_user_attr("constraints", violations)
         values = (objectives.raw(j) if plan_.multi_objective
                   else objectives.scalar(j, reference, n, self.penalty))
-        self.study.tell(trial, values)
+        self._tell(trial, values)
         return "complete", reference
 
     def _keep_rows(self, number: int, rows: list[dict[str, Any]], j: Judgement) -> None:
