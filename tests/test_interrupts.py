@@ -241,24 +241,11 @@ def test_a_ctrl_c_while_a_campaign_writes_its_report_completes_it(tmp_path, monk
 def test_a_ctrl_c_during_a_tune_keeps_its_trials_and_writes_its_report(tmp_path, monkeypatch):
     # the cut trial is told as interrupted (not failed, not running: a later call redoes it);
     # the report is written without running more plants; exit 130 naming the folder
-    from click.testing import CliRunner
-    from test_tune import TUNE, short
-
-    from udetask import cli
     from udetask.tune.study import Tuner
 
-    trial = Tuner._trial
-
-    def cut_the_third(self, t, reference):
-        if t.number == 2:
-            raise KeyboardInterrupt
-        return trial(self, t, reference)
-
-    monkeypatch.setattr(Tuner, "_trial", cut_the_third)
+    trial = _cutting(monkeypatch, 2)
     out = tmp_path / "tune"
-    res = CliRunner().invoke(cli.main, ["tune", str(TUNE), "--trials", "4", "--workers", "1",
-                                        "--out", str(out), "--quiet",
-                                        *(a for o in short() for a in ("--set", o))])
+    res = _tune(out, "--trials", "4")
     assert res.exit_code == 130, (res.exit_code, res.stderr)
     assert f"the report is in {str(out)!r}" in res.stderr, res.stderr
     import pandas as pd
@@ -268,9 +255,7 @@ def test_a_ctrl_c_during_a_tune_keeps_its_trials_and_writes_its_report(tmp_path,
     assert "it was interrupted, and the trial it cut is run again" in \
         (out / "report.md").read_text()
     monkeypatch.setattr(Tuner, "_trial", trial)           # a later call redoes trial 2
-    again = CliRunner().invoke(cli.main, ["tune", str(TUNE), "--trials", "3", "--workers",
-                                          "1", "--out", str(out), "--quiet",
-                                          *(a for o in short() for a in ("--set", o))])
+    again = _tune(out, "--trials", "3")
     assert again.exit_code == 0, again.stderr
     states = pd.read_parquet(out / "trials.parquet")["state"].tolist()
     assert states.count("INTERRUPTED") == 1 and len([s for s in states if s != "INTERRUPTED"
@@ -286,6 +271,21 @@ def _tune(out, *extra):
     return CliRunner().invoke(cli.main, ["tune", str(TUNE), "--workers", "1", "--out",
                                          str(out), "--quiet", *extra,
                                          *(a for o in short() for a in ("--set", o))])
+
+
+def _cutting(monkeypatch, number):
+    """Make trial ``number`` of a tune cut by Ctrl-C; returns the real ``Tuner._trial``."""
+    from udetask.tune.study import Tuner
+
+    trial = Tuner._trial
+
+    def cut(self, t, reference):
+        if t.number == number:
+            raise KeyboardInterrupt
+        return trial(self, t, reference)
+
+    monkeypatch.setattr(Tuner, "_trial", cut)
+    return trial
 
 
 def _states(out):
@@ -340,14 +340,7 @@ def test_the_own_gains_cut_in_the_first_trial_are_run_again(tmp_path, monkeypatc
     # than, never became a trial once their first trial was cut)
     from udetask.tune.study import Tuner
 
-    trial = Tuner._trial
-
-    def cut_the_first(self, t, reference):
-        if t.number == 0:
-            raise KeyboardInterrupt
-        return trial(self, t, reference)
-
-    monkeypatch.setattr(Tuner, "_trial", cut_the_first)
+    trial = _cutting(monkeypatch, 0)
     out = tmp_path / "tune"
     assert _tune(out, "--trials", "2").exit_code == 130
     monkeypatch.setattr(Tuner, "_trial", trial)
