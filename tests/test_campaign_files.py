@@ -394,6 +394,28 @@ def test_a_kept_run_that_is_incomplete_or_not_its_row_is_written_again(done, tmp
     assert len(lines) == metrics["samples"] + 1
 
 
+def test_a_kept_run_from_another_config_or_with_edited_metrics_is_written_again(
+        done, tmp_path):
+    # (an outside tester: a kept folder copied from a campaign with other gains, or with
+    # t_end edited in its metrics.json, was taken as it was: only status and length counted)
+    plan, out = copy_of(done, tmp_path)
+    kept = kept_folder(out)
+    metrics = json.loads((kept / "metrics.json").read_text())
+    config = (kept / "config.yaml").read_text()
+    mtime = (kept / "metrics.json").stat().st_mtime_ns
+    campaign.run(plan, out=out, workers=1)      # the whole, right folder: taken as it is
+    assert (kept / "metrics.json").stat().st_mtime_ns == mtime
+    (kept / "metrics.json").write_text(json.dumps({**metrics, "t_end": metrics["t_end"] / 2}))
+    campaign.run(plan, out=out, workers=1)
+    again = json.loads((kept / "metrics.json").read_text())
+    assert again["t_end"] == metrics["t_end"] and again["max_error"] == metrics["max_error"]
+    assert "  c2: " in config
+    other = config.replace("  c2: ", "  c2: 1", 1)       # another gain, the same metrics
+    (kept / "config.yaml").write_text(other)
+    campaign.run(plan, out=out, workers=1)
+    assert (kept / "config.yaml").read_text() == config
+
+
 def test_a_kept_run_holding_a_user_file_is_refused_and_kept(done, tmp_path):
     plan, out = copy_of(done, tmp_path)
     kept = kept_folder(out)

@@ -3,8 +3,9 @@ run appended to disk at once, resumable.
 
 The parent resolves the plan once; workers receive the config's plain data and their samples,
 apply the samples, validate, resolve and simulate each run, and return one row of scalars per
-run (:func:`row_of`).  A run whose config a sample makes invalid becomes a row with status
-``invalid``; one that raises, a row with status ``error``; neither stops the campaign.  Runs
+run (:func:`~udetask.campaign.planning.row_of`).  A run whose config a sample makes invalid
+becomes a row with status ``invalid``; one that raises, a row with status ``error``; neither
+stops the campaign.  Runs
 are grouped into chunks of at least :data:`CHUNK_SECONDS` of estimated work, so a scheduler's
 per-task overhead (1-4 ms for Dask here) stays small.
 
@@ -35,7 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from udetask.campaign.planning import CampaignPlan, configured, identity, input_files
+from udetask.campaign.planning import CampaignPlan, configured, identity, input_files, row_of
 from udetask.campaign.sampling import Sample, iter_samples, sample_at
 from udetask.config import read_yaml, set_dotted, set_value
 from udetask.errors import ConfigError, UdetaskError, UnknownKeyError
@@ -48,7 +49,7 @@ from udetask.interrupts import (
     workers_start_deaf,
 )
 from udetask.loading import config_from_dict
-from udetask.results.metrics import RunMetrics, plain_json
+from udetask.results.metrics import plain_json
 
 if TYPE_CHECKING:
     from udetask.campaign.store import Store
@@ -107,32 +108,6 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> CampaignPlan
 
 
 # ----------------------------------------------------------------------------- one run
-def row_of(metrics: RunMetrics) -> dict[str, Any]:
-    """Every scalar of a run's metrics as flat columns (vectors per axis or joint)."""
-    m = metrics.to_json()
-    row: dict[str, Any] = {"status": m["status"], "reason": m["reason"],
-                           "engine": m.get("engine", "python"), "t_end": m["t_end"],
-                           "samples": m["samples"],
-                           "constraint_violations": m["constraint_violations"],
-                           "min_constraint_margin": m["min_constraint_margin"],
-                           "wall_time_s": m["wall_time_s"], "warnings": len(m["warnings"])}
-    per = {"rms_error": m["axes"], "max_error": m["axes"],
-           "disturbance_estimate_rms_error": m["axes"], "disturbance_rms": m["axes"],
-           "tau_commanded_max": m["joints"], "tau_applied_max": m["joints"],
-           "saturated_fraction": m["joints"]}
-    for key, names in per.items():
-        values = m.get(key)
-        if values is None:
-            continue
-        for name, value in zip(names, values):
-            row[f"{key}_{name}"] = value
-    limits = m.get("joint_limit_violations") or {}
-    for kind in ("position", "velocity"):
-        row[f"joint_limit_{kind}_samples"] = (limits.get(kind) or {}).get("samples", 0)
-    row["max_local_error"] = (m.get("accuracy") or {}).get("max_local_error")
-    for key, value in (m.get("control") or {}).items():     # continuous, or the sampling
-        row[f"control_{key}"] = value
-    return row
 
 
 @functools.cache

@@ -24,6 +24,7 @@ from udetask.config import CampaignConfig, set_value
 
 if TYPE_CHECKING:
     from udetask.config import Config
+    from udetask.results.metrics import RunMetrics
 
 
 class InputFile(NamedTuple):
@@ -179,7 +180,7 @@ def changed_input(recorded: Any, inputs: tuple[InputFile, ...]) -> str:
     return ""
 
 
-#: the metrics of a row (:func:`~udetask.campaign.execute.row_of`) and their units; a vector
+#: the metrics of a row (:func:`row_of`) and their units; a vector
 #: metric has one column per task axis (``rms_error_x``) or joint (``tau_applied_max_j1``)
 METRICS = {"rms_error": "m", "max_error": "m", "min_constraint_margin": "m",
            "constraint_violations": "samples", "disturbance_estimate_rms_error": "N",
@@ -204,3 +205,31 @@ def identity(sample: Sample, controller: str) -> dict[str, Any]:
     (what a resumed row must match)."""
     return {"run": sample.index, "controller": controller, "seed": sample.seed,
             **columns_of(sample.values)}
+
+
+def row_of(metrics: RunMetrics) -> dict[str, Any]:
+    """Every scalar of a run's metrics as flat columns (vectors per axis or joint)."""
+    m = metrics.to_json()
+    row: dict[str, Any] = {"status": m["status"], "reason": m["reason"],
+                           "engine": m.get("engine", "python"), "t_end": m["t_end"],
+                           "samples": m["samples"],
+                           "constraint_violations": m["constraint_violations"],
+                           "min_constraint_margin": m["min_constraint_margin"],
+                           "wall_time_s": m["wall_time_s"], "warnings": len(m["warnings"])}
+    per = {"rms_error": m["axes"], "max_error": m["axes"],
+           "disturbance_estimate_rms_error": m["axes"], "disturbance_rms": m["axes"],
+           "tau_commanded_max": m["joints"], "tau_applied_max": m["joints"],
+           "saturated_fraction": m["joints"]}
+    for key, names in per.items():
+        values = m.get(key)
+        if values is None:
+            continue
+        for name, value in zip(names, values):
+            row[f"{key}_{name}"] = value
+    limits = m.get("joint_limit_violations") or {}
+    for kind in ("position", "velocity"):
+        row[f"joint_limit_{kind}_samples"] = (limits.get(kind) or {}).get("samples", 0)
+    row["max_local_error"] = (m.get("accuracy") or {}).get("max_local_error")
+    for key, value in (m.get("control") or {}).items():     # continuous, or the sampling
+        row[f"control_{key}"] = value
+    return row

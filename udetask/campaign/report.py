@@ -29,7 +29,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from udetask.campaign.planning import METRICS, CampaignPlan, configured
+from udetask.campaign.planning import METRICS, CampaignPlan, configured, row_of
 from udetask.campaign.sampling import samples
 from udetask.errors import ConfigError
 from udetask.files import MOVE_IT, EntryRefused, read_regular
@@ -191,12 +191,12 @@ def write_kept(folder: Path, df: Any, plan: CampaignPlan) -> list[tuple[int, str
     (folder / KEPT).mkdir(exist_ok=True)
     by_index = {s.index: s for s in samples(plan.campaign, plan.joints, plan.axes,
                                              sorted({r for r, _, _ in kept}))}
-    status = {(int(r), str(c)): s for r, c, s in zip(df["run"], df["controller"], df["status"])}
+    rows = {(int(r["run"]), str(r["controller"])): r for r in df.to_dict("records")}
     for run, ctrl, _why in kept:
         target = folder / KEPT / f"{run:05d}-{ctrl}"
-        if not kept_problem(target, ctrl, status[(run, ctrl)]):
-            continue                  # complete, and the run of its row: computed already
         cfg = config_from_dict(configured(plan.data, by_index[run]), Path(plan.base_dir))
+        if not kept_problem(target, ctrl, rows[(run, ctrl)], cfg.dump_for(ctrl)):
+            continue                  # complete, and the run of its row: computed already
         spec = resolve(cfg, ctrl)
         write_run(target, spec.run(), spec.config, force=True, contents=False)
     return kept
@@ -219,11 +219,15 @@ def foreign_in_run(target: Path) -> str:
     return ""
 
 
-def kept_problem(target: Path, controller: str, status: str) -> str:
-    """Why the kept folder ``target`` is not the complete run of its row ("" when it is):
-    missing, or lacking a file, or its ``metrics.json`` not the row's (controller, status)
-    or its ``timeseries.csv`` not as long as ``metrics.json`` says.  An entry of it
-    udetask did not write (or ``target`` not a real folder udetask wrote) is refused: a
+def kept_problem(target: Path, controller: str, row: dict[str, Any],
+                 config: dict[str, Any]) -> str:
+    """Why the kept folder ``target`` is not the complete run of its ``row`` with the config
+    ``config`` (the sample's, :meth:`~udetask.config.Config.dump_for` its controller) ("" when
+    it is): missing, or lacking a file, or its ``metrics.json`` not the row's (each metric the
+    row holds, its wall time aside: the runs are deterministic), or its ``config.yaml`` not
+    the sample's (the input files' sha256 aside: the plan checks those), or its
+    ``timeseries.csv`` not as long as ``metrics.json`` says.  An entry of it udetask did not
+    write (or ``target`` not a real folder udetask wrote) is refused: a
     :class:`ConfigError` naming it, ``--out``, and nothing is replaced."""
     if not check_entry(target, "folder"):
         return "missing"
@@ -240,15 +244,60 @@ def kept_problem(target: Path, controller: str, status: str) -> str:
         metrics = json.loads(files["metrics.json"])
     except (ValueError, UnicodeDecodeError, RecursionError):
         return "metrics.json is not JSON"
-    if not isinstance(metrics, dict) or metrics.get("status") != status \
+    if not isinstance(metrics, dict) or metrics.get("status") != row.get("status") \
             or metrics.get("controller") != controller:
         return "metrics.json is not the run of its row"
+    from udetask.results.metrics import RunMetrics
+    from udetask.yamlsafe import YAMLInputError, load_bytes
+
+    try:
+        written = row_of(RunMetrics.from_json(metrics))
+    except Exception:
+        return "metrics.json is not a run's metrics"
+    for key, value in written.items():
+        if key != "wall_time_s" and key in row and not _same(value, row[key]):
+            return f"metrics.json is not the run of its row ({key})"
+    try:
+        kept_config = load_bytes(files["config.yaml"])
+    except (YAMLInputError, ValueError):
+        return "config.yaml is not YAML"
+    if _without_sha256(kept_config) != _without_sha256(config):
+        return "config.yaml is not the sample's config"
     samples_ = metrics.get("samples")
     lines = files["timeseries.csv"]
     if not isinstance(samples_, int) or not lines.startswith(b"t,") \
             or not lines.endswith(b"\n") or lines.count(b"\n") != samples_ + 1:
         return "timeseries.csv is not the run of metrics.json"
     return ""
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal values of a metric, read back from JSON or from a table (NaN, None and a
+    table's missing value are one "no value")."""
+    def missing(v: Any) -> bool:
+        try:
+            return v is None or bool(v != v)      # NaN, pandas' NA
+        except TypeError:                         # (NA's truth value: ambiguous)
+            return True
+
+    if missing(a) or missing(b):
+        return missing(a) and missing(b)
+    if isinstance(a, (int, float)) and not isinstance(a, bool):
+        try:
+            return float(a) == float(b)
+        except (TypeError, ValueError):
+            return False
+    return a == b
+
+
+def _without_sha256(data: Any) -> Any:
+    """``data`` (a config) without its ``sha256`` entries (the input files the run read)."""
+    if isinstance(data, dict):
+        return {k: _without_sha256(v) for k, v in data.items()
+                if not str(k).endswith("sha256")}       # (sha256, robot.urdf_sha256)
+    if isinstance(data, list):
+        return [_without_sha256(v) for v in data]
+    return data
 
 
 def _quantiles(values: Any) -> list[float]:

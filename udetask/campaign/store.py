@@ -141,7 +141,7 @@ def _same(a: Any, b: Any) -> bool:
 #: the statuses of a row: a simulated run's (a stopped one, ``interrupted``, is not done), a
 #: sample the config refuses (``invalid``) and a run that raised (``error``)
 ROW_STATUSES = (*(s for s in STATUSES if s != INTERRUPTED), "invalid", "error")
-#: the columns of a simulated run (:func:`~udetask.campaign.execute.row_of`) by kind; a vector
+#: the columns of a simulated run (:func:`~udetask.campaign.planning.row_of`) by kind; a vector
 #: metric has one column per task axis or joint, named after it
 _TEXT = ("reason", "engine")
 _COUNTS = ("samples", "constraint_violations", "warnings", "joint_limit_position_samples",
@@ -181,7 +181,7 @@ def _suffixes(columns: Any, metric: str) -> set[str]:
 def schema_problem(row: dict[str, Any], identity_keys: Any) -> str:
     """Why the columns of ``row`` besides its identity (``identity_keys``) are not those of a
     row udetask writes ("" when they are): a known status; for a simulated run exactly the
-    metric columns of :func:`~udetask.campaign.execute.row_of` (one per axis for each
+    metric columns of :func:`~udetask.campaign.planning.row_of` (one per axis for each
     per-axis metric, one per joint for each per-joint one, the same axes and joints for
     all), numbers where metrics are; for an invalid or failed run only its reason."""
     status = row.get("status")
