@@ -450,3 +450,31 @@ def test_force_starts_over_a_folder_holding_only_what_udetask_wrote(done, tmp_pa
     other = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
     df = campaign.run(other, out=out, workers=1, force=True)
     assert df.attrs["ran"] == 3 and not (out / ".report.md-abcd1234.tmp").exists()
+
+
+@pytest.mark.parametrize("damage", ["deleted", "truncated"])
+def test_a_lost_or_damaged_plan_file_is_rewritten_when_the_rows_say_whose_they_are(
+        done, tmp_path, damage):
+    # (an outside tester: a deleted campaign.yaml read "already exists; pass --force", a
+    # truncated one "another campaign", and --force threw every finished row away)
+    plan, out = copy_of(done, tmp_path)
+    rows = rows_of(out)
+    plan_file = out / "campaign.yaml"
+    if damage == "deleted":
+        plan_file.unlink()
+    else:
+        with open(plan_file, "r+") as f:
+            f.truncate(100)
+    df = campaign.run(plan, out=out, workers=1)
+    assert df.attrs["complete"] and df.attrs["ran"] == 0        # nothing computed again
+    assert rows_of(out) == rows and "fingerprint" in plan_file.read_text()
+
+
+def test_a_lost_plan_file_beside_rows_of_another_campaign_is_refused_naming_it(done, tmp_path):
+    _, out = copy_of(done, tmp_path)
+    (out / "campaign.yaml").unlink()
+    other = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
+    with pytest.raises(ConfigError) as info:
+        campaign.run(other, out=out, workers=1)
+    assert "campaign.yaml' is missing or damaged and no row" in info.value.detail
+    assert len(rows_of(out)) == 2

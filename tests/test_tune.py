@@ -173,6 +173,14 @@ def test_a_rerun_with_more_trials_runs_only_the_missing_ones(tmp_path):
     # another tune in the same folder is refused, nothing touched
     with pytest.raises(ConfigError, match="holds another tune"):
         tune.run(tune.plan(TUNE, short("tune.seed=8")), trials=1, out=out)
+    # tune.yaml deleted: the study says whose it is, and it goes on (an outside tester:
+    # "a results folder of another udetask command", the trials stranded)
+    (out / "tune.yaml").unlink()
+    with pytest.raises(ConfigError, match=r"tune\.yaml' is missing or damaged"):
+        tune.run(tune.plan(TUNE, short("tune.seed=8")), trials=1, out=out)
+    assert not (out / "tune.yaml").exists()
+    resumed = tune.run(tune.plan(TUNE, short()), trials=4, out=out, workers=2)
+    assert resumed.outcome.ran == 0 and "fingerprint" in (out / "tune.yaml").read_text()
 
 
 @pytest.mark.slow

@@ -365,6 +365,13 @@ class Store:
                 loaded = yaml.safe_load(read_regular(plan_file, 1 << 24) or b"")
                 previous = loaded if isinstance(loaded, dict) else {}
         before = previous.get("fingerprint")
+        if ours and before != self.fingerprint and self._rows_of_this_plan():
+            before = self.fingerprint   # campaign.yaml lost or damaged: the rows say whose
+        elif ours and before is None and not force and check_entry(self.folder / ROWS_FILE,
+                                                                   single=True):
+            raise ConfigError("--out", f"{str(plan_file)!r} is missing or damaged and no row of "
+                              f"{ROWS_FILE} is of this campaign; choose another --out, or pass "
+                              "--force to start this campaign over there")
         if before is not None and before != self.fingerprint and not force:
             changed = changed_input(previous.get("inputs"), self.plan.inputs)
             if changed:
@@ -384,6 +391,13 @@ class Store:
             replace_own(self.folder / MARKER, b"written by udetask; --force may replace this "
                         b"folder\n")
         replace_own(plan_file, dump_text(plain_json(self.plan.describe())).encode())
+
+    def _rows_of_this_plan(self) -> bool:
+        """Whether ``runs.jsonl`` holds a line stamped with this plan's fingerprint (each row
+        is checked when read: its plan, its sha256, its schema)."""
+        path = self.folder / ROWS_FILE
+        data = read_regular(path, 1 << 40) if check_entry(path, single=True) else None
+        return bool(data) and f'"{PLAN_KEY}": "{self.fingerprint}"'.encode() in data
 
     def _read(self) -> list[dict[str, Any]]:
         """The valid rows of ``runs.jsonl``; the others moved to ``runs.rejected.jsonl``."""

@@ -50,6 +50,28 @@ def locked(folder: Path) -> Iterator[None]:
         lock.release()
 
 
+def _study_fingerprint(path: Path) -> str | None:
+    """The plan fingerprint a study in the SQLite file ``path`` records (the user attribute
+    udetask sets on every study it creates; None without one, or when the file is not such a
+    database), read without Optuna and without writing."""
+    import json
+    import sqlite3
+
+    if not check_entry(path):
+        return None
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
+            values = db.execute("SELECT value_json FROM study_user_attributes WHERE "
+                                "key = 'fingerprint'").fetchall()
+    except sqlite3.Error:
+        return None
+    found = set()
+    for (value,) in values:
+        with contextlib.suppress(ValueError, TypeError):
+            found.add(json.loads(value))
+    return found.pop() if len(found) == 1 and isinstance(next(iter(found)), str) else None
+
+
 def prepare(folder: str | Path, plan_: TunePlan) -> Path:
     """Create ``folder`` for ``plan_`` or check it holds the same tune (one line naming
     ``--out`` otherwise); nothing of another tune or another program is touched."""
@@ -72,9 +94,15 @@ def prepare(folder: str | Path, plan_: TunePlan) -> Path:
                 loaded = yaml.safe_load(read_regular(plan_file, 1 << 24) or b"")
                 recorded = loaded if isinstance(loaded, dict) else {}
             previous = recorded.get("fingerprint")
+            if previous != plan_.fingerprint() and MARKER in entries and \
+                    _study_fingerprint(folder / STUDY_FILE) == plan_.fingerprint():
+                previous = plan_.fingerprint()   # tune.yaml lost or damaged: the study says
+                replace_own(plan_file, dump_text(plain_json(plan_.describe())).encode())
             if previous is None:
-                raise ConfigError("--out", f"{str(folder)!r} is a results folder of another "
-                                  "udetask command; choose another --out")
+                raise ConfigError("--out", f"{str(plan_file)!r} is missing or damaged and the "
+                                  "folder's study is not of this tune; choose another --out"
+                                  if MARKER in entries else f"{str(folder)!r} is a results "
+                                  "folder of another udetask command; choose another --out")
             if previous != plan_.fingerprint():
                 if changed := changed_input(recorded.get("inputs"), plan_.inputs):
                     raise ConfigError("--out", f"{str(folder)!r} holds this tune's study, its "
