@@ -273,7 +273,26 @@ RESULTS_CASES = [
     ("no-config", lambda f: (f / "config.yaml").unlink(), "config.yaml"),
     ("binary-csv", lambda f: (f / "timeseries.csv").write_bytes(b"\xff\xfe\x00garbage"),
      "timeseries.csv"),
+    # read back and checked against the arm (an outside tester: NaN gave a traceback or a
+    # page, swapped or dropped columns and another arm's config were taken)
+    ("nan-angle", lambda f: _edit_csv(f, lambda h, rows: rows[3].__setitem__(
+        h.index("q_1"), "nan")), "not finite in q (row 4)"),
+    ("time-backwards", lambda f: _edit_csv(f, lambda h, rows: rows[3].__setitem__(0, "0")),
+     "not finite and increasing"),
+    ("swapped-angles", lambda f: _edit_csv(f, lambda h, rows: [
+        r.__setitem__(slice(1, 3), r[2:0:-1]) for r in rows]), "its output y is not the one"),
+    ("a-joint-dropped", lambda f: _edit_csv(f, lambda h, rows: [
+        r.pop(2) for r in [h, *rows]]), "holds 1 joint and 2 output columns"),
 ]
+
+
+def _edit_csv(folder, edit):
+    lines = (folder / "timeseries.csv").read_text().splitlines()
+    header, rows = lines[0].split(","), [ln.split(",") for ln in lines[1:]]
+    assert header[1:3] == ["q_1", "q_2"]
+    edit(header, rows)
+    (folder / "timeseries.csv").write_text("\n".join(",".join(r) for r in [header, *rows])
+                                            + "\n")
 
 
 @pytest.mark.parametrize("case,damage,needle", RESULTS_CASES, ids=[c[0] for c in RESULTS_CASES])
@@ -285,6 +304,22 @@ def test_view_of_a_damaged_results_folder(tmp_path, good_run, case, damage, need
                                     str(tmp_path / "page.html")])
     _check(res, needle, tmp_path, before)
     assert sorted(p.name for p in folder.iterdir()) == inside
+
+
+def test_a_plugin_controllers_run_is_viewed_without_the_plugin(tmp_path, good_run):
+    # the view replays the log: it needs the arm, not the law (an outside tester: "unknown
+    # controller 'boom'", naming neither the folder's config.yaml nor a fix)
+    def foreign(folder):
+        text = (folder / "config.yaml").read_text()
+        assert "\n  name: ude\n" in text
+        (folder / "config.yaml").write_text(text.replace("\n  name: ude\n",
+                                                         "\n  name: boom\n  gain: 3\n"))
+
+    folder = _damaged(tmp_path, good_run, foreign)
+    res = CliRunner().invoke(main, ["view", str(folder), "--no-serve", "--html",
+                                    str(tmp_path / "page.html")])
+    assert res.exit_code == 0, res.stderr
+    assert (tmp_path / "page.html").stat().st_size > 10_000
 
 
 def test_a_run_that_diverged_at_t0_keeps_its_first_row_and_can_be_viewed(tmp_path):

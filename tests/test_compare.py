@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 
 import numpy as np
 import yaml
@@ -41,6 +43,16 @@ def test_comparison_runs_every_controller_on_an_identical_plant(tmp_path):
         assert (out / fig).stat().st_size > 10_000, fig
     report = (out / "report.md").read_text()
     assert "fig4_disturbance.png" in report and "Table III" in report
+    # every row of the report's tables has its header's cells (an outside tester: the |τ|
+    # of "peak |τ| cmd" split the header, and no Markdown reader drew the table)
+    import re
+
+    table = [ln for ln in report.splitlines() if ln.startswith("|")]
+    cells = {len(re.split(r"(?<!\\)\|", ln)) for ln in table[:2 + len(names) + 2]}
+    assert len(cells) == 1, table
+    for n in names:         # each run folder as `udetask run` writes it
+        written = json.loads((out / n / "metrics.json").read_text())
+        assert written["controller_label"] and written["controller_color"]
     assert not list(tmp_path.glob(".cmp.partial-*"))
     # what was printed and tabulated is what was written: the same numbers, from memory
     for n in names:
@@ -168,3 +180,42 @@ def test_no_improvement_is_computed_against_a_run_that_stopped_early():
     assert np.isnan(got["idcsmc"]).all() and np.isfinite(got["adaptive_nn"]).all()
     cmp_.metrics["ude"] = dataclasses.replace(cmp_.metrics["ude"], status="plugin_error")
     assert all(np.isnan(v).all() for v in cmp_.improvements().values())
+    # a status that may run on (a box left), but stopped before the end (the UDE's barrier
+    # stops its run even under on_violation: continue): a prefix too, and a failed compare
+    # (an outside tester: exit 0 and -6752 % against a reference stopped at 0.225 s of 20)
+    cmp_ = _tabulated(["ude", "adaptive_nn", "idcsmc"], "xz", 2)
+    assert not cmp_.failed
+    m = cmp_.metrics["ude"]
+    cmp_.metrics["ude"] = dataclasses.replace(m, status="constraint_violated",
+                                              t_end=m.duration / 10)
+    assert all(np.isnan(v).all() for v in cmp_.improvements().values()) and cmp_.failed
+    cmp_.metrics["ude"] = dataclasses.replace(m, status="constraint_violated")   # ran on
+    assert all(np.isfinite(v).all() for v in cmp_.improvements().values())
+    assert not cmp_.failed
+
+
+class _Run:
+    """A stand-in run: its result, or its process killed, or an exception."""
+
+    def __init__(self, name, end="ok"):
+        self.controller_name, self.end = name, end
+
+    def run(self):
+        if self.end == "killed":
+            os.kill(os.getpid(), signal.SIGKILL)      # as the out-of-memory killer would
+        if self.end == "raises":
+            raise RuntimeError("a bug")
+        return {"run": self.controller_name, "pid": os.getpid()}
+
+
+def test_a_run_whose_process_dies_did_not_run_and_the_others_are_collected():
+    # (an outside tester: a SIGKILLed worker left the pool's other worker blocked on its
+    # pipe and the command waiting for ever)
+    from udetask.compare import _run_all
+
+    runs = [_Run("a"), _Run("b", "killed"), _Run("c", "raises"), _Run("d")]
+    results, failed = _run_all(runs, 2)          # two at a time: the queue goes on
+    assert sorted(results) == ["a", "d"] and results["a"]["pid"] != os.getpid()
+    assert failed == {"b": "its process was killed by SIGKILL", "c": "RuntimeError: a bug"}
+    results, failed = _run_all([_Run("a"), _Run("d")], 1)       # --jobs 1: this process
+    assert {r["pid"] for r in results.values()} == {os.getpid()} and not failed

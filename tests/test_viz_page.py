@@ -103,6 +103,17 @@ def test_an_html_path_in_an_unwritable_folder_is_refused_before_the_run(tmp_path
         assert list(ro.iterdir()) == []
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc")
+def test_an_html_path_where_no_file_can_be_made_is_refused_even_for_root(tmp_path,
+                                                                        no_simulation):
+    # (an outside tester, as root: os.access said /proc was writable; the run was simulated
+    # and written, then the page failed with exit 3)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = CliRunner().invoke(main, [*RUN, "--out", str(tmp_path / "out"), "--html",
+                                    "/proc/udetask-page.html"])
+    _refused(res, "'/proc' is not a writable folder", tmp_path, before)
+
+
 def test_view_checks_its_html_path_before_drawing(tmp_path):
     run = tmp_path / "run"
     assert CliRunner().invoke(main, [*RUN, "--out", str(run)]).exit_code == 0

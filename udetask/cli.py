@@ -424,6 +424,8 @@ def compare(config: Path, controllers: str | None, out: Path | None, force: bool
     _WRITTEN.append(out)
     for name, m in cmp.metrics.items():
         _echo_warnings([f"{name}: {w}" for w in m.warnings])
+    if quiet or as_json:     # (the printed table says it otherwise)
+        _echo_warnings([f"{name}: did not run ({why})" for name, why in cmp.not_started.items()])
     if as_json:
         click.echo(json.dumps(cmp.to_json(), indent=2))
     elif not quiet:
@@ -710,7 +712,7 @@ def view(results: Path, html: Path | None, serve: bool | None, open_browser: boo
     """Show a finished run (a results folder) in meshcat: serve it, or write --html."""
     from udetask.config import read_yaml
     from udetask.loading import config_from_dict
-    from udetask.results.folders import load_run
+    from udetask.results.folders import check_replay, load_run
     from udetask.spec import load_robot
     from udetask.viz import LOOPBACK, show_result
 
@@ -722,13 +724,36 @@ def view(results: Path, html: Path | None, serve: bool | None, open_browser: boo
                           "--no-serve")
     html = _check_viewer(serve, open_browser, html, host, serve_option="--serve")
     _page_beside(html, results)
-    data = read_yaml(results / "config.yaml")
+    config_yaml = results / "config.yaml"
+    data = read_yaml(config_yaml)
     config_file = json.loads((results / "metrics.json").read_text()).get("config_file")
     base = Path(config_file).resolve().parent if config_file else results.resolve()
-    cfg = config_from_dict(data, base_dir=base)
+    try:          # a view needs the arm, not the law: a plugin's run shows without it
+        cfg = config_from_dict(data, base_dir=base, controllers=_any_controller)
+    except ConfigError as exc:
+        raise type(exc)(f"{config_yaml}: {exc.field}", exc.detail) from None
     robot = load_robot(cfg, load_visuals=True)
+    check_replay(result, robot, results)
     show_result(robot, result, html=html, serve=serve, open_browser=open_browser,
                 host=host or LOOPBACK)
+
+
+def _any_controller(name: str, field: str) -> Any:
+    """The controller lookup of ``view``: the registered class, or, for a name no longer
+    (or not here) registered, one whose parameters take any value: the view replays the
+    recorded run and never evaluates a law."""
+    from udetask.controllers.base import Controller, ControllerParams
+    from udetask.controllers.registry import get_controller
+    from udetask.errors import ControllerError
+
+    try:
+        return get_controller(name, field)
+    except ControllerError:
+        class Recorded(Controller):
+            class Params(ControllerParams):
+                model_config = ControllerParams.model_config | {"extra": "allow"}
+
+        return Recorded
 
 
 if __name__ == "__main__":  # pragma: no cover

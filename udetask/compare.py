@@ -15,7 +15,6 @@ import contextlib
 import json
 import os
 import signal
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from udetask.figure_process import FigureProcess
 from udetask.interrupts import (
     as_flag,
     clear,
+    deferred,
     die_with_parent,
     request_interrupt,
     worker_listens,
@@ -42,7 +42,7 @@ from udetask.results.folders import (
     write_run_files,
 )
 from udetask.results.format import number, numbers
-from udetask.results.metrics import RAN_TO_THE_END, RunMetrics, plain_json
+from udetask.results.metrics import RunMetrics, plain_json
 from udetask.results.result import SimResult
 from udetask.spec import RunSpec, resolve_many
 from udetask.yamlsafe import dump_text
@@ -54,6 +54,8 @@ PAPER_TABLE_III = {
     "idcsmc": [0.010259, 0.000754, 0.001818, 0.001677],
 }
 HEADER_TAIL = ["violations", "min margin (m)", "peak |τ| cmd", "time saturated"]
+#: the columns of the paper's Table III (its MAX over t > 2 s, whatever the run's setting)
+PAPER_COLUMNS = ["RMS(e31)", "RMS(e32)", "MAX(e31), t>2s", "MAX(e32), t>2s"]
 
 
 @dataclass
@@ -100,13 +102,13 @@ class Comparison:
         if ref not in self.metrics:
             return {}
         mine = np.array(self.row(ref), float)
-        whole = self.metrics[ref].status in RAN_TO_THE_END
+        whole = self.metrics[ref].ran_its_duration
         out = {}
         for name in self.metrics:
             if name == ref:
                 continue
             other = np.array(self.row(name), float)
-            if not (whole and self.metrics[name].status in RAN_TO_THE_END):
+            if not (whole and self.metrics[name].ran_its_duration):
                 out[name] = [float("nan")] * other.size
                 continue
             with np.errstate(all="ignore"):
@@ -115,11 +117,12 @@ class Comparison:
 
     @property
     def failed(self) -> bool:
-        """True when a run diverged, went singular, was interrupted or did not start (a
-        baseline leaving its box or a joint limit is a result, counted in the table, not a
+        """True when a run diverged, went singular, was interrupted, stopped before the end
+        of its duration (the UDE's barrier at the box) or did not start (a baseline leaving
+        its box or a joint limit and running on is a result, counted in the table, not a
         failure)."""
         return bool(self.not_started) or any(
-            m.status not in RAN_TO_THE_END for m in self.metrics.values())
+            not m.ran_its_duration for m in self.metrics.values())
 
     def to_json(self) -> dict[str, Any]:
         """``comparison.json``."""
@@ -147,65 +150,101 @@ class Comparison:
         return rows
 
 
-def _init_worker(parent: int) -> None:
-    """Ctrl-C in a worker only sets the simulation's stop flag: a run in progress ends with
-    status ``interrupted`` at its next step, a later one at its first, an idle worker lives.
+def _child(spec: RunSpec, answer: Any, parent: int) -> None:
+    """A run's own process: Ctrl-C and SIGTERM only set the simulation's stop flag (the run
+    ends ``interrupted`` at its next step and its prefix is sent), and it never outlives the
+    parent (PR_SET_PDEATHSIG on Linux, else a watchdog).  Sends (True, result) or (False,
+    why), then leaves without Python's finalisation (the parent's exit handlers are the
+    parent's)."""
+    code = 1
+    try:
+        worker_listens(request_interrupt)
+        die_with_parent(parent)
+        try:
+            message: tuple[bool, Any] = (True, spec.run())
+        except Exception as exc:  # (said as the run's reason, not lost)
+            message = (False, f"{type(exc).__name__}: {exc}" if str(exc) else
+                       type(exc).__name__)
+        answer.send(message)
+        code = 0
+    finally:
+        os._exit(code)
 
-    A worker never outlives the parent: on Linux the kernel kills it when the parent dies
-    (PR_SET_PDEATHSIG); elsewhere a watchdog thread notices the parent is gone and exits.
-    """
-    worker_listens(request_interrupt)
-    die_with_parent(parent)
 
-
-def _simulate(spec: RunSpec) -> SimResult:
-    """Worker: simulate one resolved run (nothing is validated or loaded here)."""
-    return spec.run()
+def _ended(process: Any) -> str:
+    """Why a run's process ended without its result."""
+    process.join()
+    code = process.exitcode
+    if code is not None and code < 0:
+        try:
+            return f"its process was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"its process was killed by signal {-code}"
+    return f"its process ended with exit code {code} before sending its result"
 
 
 def _run_all(specs: list[RunSpec], workers: int
              ) -> tuple[dict[str, SimResult], dict[str, str]]:
-    """Run the specs (in worker processes when ``workers`` > 1).  Ctrl-C reaches the workers
-    too (one process group): each stops its run with status ``interrupted`` and returns its
-    prefix, which is collected here instead of being lost."""
+    """Run the specs, in ``workers`` processes at a time when ``workers`` > 1: one forked
+    process per run, each answering on its own pipe, so a run whose process dies (killed,
+    out of memory) is "did not run" with the reason and the others are still collected (a
+    pool whose worker died stopped every run with it, or waited for ever).  Ctrl-C reaches
+    the processes too (one process group; a signal to this process alone is passed on): each
+    stops its run with status ``interrupted`` and sends its prefix, which is collected here
+    instead of being lost; the runs not started by then do not start."""
     results: dict[str, SimResult] = {}
     failed: dict[str, str] = {}
-    if workers <= 1 or len(specs) <= 1:
+    if workers <= 1 or len(specs) <= 1 or not hasattr(os, "fork"):
         for spec in specs:
             results[spec.controller_name] = spec.run()
         return results, failed
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                             initargs=(os.getpid(),)) as pool:
-        with workers_start_deaf():      # the workers are forked by the first submit
-            futures = {spec.controller_name: pool.submit(_simulate, spec) for spec in specs}
-        pending, told = dict(futures), False
-        while pending:
-            try:              # (a Ctrl-C anywhere in here comes back to the loop)
-                for name in list(pending):
+    import multiprocessing
+    from multiprocessing.connection import wait
+
+    context = multiprocessing.get_context("fork")
+    waiting = list(specs)
+    running: dict[str, tuple[Any, Any]] = {}     # name: (process, the answer's read end)
+    told = False
+    while waiting or running:
+        try:              # (a Ctrl-C anywhere in here comes back to the loop)
+            while waiting and len(running) < workers and not told:
+                spec = waiting.pop(0)
+                receive, send = context.Pipe(duplex=False)
+                process = context.Process(target=_child, args=(spec, send, os.getpid()),
+                                          name=f"udetask-compare-{spec.controller_name}")
+                with workers_start_deaf():   # (the child takes its signals once listening)
+                    process.start()
+                send.close()
+                running[spec.controller_name] = (process, receive)
+            if told:
+                for spec in waiting:
+                    failed[spec.controller_name] = "interrupted before it started"
+                waiting.clear()
+            ready = wait([receive for _, receive in running.values()])
+            with deferred() as came:     # an answer is read whole once begun
+                for name, (process, receive) in list(running.items()):
+                    if receive not in ready:
+                        continue
                     try:
-                        results[name] = pending[name].result()
-                    except Exception as exc:   # a worker that died (killed, out of memory)
-                        failed[name] = f"{type(exc).__name__}: {exc}" if str(exc) else \
-                            type(exc).__name__
-                    del pending[name]
-            except KeyboardInterrupt:
-                if not told:    # a signal to this process alone (kill PID, a scheduler)
-                    told = True         # reaches the workers too: their runs stop
-                    _interrupt_workers(pool)
-                # the workers are finishing their interrupted runs: collect them
+                        ok, payload = receive.recv()
+                    except Exception:  # (EOF, a message cut by its death)
+                        ok, payload = False, _ended(process)
+                    receive.close()
+                    process.join()
+                    del running[name]
+                    if ok:
+                        results[name] = payload
+                    else:
+                        failed[name] = payload
+            if came[0]:
+                raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            if not told:    # a signal to this process alone (kill PID, a scheduler)
+                told = True         # reaches the runs too: they stop and send their prefix
+                for process, _ in running.values():
+                    with contextlib.suppress(OSError):
+                        os.kill(process.pid, signal.SIGINT)
     return results, failed
-
-
-def _interrupt_workers(pool: ProcessPoolExecutor) -> None:
-    """SIGINT to every worker of ``pool`` (each stops its run at the next step and returns
-    its prefix); a Ctrl-C at the terminal reached them already, and a second is ignored."""
-    try:
-        processes = list((getattr(pool, "_processes", None) or {}).values())
-    except RuntimeError:         # changed while read (a worker replaced): the others stop
-        processes = []
-    for process in processes:
-        with contextlib.suppress(OSError, AttributeError, TypeError):
-            os.kill(process.pid, signal.SIGINT)
 
 
 def compared_controllers(cfg: Config, names: list[str] | None,
@@ -255,9 +294,10 @@ def run_comparison(cfg: Config, config_file: str | Path, names: list[str] | None
     own = figures is None
     drawing = FigureProcess.start() if figures is None else figures
     try:
-        jobs = jobs or os.cpu_count() or 1
-        # every run starts at once (so Ctrl-C reaches all of them), up to two per core
-        results, failed = _run_all(specs, min(2 * jobs, len(specs)))
+        # by default every run starts at once (so Ctrl-C reaches all of them), up to two
+        # per core; --jobs N: at most N processes
+        workers = min(2 * (os.cpu_count() or 1), len(specs)) if jobs is None else jobs
+        results, failed = _run_all(specs, workers)
         if not results:
             raise KeyboardInterrupt
         clear()                    # the runs have said whether they were interrupted
@@ -289,8 +329,11 @@ def _write_comparison(cfg: Config, config_file: str | Path, names: list[str], ou
                 name = spec.controller_name
                 (tmp / name).mkdir()
                 (tmp / name / MARKER).write_text(marker_text([]))   # (filled when placed)
-                cmp.metrics[name] = write_run_files(tmp / name, results[name], spec.config,
-                                                    extra)
+                result = results[name]      # (each folder as `udetask run` writes it)
+                cmp.metrics[name] = write_run_files(
+                    tmp / name, result, spec.config,
+                    {**extra, "controller_label": result.label,
+                     "controller_color": result.controller_color})
 
         drawn = figures.draw(cmp.results, tmp, meanwhile=write_runs)
         (tmp / "comparison.json").write_text(json.dumps(cmp.to_json(), indent=2))
@@ -352,8 +395,13 @@ def print_comparison(cmp: Comparison, out: Path) -> None:
     console.print(f"results: {out}")
 
 
+def _cell(text: str) -> str:
+    """``text`` as a Markdown table cell (a ``|`` inside, as in ``|τ|``, ends the cell)."""
+    return text.replace("|", "\\|")
+
+
 def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) -> str:
-    cols = ["controller", "status", *cmp.columns, *HEADER_TAIL]
+    cols = [_cell(c) for c in ["controller", "status", *cmp.columns, *HEADER_TAIL]]
     lines = ["# udetask comparison", "",
              f"Config: `{cmp.config_file}`"
              + (f" with `{' '.join(cmp.overrides)}`" if cmp.overrides else ""), "",
@@ -362,7 +410,7 @@ def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) ->
     for row in cmp.checks_rows():
         name = row[0]
         cells = [cmp.label(name), row[1], *[number(v) for v in cmp.row(name)], *row[2:]]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     ref = cmp.label(cmp.reference_controller)
     for name, pct in cmp.improvements().items():
         cells = [number(p, "{:.0f}%") for p in pct]
@@ -370,7 +418,7 @@ def _report(cmp: Comparison, figures: dict[str, str], config: dict[str, Any]) ->
                      + " | ".join(cells) + " |" + " |" * len(HEADER_TAIL))
     if set(cmp.metrics) & set(PAPER_TABLE_III) and len(cmp.axes) == 2:
         lines += ["", "The paper's Table III, for reference (its two-link case):", "",
-                  "| controller | " + " | ".join(cmp.columns) + " |", "|---|" + "---|" * 4]
+                  "| controller | " + " | ".join(PAPER_COLUMNS) + " |", "|---|" + "---|" * 4]
         for name, vals in PAPER_TABLE_III.items():
             lines.append(f"| {name} | " + " | ".join(f"{v:.6f}" for v in vals) + " |")
     for title, fname in figures.items():

@@ -457,5 +457,40 @@ def load_run(folder: str | Path) -> SimResult:
     # the limits themselves are not in metrics.json: a loaded result reports the counts there
 
 
+#: how far a recorded output may lie from the one its recorded joint angles give, m (the
+#: log's 10 significant digits on angles of some tens of radians: about 1e-8 m)
+REPLAY_TOLERANCE = 1e-6
+
+
+def check_replay(result: SimResult, robot: Any, folder: Path) -> None:
+    """Refuse (a :class:`ResultsError` naming ``timeseries.csv``) a loaded run that cannot be
+    the recorded run of ``robot``: joint columns not the arm's, a time that is not finite
+    and increasing, a non-finite state, output or bound, or an output y that the row's joint
+    angles do not give (columns swapped or edited, another arm's log)."""
+    tfile = str(Path(folder) / "timeseries.csv")
+    q, t = result.series["q"], result.time
+    if q.shape[1] != robot.n or result.series["y"].shape[1] != robot.m:
+        raise ResultsError(tfile, f"holds {q.shape[1]} joint and {result.series['y'].shape[1]} "
+                           f"output columns, and the arm of config.yaml has {robot.n} joints "
+                           f"and {robot.m} task axes: the files are of different runs; re-run "
+                           "the config")
+    for name in ("q", "dq", "y", "yd", "bound_lower", "bound_upper"):
+        values = result.series.get(name)
+        if values is not None and not np.isfinite(values).all():
+            row = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
+            raise ResultsError(tfile, f"holds a value that is not finite in {name} (row "
+                               f"{row + 1}); re-run the config")
+    if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
+        raise ResultsError(tfile, "has times that are not finite and increasing; re-run the "
+                           "config")
+    for k in range(t.size):
+        y = robot.task_position(robot.configuration(q[k]))
+        gap = float(np.max(np.abs(y - result.series["y"][k])))
+        if not gap <= REPLAY_TOLERANCE * (1.0 + float(np.max(np.abs(y)))):
+            raise ResultsError(tfile, f"row {k + 1} (t={t[k]:g}): its output y is not the one "
+                               f"its joint angles give on the arm of config.yaml ({gap:.3g} m "
+                               "apart): an edited log or another run's; re-run the config")
+
+
 __all__ = ["CORE_COLUMNS", "AtomicFolder", "WrittenRun", "atomic_folder", "atomic_text",
-           "load_run", "plain_json", "write_run", "write_run_files"]
+           "check_replay", "load_run", "plain_json", "write_run", "write_run_files"]

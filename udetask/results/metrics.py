@@ -66,6 +66,13 @@ class RunMetrics:
         """True when the run ended ``ok``."""
         return self.status == "ok"
 
+    @property
+    def ran_its_duration(self) -> bool:
+        """True when the run reached the end of its duration with a status that lets it
+        (``ok``, or counted violations of the box or a joint limit): a run stopped earlier,
+        by the UDE's barrier at the box say, has its RMS over a prefix only."""
+        return self.status in RAN_TO_THE_END and self.t_end >= self.duration - 0.5 * self.dt
+
     def to_json(self) -> dict[str, Any]:
         """Plain JSON data: tuples become lists, NaN and inf become null; ``extra`` (versions,
         the config file) is merged in."""

@@ -54,10 +54,23 @@ def check_page(path: str | Path) -> Path:
     if not parent.is_dir():
         raise ConfigError(OPTION, f"cannot create {shown!r}: {str(parent)!r} is a file, not a "
                           "folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
+    if not os.access(parent, os.W_OK | os.X_OK) or not _can_create_in(parent):
         raise ConfigError(OPTION, f"cannot create {shown!r}: {str(parent)!r} is not a writable "
                           "folder")
     return page
+
+
+def _can_create_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``, tried (``os.access`` says yes to root on
+    /proc and on a read-only mount): a hidden empty file of udetask's own, removed at once."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".udetask-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
+    return True
 
 
 def mark(html: str) -> str:
