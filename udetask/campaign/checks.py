@@ -102,8 +102,11 @@ def used_parameters(data: dict[str, Any], campaign: CampaignConfig) -> set[str]:
 
 
 def check_effect(data: dict[str, Any], campaign: CampaignConfig,
-                 controllers: tuple[str, ...]) -> None:
-    """Refuse a varied key that reaches no run, naming it (a sweep of identical runs)."""
+                 controllers: tuple[str, ...],
+                 more_controllers: str = "add it to campaign.controllers") -> None:
+    """Refuse a varied key that reaches no run, naming it (a sweep of identical runs);
+    ``more_controllers``: how the caller's runs take another controller (a campaign's
+    section; a tune runs the config's controller only)."""
     names = {str(_at(data, "controller.name") or "ude")}
     if "controller.name" in campaign.vary:
         v = campaign.vary["controller.name"]
@@ -123,13 +126,13 @@ def check_effect(data: dict[str, Any], campaign: CampaignConfig,
                 raise ConfigError(field, f"changes no run: the controller section holds the "
                                   f"parameters of {' or '.join(sorted(names))}, and the "
                                   f"campaign runs {', '.join(controllers)}; vary "
-                                  f"compare.params.<controller>.{'.'.join(parts[1:])} or add "
-                                  "the controller to campaign.controllers")
+                                  f"compare.params.<controller>.{'.'.join(parts[1:])}, or "
+                                  f"{more_controllers}")
         elif parts[:2] == ["compare", "params"] and len(parts) >= 3:
             if parts[2] not in controllers:
-                raise ConfigError(field, f"changes no run: the campaign runs "
-                                  f"{', '.join(controllers)}, not {parts[2]!r}; add it to "
-                                  "campaign.controllers or vary another key")
+                raise ConfigError(field, f"changes no run: the runs are of "
+                                  f"{', '.join(controllers)}, not {parts[2]!r}; "
+                                  f"{more_controllers}, or vary another key")
         elif parts[:2] == ["plant", "mujoco"] and "plant.engine" not in campaign.vary and \
                 _at(data, "plant.engine") != "mujoco":
             raise ConfigError(field, "changes no run: plant.mujoco applies to the MuJoCo "

@@ -442,7 +442,9 @@ class Store:
         kinds = ", ".join(f"{n} {kind}" for kind, n in sorted(self.rejected.items()))
         return (f"{self.folder / ROWS_FILE}: dropped {sum(self.rejected.values())} rows that "
                 f"are not finished runs of this campaign ({kinds}); they are kept in "
-                f"{self.folder / REJECTED_FILE} and those runs are computed again")
+                f"{self.folder / REJECTED_FILE} and those runs are computed again"
+                + (" (of a duplicate, the first copy is kept)" if "duplicate" in self.rejected
+                   else ""))
 
     def append(self, rows: list[dict[str, Any]]) -> None:
         """Add finished rows durably (never through a link)."""

@@ -206,7 +206,9 @@ def _check_params(data: dict[str, Any], tune: TuneConfig, pp: CampaignPlan, base
         if key in tune.plants.vary:
             raise ConfigError(field, "is also varied by tune.plants.vary; tune it or vary it")
         try:
-            check_effect(data, CampaignConfig(vary={key: {"grid": [r.low]}}), pp.controllers)
+            check_effect(data, CampaignConfig(vary={key: {"grid": [r.low]}}), pp.controllers,
+                         f"tune controller.* (a tune runs the config's controller, "
+                         f"{pp.controllers[0]})")
         except ConfigError as exc:
             raise ConfigError(field, exc.detail) from None
         refused_at_key = []
