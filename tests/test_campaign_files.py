@@ -235,6 +235,22 @@ def test_hand_edited_rows_are_rejected_with_their_reason_and_run_again(
     assert set(disk.columns) == set(first.columns)
 
 
+def test_a_line_that_is_not_utf8_is_kept_byte_for_byte_among_the_rejected(done, tmp_path):
+    # (an outside tester: the rejected file held it with replacement characters: lost)
+    import base64
+
+    plan, out = copy_of(done, tmp_path)
+    damaged = b'{"run": 0, "controller": "ude", "note": "\xff\xfe"}'
+    with open(out / "runs.jsonl", "ab") as f:
+        f.write(damaged + b"\n")
+    with pytest.warns(UserWarning, match="dropped 1 rows"):
+        df = campaign.run(plan, out=out, workers=1)
+    assert df.attrs["ran"] == 0 and damaged not in (out / "runs.jsonl").read_bytes()
+    rejected = json.loads((out / REJECTED_FILE).read_text())
+    assert rejected["reason"] == "damaged: not UTF-8 text"
+    assert base64.b64decode(rejected["line_base64"]) == damaged
+
+
 def test_every_row_udetask_writes_passes_its_own_checks(done):
     plan, folder, _ = done
     fingerprint = plan.fingerprint()

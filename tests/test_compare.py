@@ -7,6 +7,7 @@ import os
 import signal
 
 import numpy as np
+import pytest
 import yaml
 from conftest import CONFIGS
 
@@ -50,6 +51,10 @@ def test_comparison_runs_every_controller_on_an_identical_plant(tmp_path):
     table = [ln for ln in report.splitlines() if ln.startswith("|")]
     cells = {len(re.split(r"(?<!\\)\|", ln)) for ln in table[:2 + len(names) + 2]}
     assert len(cells) == 1, table
+    from udetask.errors import ResultsError
+
+    with pytest.raises(ResultsError, match="is a comparison's folder; give one of its runs"):
+        load_run(out)       # (view of the comparison itself names its runs)
     for n in names:         # each run folder as `udetask run` writes it
         written = json.loads((out / n / "metrics.json").read_text())
         assert written["controller_label"] and written["controller_color"]

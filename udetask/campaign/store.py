@@ -27,6 +27,7 @@ in nothing.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import fcntl
 import hashlib
@@ -405,12 +406,18 @@ class Store:
         data = read_regular(path, 1 << 40) if check_entry(path, single=True) else None
         if data is None:
             return []
-        text = data.decode(errors="replace")
         rows: list[dict[str, Any]] = []
         seen: set[tuple[int, str]] = set()
         dropped: list[dict[str, str]] = []
-        for line in text.splitlines():
-            if not line.strip():
+        for raw in data.splitlines():
+            if not raw.strip():
+                continue
+            try:
+                line = raw.decode()
+            except UnicodeDecodeError:     # kept byte for byte in the rejected file
+                dropped.append({"reason": "damaged: not UTF-8 text",
+                                "line_base64": base64.b64encode(raw).decode()})
+                self.rejected["damaged"] += 1
                 continue
             try:
                 row = json.loads(line)
@@ -425,7 +432,7 @@ class Store:
                 continue
             seen.add((row["run"], row["controller"]))
             rows.append({k: v for k, v in row.items() if k not in (PLAN_KEY, SHA_KEY)})
-        if dropped or (text and not text.endswith("\n")):
+        if dropped or (data and not data.endswith(b"\n")):
             if dropped:
                 append_own(self.folder / REJECTED_FILE,
                            "".join(json.dumps(item) + "\n" for item in dropped).encode())

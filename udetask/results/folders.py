@@ -411,6 +411,11 @@ def load_run(folder: str | Path) -> SimResult:
     mfile, tfile = folder / "metrics.json", folder / "timeseries.csv"
     for f in (mfile, tfile):
         if not f.is_file():
+            runs = sorted(p.name for p in folder.iterdir() if (p / "metrics.json").is_file()) \
+                if (folder / "comparison.json").is_file() else []
+            if runs:       # a compare's folder: its runs are the folders inside
+                raise ResultsError(str(folder), "is a comparison's folder; give one of its runs: "
+                                   + ", ".join(repr(str(folder / name)) for name in runs))
             raise ResultsError(str(folder), f"is not a results folder ({f.name} is missing); "
                                "give the --out folder of a run")
     try:
