@@ -476,3 +476,16 @@ def test_a_step_too_long_for_the_plants_own_friction_names_the_friction(tmp_path
                                     str(tmp_path / "out"), "--quiet", "--set",
                                     "simulation.dt=0.01", "--set", "plant.friction.viscous=0.1"])
     _check(res, "soften the gains of ude", tmp_path, [])     # the gains', not the friction's
+
+
+def test_a_log_of_a_joint_wound_thousands_of_turns_is_viewed(tmp_path, good_run):
+    # its 10 logged digits leave the tip some 1e-5 m off at 50000 turns: rounding, not damage
+    # (an outside review: an absolute tolerance refused such legitimate folders)
+    def wound(folder):
+        _edit_csv(folder, lambda h, rows: [r.__setitem__(
+            1, f"{float(r[1]) + 2 * np.pi * 50000:.10g}") for r in rows])
+
+    folder = _damaged(tmp_path, good_run, wound)
+    res = CliRunner().invoke(main, ["view", str(folder), "--no-serve", "--html",
+                                    str(tmp_path / "page.html")])
+    assert res.exit_code == 0, res.stderr

@@ -191,12 +191,12 @@ def test_another_campaign_in_the_same_folder_is_refused_unless_forced(tmp_path):
     out = tmp_path / "c"
     campaign.run(campaign.plan(TWOLINK, small(runs=1, duration=0.2, controllers="[ude]")),
                  out=out, workers=1)
-    changed = campaign.plan(TWOLINK, small(runs=2, duration=0.2, controllers="[ude]"))
+    changed = campaign.plan(TWOLINK, small(runs=1, duration=0.3, controllers="[ude]"))
     with pytest.raises(ConfigError, match="another campaign") as info:
         campaign.run(changed, out=out, workers=1)
     assert info.value.field == "--out"
     df = campaign.run(changed, out=out, workers=1, force=True)
-    assert len(df) == 2
+    assert len(df) == 1 and df.attrs["ran"] == 1
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("mine")
@@ -229,9 +229,12 @@ def test_a_killed_worker_keeps_every_finished_run(tmp_path):
     out = tmp_path / "camp"
     overrides = small(runs=30, duration=2.0, controllers="[ude]")
     proc, rows_file = _started_campaign(out, overrides)
-    children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)],
-                              capture_output=True, text=True).stdout.split()
-    assert children, "no worker process"
+    # the pool's workers (forked: the parent's command line), not the derivative cache's
+    # sympy process (`python -c ... _serve`), which a cold cache starts first
+    listed = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(proc.pid)],
+                            capture_output=True, text=True).stdout.splitlines()
+    children = [line.split(None, 1)[0] for line in listed if "_serve" not in line]
+    assert children, f"no worker process: {listed}"
     os.kill(int(children[0]), signal.SIGKILL)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1 and "Traceback" not in err, err

@@ -451,7 +451,7 @@ def test_force_refuses_a_folder_holding_a_user_file_and_deletes_nothing(done, tm
     (out / where).parent.mkdir(parents=True, exist_ok=True)
     (out / where).write_text(NOTES)
     entries = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
-    other = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
+    other = campaign.plan(TWOLINK, small(**{**TINY, "duration": 0.3}))
     with pytest.raises(ConfigError) as info:
         campaign.run(other, out=out, workers=1, force=True)
     refused(info, where.split("/")[0] if where.startswith("my_plots") else where)
@@ -463,9 +463,9 @@ def test_force_refuses_a_folder_holding_a_user_file_and_deletes_nothing(done, tm
 def test_force_starts_over_a_folder_holding_only_what_udetask_wrote(done, tmp_path):
     _, out = copy_of(done, tmp_path)
     (out / ".report.md-abcd1234.tmp").write_text("left by a crash")   # write_atomic's
-    other = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
+    other = campaign.plan(TWOLINK, small(**{**TINY, "duration": 0.3}))
     df = campaign.run(other, out=out, workers=1, force=True)
-    assert df.attrs["ran"] == 3 and not (out / ".report.md-abcd1234.tmp").exists()
+    assert df.attrs["ran"] == 2 and not (out / ".report.md-abcd1234.tmp").exists()
 
 
 @pytest.mark.parametrize("damage", ["deleted", "truncated"])
@@ -489,8 +489,29 @@ def test_a_lost_or_damaged_plan_file_is_rewritten_when_the_rows_say_whose_they_a
 def test_a_lost_plan_file_beside_rows_of_another_campaign_is_refused_naming_it(done, tmp_path):
     _, out = copy_of(done, tmp_path)
     (out / "campaign.yaml").unlink()
-    other = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
+    other = campaign.plan(TWOLINK, small(**{**TINY, "duration": 0.3}))
     with pytest.raises(ConfigError) as info:
         campaign.run(other, out=out, workers=1)
     assert "campaign.yaml' is missing or damaged and no row" in info.value.detail
     assert len(rows_of(out)) == 2
+
+
+def test_a_campaign_goes_on_with_more_runs_or_another_keep_taking_its_rows(done, tmp_path):
+    # (an outside tester: --runs 5 on a finished 4-run folder, or another campaign.keep, was
+    # "another campaign", and only --force, discarding every row, went on; sample i depends
+    # on the seed and i alone, and each row's values are checked when read)
+    _, out = copy_of(done, tmp_path)
+    rows = rows_of(out)
+    longer = campaign.plan(TWOLINK, small(**{**TINY, "runs": 3}))
+    df = campaign.run(longer, out=out, workers=1)
+    assert df.attrs["complete"] and df.attrs["ran"] == 1 and len(df) == 3
+    again = rows_of(out)
+    assert {r[PLAN_KEY] for r in again} == {longer.fingerprint()}      # stamped again
+    strip = ("run_wall_s", PLAN_KEY, SHA_KEY)
+    assert [{k: v for k, v in r.items() if k not in strip} for r in again[:2]] == \
+        [{k: v for k, v in r.items() if k not in strip} for r in rows]
+    assert all(not check_row(r, longer) for r in again)
+    other_keep = campaign.plan(TWOLINK, [*small(**{**TINY, "runs": 3}), "campaign.keep.worst=0"])
+    assert other_keep.fingerprint() != longer.fingerprint()
+    df = campaign.run(other_keep, out=out, workers=1)
+    assert df.attrs["complete"] and df.attrs["ran"] == 0 and len(df) == 3

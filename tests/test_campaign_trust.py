@@ -371,9 +371,12 @@ def test_interrupted_rows_are_not_done_on_resume(tmp_path):
 @pytest.mark.parametrize("items", [
     ["campaign={runs: 2, vary: {plant.mujoco.armature: {uniform: [0, 0.05]}}}"],
     ["plant.engine=pinocchio", "campaign={runs: 2, vary: {plant.mujoco.damping: {grid: [0, 1]}}}"],
+    ["plant.engine=mujoco", "plant.mujoco.armature=0.1", "plant.uncertainty={type: inertial}",
+     "campaign={runs: 2, vary: {plant.engine: {choice: [pinocchio, mujoco]}}}"],
 ])
 def test_varying_what_only_the_mujoco_plant_reads_on_pinocchios_is_refused(items):
     # each run would be refused (or, before, would all be the same run): said before any runs
-    with pytest.raises(ConfigError, match=r"changes no run: plant\.mujoco applies") as info:
+    with pytest.raises(ConfigError, match=r"plant\.mujoco") as info:
         campaign.plan(TWOLINK, items)
-    assert info.value.field.startswith("campaign.vary.plant.mujoco.")
+    assert info.value.field.startswith(("campaign.vary.plant.mujoco.",
+                                        "campaign.vary.plant.engine"))

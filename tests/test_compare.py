@@ -224,3 +224,47 @@ def test_a_run_whose_process_dies_did_not_run_and_the_others_are_collected():
     assert failed == {"b": "its process was killed by SIGKILL", "c": "RuntimeError: a bug"}
     results, failed = _run_all([_Run("a"), _Run("d")], 1)       # --jobs 1: this process
     assert {r["pid"] for r in results.values()} == {os.getpid()} and not failed
+
+
+class _CtrlC(_Run):
+    """A stand-in run during which Ctrl-C comes (it sets the stop flag, as a real run's
+    handler does, and finishes)."""
+
+    def run(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        return super().run()
+
+
+def test_a_ctrl_c_in_one_process_compare_stops_the_later_runs_and_keeps_the_finished():
+    # (an outside review: with --jobs 1 a Ctrl-C between runs lost the finished ones, and
+    # one during a run let the later runs go to their end)
+    from udetask.compare import _run_all
+    from udetask.interrupts import clear
+
+    try:
+        results, failed = _run_all([_Run("a"), _CtrlC("b"), _Run("c")], 1)
+    finally:
+        clear()
+    assert sorted(results) == ["a", "b"] and failed == {"c": "interrupted before it started"}
+
+
+def test_a_ctrl_c_as_a_runs_process_starts_loses_no_run(monkeypatch):
+    # (an outside review: a Ctrl-C landing while a run's process was being started was
+    # raised before the run was on the books: it was neither run nor "did not run")
+    import multiprocessing.context
+
+    from udetask.compare import _run_all
+
+    start = multiprocessing.context.ForkProcess.start
+    calls = []
+
+    def start_under_ctrl_c(self):
+        calls.append(self.name)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)     # held back: the run is recorded first
+        return start(self)
+
+    monkeypatch.setattr(multiprocessing.context.ForkProcess, "start", start_under_ctrl_c)
+    results, failed = _run_all([_Run("a"), _Run("b"), _Run("c"), _Run("d")], 3)
+    assert sorted(results) == ["a", "b"], (results, failed)
+    assert failed == {"c": "interrupted before it started", "d": "interrupted before it started"}

@@ -114,3 +114,8 @@ def test_the_mujoco_plants_own_terms_are_taken_with_its_engine():
     cfg = load("twolink.yaml", "plant.engine=mujoco", "plant.mujoco.armature=0.5",
                "plant.friction.from_urdf=true")
     assert cfg.plant.mujoco.armature == 0.5 and cfg.plant.friction.from_urdf
+
+
+def test_plant_mujoco_values_of_zeros_are_the_default_whatever_their_shape():
+    cfg = load("twolink.yaml", "plant.mujoco.damping=[0, 0]", "plant.mujoco.armature=0")
+    assert cfg.plant.engine == "pinocchio"           # (changes nothing: not refused)

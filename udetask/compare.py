@@ -23,13 +23,14 @@ import numpy as np
 
 from udetask.config import Config, check_controller_names
 from udetask.controllers.registry import get_controller
-from udetask.errors import ConfigError
+from udetask.errors import ConfigError, UdetaskError
 from udetask.figure_process import FigureProcess
 from udetask.interrupts import (
     as_flag,
     clear,
     deferred,
     die_with_parent,
+    interrupted,
     request_interrupt,
     worker_listens,
     workers_start_deaf,
@@ -195,8 +196,21 @@ def _run_all(specs: list[RunSpec], workers: int
     results: dict[str, SimResult] = {}
     failed: dict[str, str] = {}
     if workers <= 1 or len(specs) <= 1 or not hasattr(os, "fork"):
-        for spec in specs:
-            results[spec.controller_name] = spec.run()
+        # in this process, one after the other: Ctrl-C is a flag throughout (between runs
+        # too), the run under way stops with its prefix and the later ones do not start
+        with as_flag(reset=False):
+            for spec in specs:
+                name = spec.controller_name
+                if interrupted():
+                    failed[name] = "interrupted before it started"
+                    continue
+                try:
+                    results[name] = spec.run()
+                except UdetaskError:
+                    raise
+                except Exception as exc:  # (said as the run's reason, as a process's is)
+                    failed[name] = f"{type(exc).__name__}: {exc}" if str(exc) else \
+                        type(exc).__name__
         return results, failed
     import multiprocessing
     from multiprocessing.connection import wait
@@ -208,18 +222,30 @@ def _run_all(specs: list[RunSpec], workers: int
     while waiting or running:
         try:              # (a Ctrl-C anywhere in here comes back to the loop)
             while waiting and len(running) < workers and not told:
-                spec = waiting.pop(0)
-                receive, send = context.Pipe(duplex=False)
-                process = context.Process(target=_child, args=(spec, send, os.getpid()),
-                                          name=f"udetask-compare-{spec.controller_name}")
-                with workers_start_deaf():   # (the child takes its signals once listening)
-                    process.start()
-                send.close()
-                running[spec.controller_name] = (process, receive)
+                # held back until the run is on the books (else a Ctrl-C right after its
+                # start lost it: neither run nor "did not run")
+                with deferred() as came, workers_start_deaf():
+                    spec = waiting[0]
+                    receive, send = context.Pipe(duplex=False)
+                    process = context.Process(target=_child, args=(spec, send, os.getpid()),
+                                              name=f"udetask-compare-{spec.controller_name}")
+                    waiting.pop(0)
+                    try:
+                        process.start()      # (the child takes its signals once listening)
+                        running[spec.controller_name] = (process, receive)
+                    except OSError as exc:   # (a process limit, no memory to fork)
+                        failed[spec.controller_name] = f"its process could not start ({exc})"
+                        receive.close()
+                    finally:
+                        send.close()
+                if came[0]:
+                    raise KeyboardInterrupt
             if told:
                 for spec in waiting:
                     failed[spec.controller_name] = "interrupted before it started"
                 waiting.clear()
+            if not running:
+                continue
             ready = wait([receive for _, receive in running.values()])
             with deferred() as came:     # an answer is read whole once begun
                 for name, (process, receive) in list(running.items()):

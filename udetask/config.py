@@ -261,6 +261,13 @@ class FrictionConfig(_Strict):
     from_urdf: bool = False
 
 
+def mujoco_term_set(value: Any) -> bool:
+    """Whether a ``plant.mujoco`` value adds anything (armature or damping not all zero,
+    ``urdf_dynamics`` true): a value of zeros is the default, whatever its shape."""
+    values = value if isinstance(value, (list, tuple)) else [value]
+    return any(bool(v) for v in values)
+
+
 class MujocoConfig(_Strict):
     """What MuJoCo adds when it is the true arm (``plant.engine: mujoco``): rotor
     ``armature`` and viscous ``damping`` per joint, and the URDF's own ``<dynamics>`` with
@@ -299,9 +306,8 @@ class PlantConfig(_Strict):
         """``plant.mujoco`` reaches only the MuJoCo plant (on Pinocchio's it changed nothing,
         without a word), and the URDF's ``<dynamics>`` are applied once: by MuJoCo
         (``urdf_dynamics``) or by udetask's friction (``from_urdf``), not by both."""
-        defaults = MujocoConfig()
         given = sorted(name for name in self.mujoco.model_fields_set     # (a resolved dump
-                       if getattr(self.mujoco, name) != getattr(defaults, name))  # has all)
+                       if mujoco_term_set(getattr(self.mujoco, name)))        # has all)
         if self.engine != "mujoco" and given:
             raise ConfigError(f"plant.mujoco.{given[0]}", "applies to the MuJoCo plant only; "
                               "set plant.engine: mujoco, or leave plant.mujoco out (on "

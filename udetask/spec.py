@@ -235,6 +235,25 @@ def _friction(cfg: Config, robot: Robot) -> Friction | None:
     return Friction(viscous, coulomb, fc.smoothing)
 
 
+def _inertia_is_positive_without(robot: Robot, q: np.ndarray, body: int, size: float
+                                 ) -> bool:
+    """Whether M(q) is positive definite once the inertia of ``body`` (a joint index) is
+    scaled down to ``size``: a copy of the model, the robot's own check."""
+    import pinocchio as pin
+
+    model = pin.Model(robot.model)
+    inertia = model.inertias[body]
+    scale = size / max(inertia.mass, float(np.max(np.abs(inertia.inertia))))
+    model.inertias[body] = pin.Inertia(inertia.mass * scale, inertia.lever,
+                                       inertia.inertia * scale)
+    mass = pin.crba(model, model.createData(), q)
+    mass = np.triu(mass) + np.triu(mass, 1).T
+    if not np.isfinite(mass).all():
+        return False
+    eigen = np.linalg.eigvalsh(mass)
+    return bool(eigen[0] > robot.INERTIA_CONDITION * max(eigen[-1], np.finfo(float).tiny))
+
+
 def _initial_state(cfg: Config, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     n, m = robot.n, robot.m
     ini = cfg.initial
@@ -462,10 +481,11 @@ def _check(cfg: Config, load_visuals: bool, parts: Parts | None = None) -> _Chec
                           for body in list(robot.model.inertias)[1:]])
         smallest = float(np.min(sizes[sizes > 0])) if np.any(sizes > 0) else 0.0
         big = int(np.argmax(sizes))
-        diagonal = np.abs(np.diag(robot.joint_inertia(q0)))
         if smallest > 0 and sizes[big] > 1e8 * smallest and \
-                np.min(diagonal) >= robot.INERTIA_CONDITION * np.max(diagonal):
-            # every joint carries inertia about its axis: M's rounding, not a missing inertia
+                _inertia_is_positive_without(robot, q0, big + 1,
+                                             float(np.median(np.delete(sizes, big)))):
+            # M is positive once that body is as heavy as the others: its size swamps M's
+            # rounding (not a missing inertia, nor coaxial joints)
             raise InfeasibleStartError("initial", f"the joint-space inertia M is too ill-"
                                        f"conditioned at the start: the body moved by joint "
                                        f"{robot.model.names[big + 1]!r} has a mass or inertia of "

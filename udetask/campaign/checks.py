@@ -18,7 +18,7 @@ from typing import Any
 
 from udetask.campaign.planning import METRICS
 from udetask.campaign.sampling import check_shapes, count
-from udetask.config import CampaignConfig
+from udetask.config import CampaignConfig, mujoco_term_set
 from udetask.errors import ConfigError
 
 #: the most runs (samples x controllers) a campaign may have.  Every finished run is one row
@@ -101,6 +101,12 @@ def used_parameters(data: dict[str, Any], campaign: CampaignConfig) -> set[str]:
     return used
 
 
+def _mujoco_terms(data: dict[str, Any]) -> bool:
+    """Whether the config's ``plant.mujoco`` adds anything to the MuJoCo plant."""
+    section = _at(data, "plant.mujoco")
+    return isinstance(section, dict) and any(mujoco_term_set(v) for v in section.values())
+
+
 def check_effect(data: dict[str, Any], campaign: CampaignConfig,
                  controllers: tuple[str, ...],
                  more_controllers: str = "add it to campaign.controllers") -> None:
@@ -133,6 +139,12 @@ def check_effect(data: dict[str, Any], campaign: CampaignConfig,
                 raise ConfigError(field, f"changes no run: the runs are of "
                                   f"{', '.join(controllers)}, not {parts[2]!r}; "
                                   f"{more_controllers}, or vary another key")
+        elif key == "plant.engine" and (any(k.startswith("plant.mujoco.") for k in campaign.vary)
+                                        or _mujoco_terms(data)):
+            raise ConfigError(field, "gives Pinocchio's plant the plant.mujoco terms, which only "
+                              "the MuJoCo plant reads: each such run would be refused; compare "
+                              "the engines without plant.mujoco, or run one campaign per "
+                              "engine")
         elif parts[:2] == ["plant", "mujoco"] and "plant.engine" not in campaign.vary and \
                 _at(data, "plant.engine") != "mujoco":
             raise ConfigError(field, "changes no run: plant.mujoco applies to the MuJoCo "

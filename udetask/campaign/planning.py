@@ -70,10 +70,13 @@ class CampaignPlan:
         """Number of runs: samples x controllers."""
         return self.samples * len(self.controllers)
 
-    def fingerprint(self) -> str:
+    def fingerprint(self, campaign: dict[str, Any] | None = None) -> str:
         """What makes two campaigns the same: the config data, the campaign, the controllers
-        and the bytes of the files the runs read (the URDF, data references)."""
-        text = json.dumps({"data": self.data, "campaign": self.campaign.model_dump(mode="json"),
+        and the bytes of the files the runs read (the URDF, data references).  ``campaign``:
+        that section's plain data instead of this plan's (the plan with another run count,
+        whose rows a longer or shorter campaign may take)."""
+        section = self.campaign.model_dump(mode="json") if campaign is None else campaign
+        text = json.dumps({"data": self.data, "campaign": section,
                            "controllers": self.controllers,
                            "inputs": recorded_inputs(self.inputs)},
                           sort_keys=True, default=str)

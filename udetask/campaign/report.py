@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import io
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -271,9 +272,14 @@ def kept_problem(target: Path, controller: str, row: dict[str, Any],
     return ""
 
 
+#: how far a kept folder's metric may lie from its row's, relative (the row may come from a
+#: Dask worker on another machine, the folder from this one: the last bits may differ)
+KEPT_TOLERANCE = 1e-9
+
+
 def _same(a: Any, b: Any) -> bool:
     """Equal values of a metric, read back from JSON or from a table (NaN, None and a
-    table's missing value are one "no value")."""
+    table's missing value are one "no value"; numbers within :data:`KEPT_TOLERANCE`)."""
     def missing(v: Any) -> bool:
         try:
             return v is None or bool(v != v)      # NaN, pandas' NA
@@ -284,7 +290,7 @@ def _same(a: Any, b: Any) -> bool:
         return missing(a) and missing(b)
     if isinstance(a, (int, float)) and not isinstance(a, bool):
         try:
-            return float(a) == float(b)
+            return math.isclose(float(a), float(b), rel_tol=KEPT_TOLERANCE, abs_tol=1e-300)
         except (TypeError, ValueError):
             return False
     return a == b

@@ -271,6 +271,9 @@ class Store:
         self.folder = Path(folder)
         self.plan = plan_
         self.fingerprint = plan_.fingerprint()
+        #: the fingerprint of the same campaign with the run count (and keep) recorded in
+        #: the folder, when that is all that changed: its rows are taken, stamped again
+        self.resized_from: str | None = None
         self.rejected: Counter[str] = Counter()
         created = self._prepare(force)
         try:
@@ -368,6 +371,10 @@ class Store:
         before = previous.get("fingerprint")
         if ours and before != self.fingerprint and self._rows_of_this_plan():
             before = self.fingerprint   # campaign.yaml lost or damaged: the rows say whose
+        elif ours and before is not None and before != self.fingerprint and \
+                before == self._resized(previous.get("campaign")):
+            self.resized_from = before  # more (or fewer) runs, or another keep: resumed
+            before = self.fingerprint
         elif ours and before is None and not force and check_entry(self.folder / ROWS_FILE,
                                                                    single=True):
             raise ConfigError("--out", f"{str(plan_file)!r} is missing or damaged and no row of "
@@ -393,6 +400,18 @@ class Store:
                         b"folder\n")
         replace_own(plan_file, dump_text(plain_json(self.plan.describe())).encode())
 
+    def _resized(self, recorded: Any) -> str | None:
+        """This plan's fingerprint with the run count and ``keep`` of the ``campaign``
+        section a folder recorded (None when it recorded none): equal to the folder's
+        fingerprint when nothing else changed.  Sample i depends on the seed and i alone
+        (and on its grid point, i // runs: each row's values are checked when read, so a
+        row of a grid point that moved is computed again)."""
+        if not isinstance(recorded, dict) or "runs" not in recorded or "keep" not in recorded:
+            return None
+        section = self.plan.campaign.model_dump(mode="json")
+        return self.plan.fingerprint({**section, "runs": recorded["runs"],
+                                      "keep": recorded["keep"]})
+
     def _rows_of_this_plan(self) -> bool:
         """Whether ``runs.jsonl`` holds a line stamped with this plan's fingerprint (each row
         is checked when read: its plan, its sha256, its schema)."""
@@ -409,6 +428,7 @@ class Store:
         rows: list[dict[str, Any]] = []
         seen: set[tuple[int, str]] = set()
         dropped: list[dict[str, str]] = []
+        restamped = False
         for raw in data.splitlines():
             if not raw.strip():
                 continue
@@ -422,6 +442,10 @@ class Store:
             try:
                 row = json.loads(line)
                 why = check_row(row, self.plan, self.fingerprint)
+                if why and self.resized_from is not None and isinstance(row, dict) and \
+                        row.get(PLAN_KEY) == self.resized_from:
+                    why = check_row(row, self.plan, self.resized_from)   # (stamped again)
+                    restamped = restamped or not why
             except (ValueError, RecursionError):   # a line cut by a crash, or not JSON
                 why = "damaged: not JSON"
             if not why and (row["run"], row["controller"]) in seen:
@@ -432,7 +456,7 @@ class Store:
                 continue
             seen.add((row["run"], row["controller"]))
             rows.append({k: v for k, v in row.items() if k not in (PLAN_KEY, SHA_KEY)})
-        if dropped or (data and not data.endswith(b"\n")):
+        if dropped or restamped or (data and not data.endswith(b"\n")):
             if dropped:
                 append_own(self.folder / REJECTED_FILE,
                            "".join(json.dumps(item) + "\n" for item in dropped).encode())

@@ -465,6 +465,8 @@ def load_run(folder: str | Path) -> SimResult:
 #: how far a recorded output may lie from the one its recorded joint angles give, m (the
 #: log's 10 significant digits on angles of some tens of radians: about 1e-8 m)
 REPLAY_TOLERANCE = 1e-6
+#: the relative error of a value the log writes (``%.10g``), with a margin of two
+LOG_DIGITS_ERROR = 1e-10
 
 
 def check_replay(result: SimResult, robot: Any, folder: Path) -> None:
@@ -488,10 +490,16 @@ def check_replay(result: SimResult, robot: Any, folder: Path) -> None:
     if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
         raise ResultsError(tfile, "has times that are not finite and increasing; re-run the "
                            "config")
+    model = robot.model       # the arm's reach bounds what a rounded angle moves the tip
+    reach = sum(float(np.linalg.norm(p.translation)) for p in model.jointPlacements) + \
+        max((float(np.linalg.norm(f.placement.translation)) for f in model.frames), default=0)
     for k in range(t.size):
         y = robot.task_position(robot.configuration(q[k]))
         gap = float(np.max(np.abs(y - result.series["y"][k])))
-        if not gap <= REPLAY_TOLERANCE * (1.0 + float(np.max(np.abs(y)))):
+        # the log's 10 digits: each angle off by up to 5e-11 of itself (a continuous joint
+        # wound thousands of turns), each moving the tip by up to reach x that
+        rounding = LOG_DIGITS_ERROR * robot.n * float(np.max(np.abs(q[k]))) * reach
+        if not gap <= REPLAY_TOLERANCE * (1.0 + float(np.max(np.abs(y)))) + rounding:
             raise ResultsError(tfile, f"row {k + 1} (t={t[k]:g}): its output y is not the one "
                                f"its joint angles give on the arm of config.yaml ({gap:.3g} m "
                                "apart): an edited log or another run's; re-run the config")
