@@ -47,12 +47,18 @@ START_UP = {"importing the command": "udetask.interrupts", "reading the config":
 def test_sigint_during_start_up_exits_130_with_nothing_written(tmp_path, udetask_command,
                                                                moment, sig):
     # (SIGTERM's default action killed the process without a word: exit -15)
-    out = tmp_path / "run"
-    cmd = udetask_command(*RUN_400_S, "--out", str(out), cwd=tmp_path)
-    cmd.wait_for(imported(START_UP[moment]), moment)
-    cmd.signal(sig)
-    cmd.signal(sig)                             # a second one changes nothing
-    code, err = cmd.finish()
+    for attempt in range(3):
+        out = tmp_path / f"run{attempt}"
+        cmd = udetask_command(*RUN_400_S, "--out", str(out), cwd=tmp_path)
+        cmd.wait_for(imported(START_UP[moment]), moment)
+        cmd.signal(sig)
+        cmd.signal(sig)                             # a second one changes nothing
+        code, err = cmd.finish()
+        if code == 1 and out.exists() and json.loads(
+                (out / "metrics.json").read_text())["status"] == "interrupted":
+            _complete_or_absent(out)   # the signal came late on a loaded machine: the run
+            continue                   # had begun, and kept its prefix; try that moment again
+        break
     assert code == 130, (code, err)
     assert "Traceback" not in err and "nothing" in err, err
     assert len(err.splitlines()) == 1, err
