@@ -672,9 +672,10 @@ def _page_beside(html: Path | None, folder: Path) -> None:
         return
     page, root = html.expanduser().resolve(), Path(folder).expanduser().resolve()
     if root == page or root in page.parents:
+        beside = root.parent / (page.name if page != root else f"{root.name}.html")
         raise ConfigError("--html", f"{str(html)!r} is inside the results folder "
                           f"{str(folder)!r}, which holds what the run wrote; write the page "
-                          f"beside it, e.g. --html {root.parent / page.name}")
+                          f"beside it, e.g. --html {beside}")
 
 
 def _check_viewer(serve: bool, open_browser: bool, html: Path | None, host: str | None,
