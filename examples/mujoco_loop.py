@@ -74,8 +74,10 @@ def mujoco_loop(duration: float, integrator: str, timestep: float) -> dict[str, 
 def table3(log: dict[str, np.ndarray], after: float = 2.0) -> np.ndarray:
     """Table III's RMS (every logged sample) and MAX (t > ``after``) of e3 = y - y_d."""
     e = log["y"] - log["yd"]
+    late = e[log["t"] > after]          # (none in a run of `after` s or less: NaN, as udetask)
     return np.concatenate([np.sqrt(np.mean(e**2, axis=0)),
-                           np.max(np.abs(e[log["t"] > after]), axis=0)])
+                           np.max(np.abs(late), axis=0) if len(late) else
+                           np.full(e.shape[1], np.nan)])
 
 
 def main(duration: float = 20.0) -> dict[str, float]:
@@ -88,7 +90,8 @@ def main(duration: float = 20.0) -> dict[str, float]:
     for integrator, timestep in (("mjINT_EULER", 1e-3), ("mjINT_EULER", 2.5e-4),
                                  ("mjINT_RK4", 1e-3)):
         metrics = table3(mujoco_loop(duration, integrator, timestep))
-        gap = float(np.max(np.abs(metrics - ours) / ours))
+        known = np.isfinite(metrics) & np.isfinite(ours)     # (MAX: none before t = 2 s)
+        gap = float(np.max(np.abs(metrics - ours)[known] / ours[known]))
         gaps[f"{integrator}@{timestep:g}"] = gap
         label = f"mj_step {integrator[6:]} {timestep * 1e3:g} ms"
         print(f"{label:34s}" + "".join(f"{x:11.4e}" for x in metrics) + f"{gap:10.2e}")

@@ -8,6 +8,7 @@ exactly the equations it is documented to change; a checkpoint resumes exactly.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib.util
 import sys
@@ -19,7 +20,7 @@ import pytest
 from udetask import controller, prepare
 from udetask.controllers.registry import available_controllers
 from udetask.controllers.ude import UDEController
-from udetask.errors import StepInputError, UdetaskError
+from udetask.errors import ControlLawError, StepInputError, UdetaskError
 
 ROOT = Path(__file__).resolve().parent.parent
 TWOLINK = ROOT / "configs" / "twolink.yaml"
@@ -375,3 +376,32 @@ def test_a_torque_or_speed_beyond_the_runs_divergence_bounds_raises():
         ctl.step(0.0, q, np.array([0.1, -0.7]))
     assert err.value.status == "diverged"
     assert np.isfinite(ctl.step(0.001, q, v)).all()          # the next good step works
+
+
+def test_a_data_reference_serves_every_instant_inside_its_data_to_its_end(tmp_path):
+    # (an outside tester: the 1024-instant look-ahead reached past a 6 s file's end and the
+    # step at t = 5.12 s, inside the data, raised a ConfigError)
+    import yaml
+
+    data = ROOT / "examples" / "data" / "twolink_path.csv"
+    cfg = yaml.safe_load(TWOLINK.read_text())
+    cfg["robot"]["urdf"] = str(ROOT / "robots" / "twolink.urdf")
+    cfg["reference"] = {side: {"file": str(data), "columns": columns} for side, columns in
+                        (("desired", ["x", "z"]), ("lower", ["lower_x", "lower_z"]),
+                         ("upper", ["upper_x", "upper_z"]))}
+    (tmp_path / "data.yaml").write_text(yaml.safe_dump(cfg))
+    ctl = controller.load(tmp_path / "data.yaml", [*PERIOD, "simulation.duration=6"])
+    q, dq = ctl.initial_measurement()
+    ctl.reset(0.0, q, dq)
+    for t in (5.12, 5.999, 6.0):       # inside: served (a torque, or the law's own refusal)
+        with contextlib.suppress(ControlLawError):   # (the start's q leaves the box by then)
+            assert np.isfinite(ctl.step(t, q, dq)).all()
+    with pytest.raises(StepInputError, match="the reference is not defined there") as info:
+        ctl.step(6.5, q, dq)                                  # beyond the data
+    assert info.value.field == "t"
+
+
+def test_a_complex_measurement_is_refused_not_cast(ctl):
+    with pytest.raises(StepInputError) as info:
+        ctl.step(0.0, ctl.initial_measurement()[0] + 1e-3j, np.zeros(ctl.n))
+    assert info.value.field == "q"

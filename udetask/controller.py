@@ -185,6 +185,8 @@ class SampledController:
         except (TypeError, ValueError):
             raise StepInputError("t", f"needs a time in s, got {t!r}") from None
         try:
+            if np.iscomplexobj(q) or np.iscomplexobj(dq):
+                raise TypeError("complex")      # (numpy would drop the imaginary part)
             q = np.ascontiguousarray(q, dtype=float)
             dq = np.ascontiguousarray(dq, dtype=float)
         except (TypeError, ValueError):
@@ -266,6 +268,8 @@ class SampledController:
     def _vector(self, value: Any, name: str) -> np.ndarray:
         """``value`` as a contiguous float64 array of n numbers, or StepInputError."""
         try:
+            if np.iscomplexobj(value):
+                raise TypeError("complex")      # (numpy would drop the imaginary part)
             array = np.ascontiguousarray(value, dtype=float)
         except (TypeError, ValueError):
             raise StepInputError(name, f"needs {self.n} numbers (one per joint: "
@@ -284,15 +288,31 @@ class SampledController:
 
     def _tabulate(self, k: int) -> None:
         """The reference rows of instants k .. k + TABLE_BLOCK - 1, checked (Assumptions 2-3)
-        where the run's validation did not reach."""
-        times = self._t0 + np.arange(k, k + TABLE_BLOCK) * self.period
-        self._values = self._table(times)
+        where the run's validation did not reach; a block that reaches past where the
+        reference is defined (a data file's end, a box that closes) is halved until it does
+        not, so every instant inside is served (an instant beyond: StepInputError)."""
+        size = TABLE_BLOCK
+        while True:
+            times = self._t0 + np.arange(k, k + size) * self.period
+            try:
+                self._values = self._table(times)
+                break
+            except StepInputError:
+                if size == 1:
+                    raise
+                size //= 2
         self._base = k
 
     def _table(self, times: np.ndarray) -> np.ndarray:
-        table = self.spec.reference.table(times)
-        if times[0] < 0 or times[-1] > self._checked_end:
-            self.spec.reference.check_table(table, self.robot.axis_names)
+        """The reference's rows at ``times``, or StepInputError naming ``t`` where it is not
+        defined (beyond a data file, Assumptions 2-3 failing)."""
+        try:
+            table = self.spec.reference.table(times)
+            if times[0] < 0 or times[-1] > self._checked_end:
+                self.spec.reference.check_table(table, self.robot.axis_names)
+        except ConfigError as exc:
+            raise StepInputError("t", f"the reference is not defined there ({exc.field}: "
+                                 f"{exc.detail})") from None
         return table.values
 
     def _row(self, t: float) -> tuple[np.ndarray, int]:
@@ -300,7 +320,7 @@ class SampledController:
         k = round((t - self._t0) * self._rate)
         if k >= self._base and abs(t - (self._t0 + k * self.period)) <= self._tolerance:
             i = k - self._base
-            if i >= TABLE_BLOCK:
+            if i >= self._values.shape[0]:
                 self._tabulate(k)
                 i = 0
             return self._values, i

@@ -340,8 +340,11 @@ def _numeric(path: Path, name: str, column: Any, field: str, time: bool = False
     bad = np.flatnonzero(~np.isfinite(numbers))
     if bad.size:
         k = int(bad[0])
+        cell = series.iloc[k]
+        cell = cell.item() if isinstance(cell, np.generic) else cell     # nan, not np.float64
+        shown = "an empty cell" if cell is None or cell is pd.NA else repr(cell)
         raise ConfigError(field, f"{path}: column {name!r} row {k + 1} is not a finite number "
-                          f"(got {series.iloc[k]!r}); fix the data")
+                          f"(got {shown}); fix the data")
     return numbers
 
 
