@@ -489,3 +489,15 @@ def test_a_log_of_a_joint_wound_thousands_of_turns_is_viewed(tmp_path, good_run)
     res = CliRunner().invoke(main, ["view", str(folder), "--no-serve", "--html",
                                     str(tmp_path / "page.html")])
     assert res.exit_code == 0, res.stderr
+
+
+@pytest.mark.parametrize("override, field", [
+    ("initial.position=[0.2]", "initial.position"),
+    ("initial.velocity=[0.1]", "initial.velocity"),
+    ("initial.seed=[0.0]", "initial.seed"),
+])
+def test_a_start_vector_short_of_values_is_refused_not_copied(tmp_path, override, field):
+    # (an outside tester: [0.2] for a 2-axis start became (0.2, 0.2) and the run ended ok)
+    res = CliRunner().invoke(main, ["run", str(CONFIGS / "twolink.yaml"), "--out",
+                                    str(tmp_path / "out"), "--quiet", "--set", override])
+    _check(res, f"error: {field}: needs 2 values", tmp_path, [])

@@ -380,3 +380,16 @@ def test_varying_what_only_the_mujoco_plant_reads_on_pinocchios_is_refused(items
         campaign.plan(TWOLINK, items)
     assert info.value.field.startswith(("campaign.vary.plant.mujoco.",
                                         "campaign.vary.plant.engine"))
+
+
+def test_a_keep_metric_no_run_has_is_said_in_the_report(tmp_path):
+    # (an outside tester: MAX over t > 2 s of runs that end before: the "worst" runs were
+    # kept and listed by nothing, without a word)
+    out = tmp_path / "c"
+    res = cli("campaign", TWOLINK, "--out", out, "--workers", "1",
+              *sets(["simulation.duration=0.3", "campaign={runs: 2, controllers: [ude], "
+                     "keep: {worst: 1, failed: false}}"]), timeout=120)
+    assert res.returncode == 0, res.stderr
+    report = (out / "report.md").read_text()
+    assert "No run has max_error (campaign.keep.metric: max_error is over t >" in report
+    assert "(the first runs: no run has max_error)" in report

@@ -633,9 +633,10 @@ def _print_campaign(df, plan_, out: Path, outcome) -> None:
         cols = [c for c in g.columns if c.startswith("max_error_")]
         score = g[cols].astype(float).max(axis=1) if cols and len(g) else None
         ok = int((g["status"] == "ok").sum()) if len(g) else 0
+        known = score is not None and score.notna().any()     # (none: "-", as `run` prints)
         t.add_row(ctrl, str(len(g)), str(ok), f"{100 * ok / len(g):.1f} %" if len(g) else "-",
-                  f"{score.median():.3g}" if score is not None else "-",
-                  f"{score.quantile(0.95):.3g}" if score is not None else "-")
+                  f"{score.median():.3g}" if known else "-",
+                  f"{score.quantile(0.95):.3g}" if known else "-")
     _console().print(t)
     click.echo(f"summary, report and kept runs: {out}/")
 

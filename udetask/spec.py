@@ -258,14 +258,15 @@ def _initial_state(cfg: Config, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     n, m = robot.n, robot.m
     ini = cfg.initial
     if ini.q is not None:
-        q0 = robot.configuration(as_vector(ini.q, n, "initial.q", "one per joint"))
+        q0 = robot.configuration(as_vector(ini.q, n, "initial.q", "one per joint", exact=True))
     else:
-        target = as_vector(ini.position, m, "initial.position", "one per task axis")
-        seed_angles = np.zeros(n) if ini.seed is None else as_vector(ini.seed, n, "initial.seed",
-                                                                   "one per joint")
+        target = as_vector(ini.position, m, "initial.position", "one per task axis",
+                           exact=True)
+        seed_angles = np.zeros(n) if ini.seed is None else as_vector(
+            ini.seed, n, "initial.seed", "one per joint", exact=True)
         q0 = robot.inverse_kinematics(target, robot.configuration(seed_angles))
-    v0 = np.zeros(n) if ini.velocity is None else as_vector(ini.velocity, n, "initial.velocity",
-                                                          "one per joint")
+    v0 = np.zeros(n) if ini.velocity is None else as_vector(
+        ini.velocity, n, "initial.velocity", "one per joint", exact=True)
     return q0, v0
 
 

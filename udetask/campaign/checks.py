@@ -16,7 +16,7 @@ from __future__ import annotations
 import difflib
 from typing import Any
 
-from udetask.campaign.planning import METRICS
+from udetask.campaign.planning import AFTER_METRICS, METRICS
 from udetask.campaign.sampling import check_shapes, count
 from udetask.config import CampaignConfig, mujoco_term_set
 from udetask.errors import ConfigError
@@ -61,6 +61,29 @@ def check_metric(campaign: CampaignConfig) -> None:
         hint = f"did you mean {close[0]!r}?" if close else "choose one of " + \
             ", ".join(METRICS)
         raise ConfigError("campaign.keep.metric", f"{metric!r} is not a metric; {hint}")
+
+
+def metric_without_samples(data: dict[str, Any], campaign: CampaignConfig) -> str:
+    """Why no run will have ``keep.metric`` ("" when runs may): a metric over t >
+    metrics.max_error_after (MAX, the disturbance RMS) in runs that end by then.  The worst
+    runs are then not kept by it (a warning: the campaign's other results stand)."""
+    from udetask.config import MetricsConfig
+    from udetask.settings import SimulationSettings
+
+    varied = {"simulation.duration", "metrics.max_error_after"} & set(campaign.vary)
+    if campaign.keep.metric not in AFTER_METRICS or not campaign.keep.worst or varied:
+        return ""
+    after = _at(data, "metrics.max_error_after")
+    duration = _at(data, "simulation.duration")
+    after = MetricsConfig().max_error_after if after is None else after
+    duration = SimulationSettings().duration if duration is None else duration
+    if isinstance(after, (int, float)) and isinstance(duration, (int, float)) and \
+            after >= duration:
+        return (f"campaign.keep.metric: {campaign.keep.metric} is over t > "
+                f"metrics.max_error_after ({after:g} s) and the runs end at {duration:g} s: "
+                "no run has it, so no run is kept as the worst by it; give an earlier "
+                "metrics.max_error_after, a longer duration, or another keep.metric")
+    return ""
 
 
 def _at(data: Any, dotted: str) -> Any:

@@ -193,6 +193,11 @@ METRICS = {"rms_error": "m", "max_error": "m", "min_constraint_margin": "m",
            "t_end": "s", "samples": "samples", "wall_time_s": "s", "warnings": "count"}
 
 
+#: the metrics taken over t > metrics.max_error_after only (RunMetrics): none in a run that
+#: ends by then
+AFTER_METRICS = ("max_error", "disturbance_estimate_rms_error", "disturbance_rms")
+
+
 def configured(data: dict[str, Any], sample: Sample) -> dict[str, Any]:
     """The config data of one sample: its values set, and its seed unless ``seed`` varies."""
     out = copy.deepcopy(data)

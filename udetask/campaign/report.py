@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from udetask.campaign.checks import metric_without_samples
 from udetask.campaign.planning import METRICS, CampaignPlan, configured, row_of
 from udetask.campaign.sampling import samples
 from udetask.errors import ConfigError
@@ -167,9 +168,13 @@ def kept_runs(df: Any, plan: CampaignPlan) -> list[tuple[int, str, str]]:
     ran = df[df["status"].isin(STATUSES)]        # simulated (not invalid, not an error)
     if score is not None and keep.worst:
         for ctrl, group in ran.groupby("controller"):
-            worst = score.loc[group.index].sort_values(ascending=False, kind="stable")
+            ranked = score.loc[group.index]
+            why = f"worst {keep.metric}"
+            if not ranked.notna().any():      # (the report says why no run has it)
+                why = f"the first runs: no run has {keep.metric}"
+            worst = ranked.sort_values(ascending=False, kind="stable", na_position="last")
             for i in worst.index[: keep.worst]:
-                out[(int(df.at[i, "run"]), str(ctrl))] = f"worst {keep.metric}"
+                out[(int(df.at[i, "run"]), str(ctrl))] = why
     if keep.failed:
         limit = None if keep.failed is True else int(keep.failed)
         failed = ran[ran["status"] != "ok"]
@@ -346,12 +351,17 @@ def report(folder: Path, df: Any, plan: CampaignPlan, kept: list[tuple[int, str,
             lines.append(f"| {col} | {ctrl} | " + " | ".join(_num(x) for x in q) + " |")
     keep = plan.campaign.keep
     score = ranking(df, keep.metric)
-    if score is not None and len(df):
+    if score is not None and len(df) and not score.notna().any():
+        lines += ["", f"## Worst runs by {keep.metric}", "",
+                  f"No run has {keep.metric} (" + (metric_without_samples(plan.data,
+                                                                           plan.campaign)
+                                                   or "no run computed it") + ")."]
+    elif score is not None and len(df):
         lines += ["", f"## Worst runs by {keep.metric}", "",
                   "| run | controller | status | score | varied values |", "|---|---|---|---|---|"]
         varied = [c for c in df.columns if any(c == k or c.startswith(k + "[")
                                                for k in plan.campaign.vary)]
-        for i in score.sort_values(ascending=False, kind="stable").index[:10]:
+        for i in score.dropna().sort_values(ascending=False, kind="stable").index[:10]:
             vals = ", ".join(f"{c}={_num(df.at[i, c])}" for c in varied)
             lines.append(f"| {df.at[i, 'run']} | {df.at[i, 'controller']} | "
                          f"{df.at[i, 'status']} | {_num(score[i])} | {vals} |")

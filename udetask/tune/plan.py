@@ -25,7 +25,7 @@ from typing import Any
 from udetask.campaign import CampaignPlan, Sample
 from udetask.campaign import plan as campaign_plan
 from udetask.campaign.checks import check_effect
-from udetask.campaign.planning import InputFile, recorded_inputs
+from udetask.campaign.planning import AFTER_METRICS, InputFile, recorded_inputs
 from udetask.campaign.sampling import samples
 from udetask.config import (
     CampaignConfig,
@@ -174,10 +174,6 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> TunePlan:
     own = {key: _at(full, key) for key in tune.params}
     drawn = tuple(samples(pp.campaign, pp.joints, pp.axes))
     return TunePlan(str(path), overrides, tune, pp, drawn, objectives, pruner, own)
-
-
-#: the metrics taken over t > metrics.max_error_after only (RunMetrics)
-AFTER_METRICS = ("max_error", "disturbance_estimate_rms_error", "disturbance_rms")
 
 
 def _check_after(cfg: Any, tune: TuneConfig, objectives: Objectives) -> None:
