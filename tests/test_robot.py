@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -98,3 +100,15 @@ def test_a_model_changed_in_place_is_what_the_next_evaluation_uses():
     assert np.abs(robot.evaluate(q, np.zeros(2)).g).max() > 1.0
     robot.model.gravity = pin.Motion.Zero()
     np.testing.assert_array_equal(robot.evaluate(q, np.zeros(2)).g, np.zeros(2))
+
+
+def test_a_frame_or_joint_name_typo_gets_the_close_name():
+    # (an outside tester: the frames and joints were listed, without the close one)
+    from udetask.errors import RobotError
+    from udetask.robot.model import Robot
+
+    urdf = Path(__file__).resolve().parent.parent / "robots" / "twolink.urdf"
+    with pytest.raises(RobotError, match="did you mean 'tip'"):
+        Robot.from_urdf(urdf, "tpi", ["x", "z"])
+    with pytest.raises(RobotError, match="did you mean 'joint2'"):
+        Robot.from_urdf(urdf, "tip", ["x"], locked_joints={"joint_2": 0.1})

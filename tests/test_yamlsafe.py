@@ -73,6 +73,16 @@ def test_tags_that_build_other_than_plain_data_are_refused(text):
         load_text(text)
 
 
+@pytest.mark.parametrize("text, tag", [("a: !mytag ude", "!mytag"),
+                                       ("a: !!python/object/apply:os.system [ls]",
+                                        "!!python/object/apply:os.system")])
+def test_any_other_tag_is_refused_as_not_plain_data(text, tag):
+    # (an outside tester: "YAML syntax error ... could not determine a constructor", no fix)
+    with pytest.raises(YAMLInputError) as info:
+        load_text(text)
+    assert str(info.value).startswith(f"the tag {tag} at line 1 builds other than plain data")
+
+
 def test_an_integer_of_thousands_of_digits_is_one_line():
     with pytest.raises(YAMLInputError, match="has more than 400 digits"):
         load_text("seed: 1" + "0" * 5000)

@@ -145,6 +145,9 @@ _BoundedLoader.add_constructor("tag:yaml.org,2002:float", _float_12)
 _BoundedLoader.add_constructor("tag:yaml.org,2002:bool", _bool_12)
 for _tag in NOT_PLAIN_TAGS:
     _BoundedLoader.add_constructor(f"tag:yaml.org,2002:{_tag}", _not_plain)
+# any other tag (a local !mytag, !!python/object/...: PyYAML's "could not determine a
+# constructor", read as a syntax error) is refused the same way
+_BoundedLoader.add_constructor(None, _not_plain)
 
 
 def load_text(text: str) -> Any:

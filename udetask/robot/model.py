@@ -10,6 +10,7 @@ so a resolved run can be sent to worker processes.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import math
 import os
 import sys
@@ -223,8 +224,11 @@ class Robot:
         self.name = name or model.name
         if not model.existFrame(end_effector):
             frames = [f.name for f in model.frames if f.name != "universe"]
+            close = difflib.get_close_matches(str(end_effector), frames, n=1)
             raise RobotError("robot.end_effector", f"frame {end_effector!r} is not in "
-                             f"{source or model.name}; frames include {', '.join(frames[-6:])}")
+                             f"{source or model.name}; "
+                             + (f"did you mean {close[0]!r}? " if close else "")
+                             + f"frames include {', '.join(frames[-6:])}")
         self.frame_name = end_effector
         self.frame_id = find_frame(model, end_effector)
         self._bind_data()
@@ -323,8 +327,11 @@ class Robot:
             for jname, value in locked_joints.items():
                 if not model.existJointName(jname):
                     names = [n for n in model.names if n != "universe"]
+                    close = difflib.get_close_matches(str(jname), names, n=1)
                     raise RobotError(f"robot.locked_joints.{jname}", f"no joint {jname!r} in "
-                                     f"{path.name}; joints are {', '.join(names)}")
+                                     f"{path.name}; "
+                                     + (f"did you mean {close[0]!r}? " if close else "")
+                                     + f"joints are {', '.join(names)}")
                 jid = model.getJointId(jname)
                 joint = model.joints[jid]
                 if joint.nv != 1:
