@@ -28,7 +28,7 @@ from udetask.plant.scaled import ScaledPlant
 from udetask.references import Reference, TimeFunctions
 from udetask.results.result import SimResult
 from udetask.robot.catalogue import KNOWN_ROBOTS, example_robot_data_dir
-from udetask.robot.model import Robot
+from udetask.robot.model import Robot, inertia_is_positive, joint_inertia
 from udetask.settings import ControlSettings, SimulationSettings
 from udetask.sim.loop import Simulation
 from udetask.sim.stability import fastest_mode, max_stable_steps
@@ -246,12 +246,7 @@ def _inertia_is_positive_without(robot: Robot, q: np.ndarray, body: int, size: f
     scale = size / max(inertia.mass, float(np.max(np.abs(inertia.inertia))))
     model.inertias[body] = pin.Inertia(inertia.mass * scale, inertia.lever,
                                        inertia.inertia * scale)
-    mass = pin.crba(model, model.createData(), q)
-    mass = np.triu(mass) + np.triu(mass, 1).T
-    if not np.isfinite(mass).all():
-        return False
-    eigen = np.linalg.eigvalsh(mass)
-    return bool(eigen[0] > robot.INERTIA_CONDITION * max(eigen[-1], np.finfo(float).tiny))
+    return inertia_is_positive(joint_inertia(model, model.createData(), q))
 
 
 def _initial_state(cfg: Config, robot: Robot) -> tuple[np.ndarray, np.ndarray]:

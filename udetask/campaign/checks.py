@@ -63,27 +63,39 @@ def check_metric(campaign: CampaignConfig) -> None:
         raise ConfigError("campaign.keep.metric", f"{metric!r} is not a metric; {hint}")
 
 
-def metric_without_samples(data: dict[str, Any], campaign: CampaignConfig) -> str:
-    """Why no run will have ``keep.metric`` ("" when runs may): a metric over t >
-    metrics.max_error_after (MAX, the disturbance RMS) in runs that end by then.  The worst
-    runs are then not kept by it (a warning: the campaign's other results stand)."""
+def runs_end_by_max_error_after(data: dict[str, Any], vary: Any) -> tuple[float, float] | None:
+    """(metrics.max_error_after, simulation.duration) of config ``data`` when every run ends
+    by that time, so no run has a metric over t > it (:data:`AFTER_METRICS`); None when
+    runs last past it, or when ``vary`` (the varied keys) changes either."""
     from udetask.config import MetricsConfig
     from udetask.settings import SimulationSettings
 
-    varied = {"simulation.duration", "metrics.max_error_after"} & set(campaign.vary)
-    if campaign.keep.metric not in AFTER_METRICS or not campaign.keep.worst or varied:
-        return ""
+    if {"simulation.duration", "metrics.max_error_after"} & set(vary):
+        return None
     after = _at(data, "metrics.max_error_after")
     duration = _at(data, "simulation.duration")
     after = MetricsConfig().max_error_after if after is None else after
     duration = SimulationSettings().duration if duration is None else duration
     if isinstance(after, (int, float)) and isinstance(duration, (int, float)) and \
             after >= duration:
-        return (f"campaign.keep.metric: {campaign.keep.metric} is over t > "
-                f"metrics.max_error_after ({after:g} s) and the runs end at {duration:g} s: "
-                "no run has it, so no run is kept as the worst by it; give an earlier "
-                "metrics.max_error_after, a longer duration, or another keep.metric")
-    return ""
+        return float(after), float(duration)
+    return None
+
+
+def metric_without_samples(data: dict[str, Any], campaign: CampaignConfig) -> str:
+    """Why no run will have ``keep.metric`` ("" when runs may): a metric over t >
+    metrics.max_error_after (MAX, the disturbance RMS) in runs that end by then.  The worst
+    runs are then not kept by it (a warning: the campaign's other results stand)."""
+    if campaign.keep.metric not in AFTER_METRICS or not campaign.keep.worst:
+        return ""
+    ends = runs_end_by_max_error_after(data, campaign.vary)
+    if ends is None:
+        return ""
+    after, duration = ends
+    return (f"campaign.keep.metric: {campaign.keep.metric} is over t > "
+            f"metrics.max_error_after ({after:g} s) and the runs end at {duration:g} s: "
+            "no run has it, so no run is kept as the worst by it; give an earlier "
+            "metrics.max_error_after, a longer duration, or another keep.metric")
 
 
 def _at(data: Any, dotted: str) -> Any:

@@ -196,6 +196,26 @@ def place_base(model: pin.Model, visual: pin.GeometryModel | None, position: Seq
                 obj.placement = B * obj.placement
 
 
+#: M(q) counts as singular when its smallest eigenvalue is below this share of its largest
+INERTIA_CONDITION = 1e-10
+
+
+def joint_inertia(model: pin.Model, data: Any, q: np.ndarray) -> np.ndarray:
+    """M(q) of ``model``, symmetric (Pinocchio's CRBA fills its upper part)."""
+    mass = pin.crba(model, data, q)
+    return np.triu(mass) + np.triu(mass, 1).T
+
+
+def inertia_is_positive(mass: np.ndarray) -> bool:
+    """Whether the joint-space inertia ``mass`` is finite and positive definite beyond
+    rounding: two coaxial joints with a massless link between make M singular, and a
+    Cholesky factorisation may still succeed on its rounding errors."""
+    if not np.isfinite(mass).all():
+        return False
+    eigen = np.linalg.eigvalsh(mass)
+    return bool(eigen[0] > INERTIA_CONDITION * max(eigen[-1], np.finfo(float).tiny))
+
+
 def find_frame(model: pin.Model, name: str) -> int:
     """Id of the frame ``name``; where a body and a joint share the name, the body's."""
     matches = [i for i, f in enumerate(model.frames) if f.name == name]
@@ -436,23 +456,14 @@ class Robot:
         """Smallest singular value of J(q) (by LAPACK: the start check needs no kernel)."""
         return float(np.linalg.svd(self.task_jacobian(q), compute_uv=False)[-1])
 
-    #: M(q) counts as singular when its smallest eigenvalue is below this share of its largest
-    INERTIA_CONDITION = 1e-10
-
     def joint_inertia(self, q: np.ndarray) -> np.ndarray:
         """The joint-space inertia M(q), symmetric (Pinocchio's CRBA fills its upper part)."""
-        mass = pin.crba(self.model, self.data, q)
-        return np.triu(mass) + np.triu(mass, 1).T
+        return joint_inertia(self.model, self.data, q)
 
     def inertia_is_positive(self, q: np.ndarray) -> bool:
         """Whether the joint-space inertia M(q) is positive definite beyond rounding (the
-        start check): two coaxial joints with a massless link between make M singular, and a
-        Cholesky factorisation may still succeed on its rounding errors."""
-        mass = self.joint_inertia(q)
-        if not np.isfinite(mass).all():
-            return False
-        eigen = np.linalg.eigvalsh(mass)
-        return bool(eigen[0] > self.INERTIA_CONDITION * max(eigen[-1], np.finfo(float).tiny))
+        start check; :func:`inertia_is_positive`)."""
+        return inertia_is_positive(self.joint_inertia(q))
 
     # --------------------------------------------------------------- dynamics
     def workspace(self) -> TaskTerms:

@@ -24,7 +24,7 @@ from typing import Any
 
 from udetask.campaign import CampaignPlan, Sample
 from udetask.campaign import plan as campaign_plan
-from udetask.campaign.checks import check_effect
+from udetask.campaign.checks import check_effect, runs_end_by_max_error_after
 from udetask.campaign.planning import AFTER_METRICS, InputFile, recorded_inputs
 from udetask.campaign.sampling import samples
 from udetask.config import (
@@ -165,7 +165,7 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> TunePlan:
     _check_params(plain, tune, pp, base)
     objectives = Objectives(tuple(objectives_of(tune.objective)),
                             tuple(constraints_of(tune.constraints)))
-    _check_after(cfg, tune, objectives)
+    _check_after(plain, tune, objectives)
     pruner = _pruner(tune, objectives)
     if tune.sampler == "cmaes" and importlib.util.find_spec("cmaes") is None:
         raise ConfigError("tune.sampler", "cmaes needs the cmaes package: pip install cmaes "
@@ -176,14 +176,13 @@ def plan(config_file: str | Path, overrides: Iterable[str] = ()) -> TunePlan:
     return TunePlan(str(path), overrides, tune, pp, drawn, objectives, pruner, own)
 
 
-def _check_after(cfg: Any, tune: TuneConfig, objectives: Objectives) -> None:
+def _check_after(data: dict[str, Any], tune: TuneConfig, objectives: Objectives) -> None:
     """Refuse an objective or constraint over t > metrics.max_error_after when no sample of
     any run lies there (NaN on every trial: the best would be picked by a tie)."""
-    if {"simulation.duration", "metrics.max_error_after"} & set(tune.plants.vary):
+    ends = runs_end_by_max_error_after(data, tune.plants.vary)
+    if ends is None:
         return
-    after, duration = cfg.metrics.max_error_after, cfg.simulation.duration
-    if after < duration:
-        return
+    after, duration = ends
     for part, items in (("objective", objectives.items), ("constraints", objectives.constraints)):
         for item in items:
             if item.statistic.metric in AFTER_METRICS:
